@@ -1,0 +1,1 @@
+//! cris (under construction).
