@@ -183,9 +183,15 @@ mod tests {
     fn policy_names_parse() {
         assert_eq!(SchedPolicy::parse("SCHED_FIFO"), Some(SchedPolicy::Fifo));
         assert_eq!(SchedPolicy::parse("rr"), Some(SchedPolicy::RoundRobin));
-        assert_eq!(SchedPolicy::parse(" SCHED_OTHER "), Some(SchedPolicy::Other));
+        assert_eq!(
+            SchedPolicy::parse(" SCHED_OTHER "),
+            Some(SchedPolicy::Other)
+        );
         assert_eq!(SchedPolicy::parse("SCHED_DEADLINE"), None);
-        assert_eq!(MigrationPolicy::parse("Migrate"), Some(MigrationPolicy::Migrate));
+        assert_eq!(
+            MigrationPolicy::parse("Migrate"),
+            Some(MigrationPolicy::Migrate)
+        );
         assert_eq!(MigrationPolicy::parse("later"), None);
     }
 

@@ -1,0 +1,590 @@
+//! The container: owns the components of one engine process, forms their executors, and drives
+//! their lifecycle.
+//!
+//! Executor formation: periodic components of equal (period, priority, policy, pinned core)
+//! share one executor (`periodic-shared`, the default), in the order they were added; a
+//! `periodic-exclusive` component gets an executor of its own; every non-periodic component gets
+//! a dedicated thread; passive components get none. Executors with `CoreSelection::Auto` are
+//! spread round-robin over the allowed cores, starting from the highest-numbered core (core 0
+//! usually serves most interrupts).
+//!
+//! Order: [`Container::initialize`] initialises every component in the order added;
+//! [`Container::start`] spawns the executors and then starts every Ready component in that order;
+//! [`Container::stop`] stops every Active component in reverse order and then joins the
+//! executors; [`Container::destroy`] destroys in reverse order. Lifecycle callbacks run on the
+//! thread that makes the request, with the component's executor held off (see [`crate::slot`]).
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use crate::component::{Component, Context};
+use crate::executor::{self, ExecutorConfig, ExecutorHandle, Member};
+use crate::lifecycle::{LifecycleError, Request, State};
+use crate::port::{PortDecls, PortProvider};
+use crate::properties::Properties;
+use crate::realtime::{self, HostReport};
+use crate::report::{ComponentReport, ContainerReport, ExecutorReport, PortReport};
+use crate::slot::{OwnerId, Slot};
+use crate::spec::{CoreSelection, ExecutionMode, SchedPolicy};
+use crate::stats::LatencySummary;
+use crate::time::{MonoTime, nanos};
+
+/// Container settings.
+#[derive(Debug, Clone)]
+pub struct ContainerConfig {
+    /// Call `mlockall(MCL_CURRENT | MCL_FUTURE)` when starting.
+    pub lock_memory: bool,
+    /// Stack bytes each executor thread prefaults.
+    pub prefault_stack: usize,
+    /// How long a lifecycle request waits for a busy component.
+    pub request_timeout: Duration,
+    /// Delay between spawning the executors and their first release (time for their realtime
+    /// setup).
+    pub start_delay: Duration,
+}
+
+impl Default for ContainerConfig {
+    fn default() -> Self {
+        ContainerConfig {
+            lock_memory: true,
+            prefault_stack: 512 * 1024,
+            request_timeout: Duration::from_secs(5),
+            start_delay: Duration::from_millis(20),
+        }
+    }
+}
+
+/// How one component is deployed in the container.
+#[derive(Debug, Clone)]
+pub struct ComponentSpec {
+    /// Instance name, unique in the container.
+    pub name: String,
+    /// Execution mode.
+    pub mode: ExecutionMode,
+    /// Properties.
+    pub properties: Properties,
+    /// Declared ports (from the profile). Empty: ports are declared by the code that opens them.
+    pub ports: PortDecls,
+    /// Whether opening an undeclared port is an error (true for components from profiles).
+    pub strict_ports: bool,
+}
+
+impl ComponentSpec {
+    /// A spec with no properties and ports declared in code.
+    pub fn new(name: &str, mode: ExecutionMode) -> Self {
+        ComponentSpec {
+            name: name.to_string(),
+            mode,
+            properties: Properties::default(),
+            ports: PortDecls::default(),
+            strict_ports: false,
+        }
+    }
+
+    /// With properties.
+    pub fn with_properties(mut self, p: Properties) -> Self {
+        self.properties = p;
+        self
+    }
+
+    /// With declared ports (strict: only these may be opened).
+    pub fn with_ports(mut self, ports: PortDecls) -> Self {
+        self.ports = ports;
+        self.strict_ports = true;
+        self
+    }
+}
+
+/// A component could not be added, or the container could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ContainerError {
+    /// Two components of the same name.
+    #[error("a component named '{0}' already exists")]
+    DuplicateName(String),
+    /// The execution spec is invalid.
+    #[error("component '{component}': {reason}")]
+    InvalidSpec {
+        /// Component.
+        component: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Components can only be added before start.
+    #[error("cannot add component '{0}': the container is running")]
+    Running(String),
+    /// An executor thread could not be spawned.
+    #[error("cannot spawn executor '{name}': {source}")]
+    Spawn {
+        /// Executor name.
+        name: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Lifecycle requests failed (each error names its component).
+    #[error("{}", .0.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("; "))]
+    Lifecycle(Vec<LifecycleError>),
+}
+
+/// The executors that will form, as [`Container::plan`] reports them.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ExecutorPlan {
+    /// Executor configuration.
+    pub config: ExecutorConfig,
+    /// Members, in execution order.
+    pub members: Vec<String>,
+    /// Periodic (true) or a non-periodic dedicated thread.
+    pub periodic: bool,
+}
+
+/// Owns components and their executors.
+pub struct Container {
+    config: ContainerConfig,
+    provider: Option<Arc<dyn PortProvider>>,
+    slots: Vec<Arc<Slot>>,
+    by_name: HashMap<String, usize>,
+    executors: Vec<ExecutorHandle>,
+    host: Option<HostReport>,
+    next_owner: OwnerId,
+}
+
+impl Default for Container {
+    fn default() -> Self {
+        Container::new(ContainerConfig::default())
+    }
+}
+
+impl Container {
+    /// An empty container.
+    pub fn new(config: ContainerConfig) -> Self {
+        Container {
+            config,
+            provider: None,
+            slots: Vec::new(),
+            by_name: HashMap::new(),
+            executors: Vec::new(),
+            host: None,
+            next_owner: 1,
+        }
+    }
+
+    /// Sets the transport that opens the components' ports.
+    pub fn set_port_provider(&mut self, provider: Arc<dyn PortProvider>) {
+        self.provider = Some(provider);
+    }
+
+    /// Adds a component (state Created).
+    pub fn add(
+        &mut self,
+        spec: ComponentSpec,
+        component: Box<dyn Component>,
+    ) -> Result<(), ContainerError> {
+        if !self.executors.is_empty() {
+            return Err(ContainerError::Running(spec.name));
+        }
+        if self.by_name.contains_key(&spec.name) {
+            return Err(ContainerError::DuplicateName(spec.name));
+        }
+        validate_mode(&spec.name, &spec.mode)?;
+        let mut ctx = Context::new(&spec.name);
+        ctx.properties = spec.properties;
+        ctx.decls = spec.ports;
+        ctx.strict_decls = spec.strict_ports;
+        ctx.provider = self.provider.clone();
+        let index = self.slots.len();
+        let slot = Slot::new(index, component, ctx, spec.mode);
+        self.by_name.insert(spec.name, index);
+        self.slots.push(slot);
+        Ok(())
+    }
+
+    /// Names of the components, in the order added.
+    pub fn component_names(&self) -> Vec<String> {
+        self.slots.iter().map(|s| s.name.to_string()).collect()
+    }
+
+    /// The state of a component.
+    pub fn state(&self, name: &str) -> Option<State> {
+        self.slot(name).map(|s| s.state())
+    }
+
+    fn slot(&self, name: &str) -> Option<&Arc<Slot>> {
+        self.by_name.get(name).map(|&i| &self.slots[i])
+    }
+
+    /// The executors that will form (or have formed), without starting anything.
+    pub fn plan(&self) -> Vec<ExecutorPlan> {
+        let cores = crate::os::allowed_cores();
+        let mut auto_cursor = 0usize;
+        let mut auto_core = |sel: CoreSelection| -> Option<usize> {
+            match sel {
+                CoreSelection::Pinned(c) => Some(c),
+                CoreSelection::Unpinned => None,
+                CoreSelection::Auto => {
+                    if cores.is_empty() {
+                        return None;
+                    }
+                    let c = cores[cores.len() - 1 - (auto_cursor % cores.len())];
+                    auto_cursor += 1;
+                    Some(c)
+                }
+            }
+        };
+        let mut plans: Vec<ExecutorPlan> = Vec::new();
+        let mut shared: HashMap<(u64, u8, SchedPolicy, CoreSelection), usize> = HashMap::new();
+        for slot in &self.slots {
+            match slot.mode {
+                ExecutionMode::Periodic(p) => {
+                    let key = (nanos(p.period), p.priority, p.policy, p.core);
+                    if !p.exclusive
+                        && let Some(&i) = shared.get(&key)
+                    {
+                        plans[i].members.push(slot.name.to_string());
+                        continue;
+                    }
+                    let name = if p.exclusive {
+                        format!("excl-{}", slot.name)
+                    } else {
+                        format!("periodic-{}-p{}", fmt_period(p.period), p.priority)
+                    };
+                    let name = unique_name(&plans, name);
+                    plans.push(ExecutorPlan {
+                        config: ExecutorConfig {
+                            name,
+                            period: p.period,
+                            policy: p.policy,
+                            priority: p.priority,
+                            core: auto_core(p.core),
+                            prefault_stack: self.config.prefault_stack,
+                        },
+                        members: vec![slot.name.to_string()],
+                        periodic: true,
+                    });
+                    if !p.exclusive {
+                        shared.insert(key, plans.len() - 1);
+                    }
+                }
+                ExecutionMode::NonPeriodic {
+                    priority,
+                    policy,
+                    core,
+                } => plans.push(ExecutorPlan {
+                    config: ExecutorConfig {
+                        name: unique_name(&plans, format!("thread-{}", slot.name)),
+                        period: Duration::ZERO,
+                        policy,
+                        priority,
+                        core: auto_core(core),
+                        prefault_stack: self.config.prefault_stack,
+                    },
+                    members: vec![slot.name.to_string()],
+                    periodic: false,
+                }),
+                ExecutionMode::Passive => {}
+            }
+        }
+        plans
+    }
+
+    fn apply_all(&self, req: Request, from: &[State], reverse: bool) -> Result<(), ContainerError> {
+        let mut errors = Vec::new();
+        let order: Vec<&Arc<Slot>> = if reverse {
+            self.slots.iter().rev().collect()
+        } else {
+            self.slots.iter().collect()
+        };
+        for slot in order {
+            if !from.contains(&slot.state()) {
+                continue;
+            }
+            if let Err(e) = slot.request(req, self.config.request_timeout) {
+                errors.push(e);
+            }
+        }
+        if errors.is_empty() {
+            Ok(())
+        } else {
+            Err(ContainerError::Lifecycle(errors))
+        }
+    }
+
+    /// Initialises every Created component, in the order added. A failing component goes to
+    /// Error; the others are initialised all the same, and every failure is returned.
+    pub fn initialize(&mut self) -> Result<(), ContainerError> {
+        self.apply_all(Request::Initialize, &[State::Created], false)
+    }
+
+    /// Sets up the process (mlockall), spawns the executors, then starts every Ready component in
+    /// the order added.
+    pub fn start(&mut self) -> Result<(), ContainerError> {
+        if self.executors.is_empty() {
+            self.spawn_executors()?;
+        }
+        let r = self.apply_all(Request::Start, &[State::Ready, State::Inactive], false);
+        for e in &self.executors {
+            e.unpark();
+        }
+        r
+    }
+
+    fn spawn_executors(&mut self) -> Result<(), ContainerError> {
+        self.host = Some(realtime::setup_process(self.config.lock_memory));
+        let plans = self.plan();
+        let origin = MonoTime::now() + self.config.start_delay;
+        for plan in plans {
+            let id = self.next_owner;
+            self.next_owner += 1;
+            let slots: Vec<Arc<Slot>> = plan
+                .members
+                .iter()
+                .filter_map(|n| self.slot(n).cloned())
+                .collect();
+            for s in &slots {
+                s.assign_owner(id);
+            }
+            let name = plan.config.name.clone();
+            let handle = if plan.periodic {
+                let period_ns = nanos(plan.config.period).max(1);
+                // Align the time origin to a multiple of the period, so that executors of
+                // harmonic periods release together.
+                let t0 = MonoTime::from_nanos(origin.as_nanos().div_ceil(period_ns) * period_ns);
+                let members = slots
+                    .into_iter()
+                    .map(|s| {
+                        let (deadline, budget) = match s.mode {
+                            ExecutionMode::Periodic(p) => (p.deadline(), p.budget),
+                            _ => (plan.config.period, None),
+                        };
+                        Member::new(s, deadline, budget)
+                    })
+                    .collect();
+                executor::spawn_periodic(id, plan.config, members, t0, 0)
+            } else {
+                match slots.into_iter().next() {
+                    Some(s) => executor::spawn_non_periodic(id, plan.config, s),
+                    None => continue,
+                }
+            };
+            match handle {
+                Ok(h) => self.executors.push(h),
+                Err(source) => return Err(ContainerError::Spawn { name, source }),
+            }
+        }
+        Ok(())
+    }
+
+    /// Stops every Active component in reverse order, then stops and joins every executor.
+    pub fn stop(&mut self) -> Result<(), ContainerError> {
+        let r = self.apply_all(Request::Stop, &[State::Active], true);
+        for e in &mut self.executors {
+            e.stop_and_join();
+        }
+        r
+    }
+
+    /// Destroys every component not yet Destroyed (stopping Active ones first), in reverse order.
+    pub fn destroy(&mut self) -> Result<(), ContainerError> {
+        let stopped = self.stop();
+        let destroyed = self.apply_all(
+            Request::Destroy,
+            &[State::Created, State::Ready, State::Inactive, State::Error],
+            true,
+        );
+        match (stopped, destroyed) {
+            (Err(ContainerError::Lifecycle(mut a)), Err(ContainerError::Lifecycle(b))) => {
+                a.extend(b);
+                Err(ContainerError::Lifecycle(a))
+            }
+            (Err(e), _) | (_, Err(e)) => Err(e),
+            _ => Ok(()),
+        }
+    }
+
+    /// Applies one lifecycle request to one component.
+    pub fn request(&self, name: &str, req: Request) -> Result<State, LifecycleError> {
+        let slot = self
+            .slot(name)
+            .ok_or_else(|| LifecycleError::NoSuchComponent(name.to_string()))?;
+        let r = slot.request(req, self.config.request_timeout);
+        if req == Request::Start {
+            for e in &self.executors {
+                e.unpark();
+            }
+        }
+        r
+    }
+
+    /// Triggers a component: processes its pending events and requests and, for a passive
+    /// component, runs `on_execute` and `on_update` once (on the calling thread, or right after
+    /// the callback the component is in).
+    pub fn trigger(&self, name: &str) -> Result<(), LifecycleError> {
+        let slot = self
+            .slot(name)
+            .ok_or_else(|| LifecycleError::NoSuchComponent(name.to_string()))?;
+        slot.notify();
+        Ok(())
+    }
+
+    /// Runs `f` with exclusive access to a component's context (waits until it is free).
+    pub fn with_context<R>(&self, name: &str, f: impl FnOnce(&mut Context) -> R) -> Option<R> {
+        self.slot(name)?
+            .with_context(self.config.request_timeout, f)
+    }
+
+    /// The report: host, executors (with what they obtained) and components. Reading it never
+    /// blocks a cycle: histograms come from the last published copy.
+    pub fn report(&self) -> ContainerReport {
+        let host = self
+            .host
+            .clone()
+            .unwrap_or_else(|| realtime::setup_process(false));
+        let mut executor_of: HashMap<OwnerId, String> = HashMap::new();
+        let executors = self
+            .executors
+            .iter()
+            .map(|h| {
+                let s = &h.shared;
+                executor_of.insert(s.id, s.config.name.clone());
+                let (wakeup, cycle) = s
+                    .hist
+                    .read(|h| (LatencySummary::of(&h.wakeup), LatencySummary::of(&h.cycle)));
+                let obtained = s.obtained.lock().ok().and_then(|g| g.clone());
+                ExecutorReport {
+                    name: s.config.name.clone(),
+                    periodic: !s.config.period.is_zero(),
+                    period_ms: s.config.period.as_secs_f64() * 1e3,
+                    requested_policy: s.config.policy,
+                    requested_priority: s.config.priority,
+                    requested_core: s.config.core,
+                    obtained,
+                    cycles: s.cycles.load(Ordering::Relaxed),
+                    overruns: s.overruns.load(Ordering::Relaxed),
+                    skipped_releases: s.skipped_releases.load(Ordering::Relaxed),
+                    wakeup,
+                    cycle,
+                    members: s.members.lock().map(|m| m.clone()).unwrap_or_default(),
+                    migrations: Vec::new(),
+                }
+            })
+            .collect();
+        let components = self
+            .slots
+            .iter()
+            .map(|slot| {
+                let (execute, update) = slot.hist_reader.read(|h| {
+                    (
+                        LatencySummary::of(&h.execute),
+                        LatencySummary::of(&h.update),
+                    )
+                });
+                let ports = slot_ports(slot);
+                ComponentReport {
+                    name: slot.name.to_string(),
+                    state: slot.state(),
+                    mode: mode_name(&slot.mode).to_string(),
+                    executor: executor_of.get(&slot.owner()).cloned(),
+                    execute,
+                    update,
+                    counters: slot.counters.snapshot(),
+                    ports,
+                    last_fault: slot.last_fault().map(|f| f.to_string()),
+                }
+            })
+            .collect();
+        ContainerReport {
+            host,
+            executors,
+            components,
+        }
+    }
+
+    /// Publishes every component's histograms now (waits for each to be free between callbacks),
+    /// so that a report taken next is complete up to this instant.
+    pub fn flush_stats(&self) {
+        for s in &self.slots {
+            s.publish_stats(self.config.request_timeout);
+        }
+    }
+}
+
+fn slot_ports(slot: &Slot) -> Vec<PortReport> {
+    slot.port_counters()
+        .into_iter()
+        .map(|(name, c)| PortReport {
+            name,
+            counters: c.snapshot(),
+        })
+        .collect()
+}
+
+impl Drop for Container {
+    fn drop(&mut self) {
+        for e in &mut self.executors {
+            e.stop_and_join();
+        }
+    }
+}
+
+fn validate_mode(name: &str, mode: &ExecutionMode) -> Result<(), ContainerError> {
+    let invalid = |reason: String| ContainerError::InvalidSpec {
+        component: name.to_string(),
+        reason,
+    };
+    let check_prio = |policy: SchedPolicy, priority: u8| {
+        let r = policy.priority_range();
+        if policy != SchedPolicy::Other && !r.contains(&priority) {
+            return Err(invalid(format!(
+                "priority {priority} is outside {}..={} for {policy}",
+                r.start(),
+                r.end()
+            )));
+        }
+        Ok(())
+    };
+    match *mode {
+        ExecutionMode::Periodic(p) => {
+            if p.period.is_zero() {
+                return Err(invalid("period must be greater than zero".into()));
+            }
+            if let Some(d) = p.deadline
+                && d.is_zero()
+            {
+                return Err(invalid("deadline must be greater than zero".into()));
+            }
+            check_prio(p.policy, p.priority)
+        }
+        ExecutionMode::NonPeriodic {
+            priority, policy, ..
+        } => check_prio(policy, priority),
+        ExecutionMode::Passive => Ok(()),
+    }
+}
+
+fn mode_name(mode: &ExecutionMode) -> &'static str {
+    match mode {
+        ExecutionMode::Periodic(p) if p.exclusive => "periodic-exclusive",
+        ExecutionMode::Periodic(_) => "periodic",
+        ExecutionMode::NonPeriodic { .. } => "non-periodic",
+        ExecutionMode::Passive => "passive",
+    }
+}
+
+fn fmt_period(p: Duration) -> String {
+    let us = p.as_micros();
+    if us.is_multiple_of(1000) {
+        format!("{}ms", us / 1000)
+    } else {
+        format!("{us}us")
+    }
+}
+
+fn unique_name(plans: &[ExecutorPlan], base: String) -> String {
+    if !plans.iter().any(|p| p.config.name == base) {
+        return base;
+    }
+    (2..)
+        .map(|i| format!("{base}-{i}"))
+        .find(|n| !plans.iter().any(|p| &p.config.name == n))
+        .unwrap_or(base)
+}

@@ -1,0 +1,361 @@
+//! Every raw operating-system call of the executor lives here.
+//!
+//! Each function is a thin, safe wrapper over one POSIX/Linux call and reports failure as an
+//! [`OsError`] carrying the errno, so that callers decide whether a denial is fatal or a warning.
+
+use std::time::Duration;
+
+use crate::spec::SchedPolicy;
+use crate::time::MonoTime;
+
+/// An operating-system call failed with this errno.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OsError {
+    /// Name of the call that failed.
+    pub call: &'static str,
+    /// The errno it returned.
+    pub errno: i32,
+}
+
+impl OsError {
+    fn last(call: &'static str) -> Self {
+        OsError {
+            call,
+            errno: std::io::Error::last_os_error().raw_os_error().unwrap_or(0),
+        }
+    }
+
+    /// Whether the call was refused for lack of privilege (EPERM or EACCES).
+    pub fn is_permission(&self) -> bool {
+        self.errno == libc::EPERM || self.errno == libc::EACCES
+    }
+}
+
+impl std::fmt::Display for OsError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} failed: {}",
+            self.call,
+            std::io::Error::from_raw_os_error(self.errno)
+        )
+    }
+}
+
+impl std::error::Error for OsError {}
+
+/// Reads `CLOCK_MONOTONIC` (served by the vDSO: no system call).
+pub fn monotonic_now() -> MonoTime {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    MonoTime::from_nanos(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
+}
+
+/// Sleeps until the absolute `CLOCK_MONOTONIC` time `t` (`clock_nanosleep` with `TIMER_ABSTIME`).
+/// Interruptions by signals are resumed; returns at once if `t` has passed.
+pub fn sleep_until(t: MonoTime) {
+    let ns = t.as_nanos();
+    let ts = libc::timespec {
+        tv_sec: (ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: `ts` is a valid timespec; with TIMER_ABSTIME the remainder pointer may be null.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        if rc != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// Sleeps for a relative duration on `CLOCK_MONOTONIC`.
+pub fn sleep_for(d: Duration) {
+    sleep_until(monotonic_now() + d);
+}
+
+/// Applies a scheduling policy and priority to the calling thread.
+pub fn set_current_thread_scheduler(policy: SchedPolicy, priority: u8) -> Result<(), OsError> {
+    let (pol, prio) = match policy {
+        SchedPolicy::Other => (libc::SCHED_OTHER, 0),
+        SchedPolicy::Fifo => (libc::SCHED_FIFO, i32::from(priority)),
+        SchedPolicy::RoundRobin => (libc::SCHED_RR, i32::from(priority)),
+    };
+    let param = libc::sched_param {
+        sched_priority: prio,
+    };
+    // SAFETY: pthread_self() is the calling thread; `param` is a valid sched_param.
+    let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), pol, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(OsError {
+            call: "pthread_setschedparam",
+            errno: rc,
+        })
+    }
+}
+
+/// Reads the calling thread's scheduling policy and priority as the kernel reports them.
+pub fn current_thread_scheduler() -> (SchedPolicy, u8) {
+    let mut pol: libc::c_int = 0;
+    let mut param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: both out-pointers are valid for writes.
+    let rc = unsafe { libc::pthread_getschedparam(libc::pthread_self(), &mut pol, &mut param) };
+    if rc != 0 {
+        return (SchedPolicy::Other, 0);
+    }
+    let policy = match pol {
+        libc::SCHED_FIFO => SchedPolicy::Fifo,
+        libc::SCHED_RR => SchedPolicy::RoundRobin,
+        _ => SchedPolicy::Other,
+    };
+    (policy, param.sched_priority.clamp(0, 99) as u8)
+}
+
+/// Pins the calling thread to one CPU core.
+pub fn pin_current_thread(core: usize) -> Result<(), OsError> {
+    if core >= libc::CPU_SETSIZE as usize {
+        return Err(OsError {
+            call: "sched_setaffinity",
+            errno: libc::EINVAL,
+        });
+    }
+    // SAFETY: cpu_set_t is plain data; zeroed is the empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: `core` < CPU_SETSIZE, checked above.
+    unsafe { libc::CPU_SET(core, &mut set) };
+    // SAFETY: pid 0 is the calling thread; `set` is a valid cpu_set_t of the given size.
+    let rc = unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(OsError::last("sched_setaffinity"))
+    }
+}
+
+/// Removes a pinning: lets the calling thread run on every core of the process' mask.
+pub fn unpin_current_thread(cores: &[usize]) -> Result<(), OsError> {
+    // SAFETY: cpu_set_t is plain data; zeroed is the empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in cores.iter().filter(|&&c| c < libc::CPU_SETSIZE as usize) {
+        // SAFETY: `c` < CPU_SETSIZE, filtered above.
+        unsafe { libc::CPU_SET(c, &mut set) };
+    }
+    // SAFETY: pid 0 is the calling thread; `set` is a valid cpu_set_t of the given size.
+    let rc = unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(OsError::last("sched_setaffinity"))
+    }
+}
+
+/// The cores this process may run on (its affinity mask), in ascending order.
+pub fn allowed_cores() -> Vec<usize> {
+    // SAFETY: cpu_set_t is plain data; zeroed is the empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: pid 0 is the calling thread; `set` is valid for writes of its size.
+    let rc =
+        unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    if rc != 0 {
+        return (0..online_cores()).collect();
+    }
+    (0..libc::CPU_SETSIZE as usize)
+        // SAFETY: `c` < CPU_SETSIZE by the range.
+        .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+        .collect()
+}
+
+/// Number of online CPU cores.
+pub fn online_cores() -> usize {
+    // SAFETY: sysconf has no memory-safety preconditions.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    if n < 1 { 1 } else { n as usize }
+}
+
+/// The core the calling thread runs on right now.
+pub fn current_core() -> Option<usize> {
+    // SAFETY: sched_getcpu has no preconditions.
+    let c = unsafe { libc::sched_getcpu() };
+    (c >= 0).then_some(c as usize)
+}
+
+/// The kernel thread id of the calling thread.
+pub fn current_tid() -> i32 {
+    // SAFETY: gettid has no preconditions.
+    unsafe { libc::gettid() }
+}
+
+/// Locks all current and future pages of the process in RAM (`mlockall`).
+pub fn lock_all_memory() -> Result<(), OsError> {
+    // SAFETY: mlockall has no memory-safety preconditions.
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(OsError::last("mlockall"))
+    }
+}
+
+/// Touches `bytes` of the calling thread's stack so that its pages are mapped (and, after
+/// `mlockall`, resident) before the first cycle. Returns the number of bytes touched.
+#[inline(never)]
+pub fn prefault_stack(bytes: usize) -> usize {
+    const CHUNK: usize = 16 * 1024;
+    #[inline(never)]
+    fn touch(remaining: usize) -> usize {
+        let mut buf = [0u8; CHUNK];
+        // Write every page of the chunk so the kernel has to map it.
+        let mut i = 0;
+        while i < CHUNK {
+            // SAFETY: `i` < CHUNK, so the pointer is inside `buf`.
+            unsafe { std::ptr::write_volatile(buf.as_mut_ptr().add(i), 1) };
+            i += 4096;
+        }
+        std::hint::black_box(&buf);
+        if remaining > CHUNK {
+            CHUNK + touch(remaining - CHUNK)
+        } else {
+            CHUNK
+        }
+    }
+    touch(bytes)
+}
+
+/// A resource limit: (soft, hard); `None` means unlimited.
+pub fn rlimit(resource: RlimitResource) -> (Option<u64>, Option<u64>) {
+    let res = match resource {
+        RlimitResource::RtPrio => libc::RLIMIT_RTPRIO,
+        RlimitResource::MemLock => libc::RLIMIT_MEMLOCK,
+    };
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: `lim` is valid for writes.
+    let rc = unsafe { libc::getrlimit(res, &mut lim) };
+    if rc != 0 {
+        return (None, None);
+    }
+    let conv = |v: libc::rlim_t| (v != libc::RLIM_INFINITY).then_some(v);
+    (conv(lim.rlim_cur), conv(lim.rlim_max))
+}
+
+/// The resource limits the realtime setup cares about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RlimitResource {
+    /// `RLIMIT_RTPRIO`: the highest realtime priority an unprivileged process may request.
+    RtPrio,
+    /// `RLIMIT_MEMLOCK`: how much memory may be locked.
+    MemLock,
+}
+
+/// Whether the running kernel is PREEMPT_RT (`/sys/kernel/realtime` is 1, or `uname -v` says so).
+pub fn kernel_is_preempt_rt() -> bool {
+    if let Ok(s) = std::fs::read_to_string("/sys/kernel/realtime")
+        && s.trim() == "1"
+    {
+        return true;
+    }
+    kernel_version().contains("PREEMPT_RT")
+}
+
+/// `uname -r` and `uname -v` joined by a space.
+pub fn kernel_version() -> String {
+    // SAFETY: utsname is plain data; zeroed is a valid value.
+    let mut u: libc::utsname = unsafe { std::mem::zeroed() };
+    // SAFETY: `u` is valid for writes.
+    if unsafe { libc::uname(&mut u) } != 0 {
+        return String::from("unknown");
+    }
+    let field = |f: &[libc::c_char]| {
+        let bytes: Vec<u8> = f
+            .iter()
+            .take_while(|&&c| c != 0)
+            .map(|&c| c as u8)
+            .collect();
+        String::from_utf8_lossy(&bytes).into_owned()
+    };
+    format!("{} {}", field(&u.release), field(&u.version))
+}
+
+/// The CPU model name from `/proc/cpuinfo`.
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| String::from("unknown"))
+}
+
+/// Whether RT throttling is active (`/proc/sys/kernel/sched_rt_runtime_us` not -1), and its share.
+pub fn rt_throttling() -> Option<f64> {
+    let rt = std::fs::read_to_string("/proc/sys/kernel/sched_rt_runtime_us").ok()?;
+    let period = std::fs::read_to_string("/proc/sys/kernel/sched_rt_period_us").ok()?;
+    let rt: i64 = rt.trim().parse().ok()?;
+    let period: i64 = period.trim().parse().ok()?;
+    if rt < 0 || period <= 0 {
+        None
+    } else {
+        Some(rt as f64 / period as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clock_is_monotonic_and_sleep_until_reaches_target() {
+        let a = monotonic_now();
+        let target = a + Duration::from_millis(2);
+        sleep_until(target);
+        let b = monotonic_now();
+        assert!(b >= target);
+    }
+
+    #[test]
+    fn allowed_cores_are_online() {
+        let cores = allowed_cores();
+        assert!(!cores.is_empty());
+        assert!(cores.iter().all(|&c| c < libc::CPU_SETSIZE as usize));
+    }
+
+    #[test]
+    fn pinning_moves_the_thread() {
+        let cores = allowed_cores();
+        let last = *cores.last().unwrap();
+        std::thread::spawn(move || {
+            pin_current_thread(last).unwrap();
+            assert_eq!(current_core(), Some(last));
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn prefault_touches_at_least_what_was_asked() {
+        assert!(prefault_stack(100 * 1024) >= 100 * 1024);
+    }
+
+    #[test]
+    fn out_of_range_core_is_an_error_not_a_panic() {
+        let e = pin_current_thread(100_000).unwrap_err();
+        assert_eq!(e.errno, libc::EINVAL);
+    }
+}

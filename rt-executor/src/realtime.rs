@@ -1,0 +1,211 @@
+//! Realtime setup of the process and of each executor thread, and what was actually obtained.
+//!
+//! Nothing here is fatal: where the system denies a request (an ordinary user without `rtprio`,
+//! a small `memlock` limit), the run goes on, one clear warning per kind of denial names what was
+//! denied and how to grant it, and [`RtObtained`] / [`HostReport`] state what the run really got.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use serde::{Deserialize, Serialize};
+
+use crate::os::{self, OsError, RlimitResource};
+use crate::spec::SchedPolicy;
+
+/// What a thread asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ThreadRtRequest {
+    /// Policy.
+    pub policy: SchedPolicy,
+    /// Priority (1..=99 for FIFO/RR).
+    pub priority: u8,
+    /// Core to pin to (`None`: not pinned).
+    pub core: Option<usize>,
+    /// Stack bytes to prefault before the first cycle.
+    pub prefault_stack: usize,
+}
+
+/// What a thread obtained.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RtObtained {
+    /// Policy in effect, as the kernel reports it.
+    pub policy: SchedPolicy,
+    /// Priority in effect.
+    pub priority: u8,
+    /// Core it is pinned to (`None`: not pinned, or pinning was denied).
+    pub core: Option<usize>,
+    /// Stack bytes prefaulted.
+    pub stack_prefaulted: usize,
+    /// Kernel thread id.
+    pub tid: i32,
+    /// Each request that was denied, with the reason.
+    pub denied: Vec<String>,
+}
+
+/// Process-wide facts that figures depend on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HostReport {
+    /// `uname -r` and `uname -v`.
+    pub kernel: String,
+    /// Whether the kernel is PREEMPT_RT.
+    pub preempt_rt: bool,
+    /// CPU model.
+    pub cpu: String,
+    /// Online cores.
+    pub online_cores: usize,
+    /// Cores this process may use.
+    pub allowed_cores: Vec<usize>,
+    /// RT throttling share (0.95 = realtime threads may use 95 % of each period), `None` if off.
+    pub rt_throttling: Option<f64>,
+    /// Whether `mlockall` succeeded.
+    pub memory_locked: bool,
+    /// Warnings about what was denied.
+    pub warnings: Vec<String>,
+}
+
+static WARNED_SCHED: AtomicBool = AtomicBool::new(false);
+static WARNED_AFFINITY: AtomicBool = AtomicBool::new(false);
+static WARNED_MLOCK: AtomicBool = AtomicBool::new(false);
+
+fn warn_once(flag: &AtomicBool, msg: &str) {
+    if !flag.swap(true, Ordering::Relaxed) {
+        tracing::warn!("{msg}");
+        eprintln!("warning: {msg}");
+    }
+}
+
+fn sched_denied_message(policy: SchedPolicy, priority: u8, e: &OsError) -> String {
+    let (soft, _) = os::rlimit(RlimitResource::RtPrio);
+    let limit = soft.map_or("unlimited".to_string(), |v| v.to_string());
+    format!(
+        "{policy} priority {priority} denied ({e}); RLIMIT_RTPRIO is {limit}. The thread runs as \
+         SCHED_OTHER. Grant it with `@realtime - rtprio 99` in /etc/security/limits.conf (and add \
+         the user to group realtime), `ulimit -r 99`, or `setcap cap_sys_nice+ep <binary>`."
+    )
+}
+
+/// Applies `req` to the calling thread, returning what was obtained. Never fails: denials are
+/// warned about once and listed in [`RtObtained::denied`].
+pub fn apply_to_current_thread(req: &ThreadRtRequest) -> RtObtained {
+    let mut denied = Vec::new();
+    if let Err(e) = os::set_current_thread_scheduler(req.policy, req.priority) {
+        let msg = sched_denied_message(req.policy, req.priority, &e);
+        warn_once(&WARNED_SCHED, &msg);
+        denied.push(msg);
+    }
+    let mut core = None;
+    if let Some(c) = req.core {
+        match os::pin_current_thread(c) {
+            Ok(()) => core = Some(c),
+            Err(e) => {
+                let msg = format!(
+                    "pinning to core {c} denied ({e}); allowed cores are {:?}. Check the \
+                     process' cpuset (taskset, systemd CPUAffinity) or choose another core.",
+                    os::allowed_cores()
+                );
+                warn_once(&WARNED_AFFINITY, &msg);
+                denied.push(msg);
+            }
+        }
+    }
+    let stack_prefaulted = if req.prefault_stack > 0 {
+        os::prefault_stack(req.prefault_stack)
+    } else {
+        0
+    };
+    let (policy, priority) = os::current_thread_scheduler();
+    RtObtained {
+        policy,
+        priority,
+        core,
+        stack_prefaulted,
+        tid: os::current_tid(),
+        denied,
+    }
+}
+
+/// Process-wide setup: locks memory if asked, and reads the host facts.
+pub fn setup_process(lock_memory: bool) -> HostReport {
+    let mut warnings = Vec::new();
+    let mut memory_locked = false;
+    if lock_memory {
+        match os::lock_all_memory() {
+            Ok(()) => memory_locked = true,
+            Err(e) => {
+                let (soft, _) = os::rlimit(RlimitResource::MemLock);
+                let limit = soft.map_or("unlimited".to_string(), |v| format!("{} KiB", v / 1024));
+                let msg = format!(
+                    "mlockall denied ({e}); RLIMIT_MEMLOCK is {limit}. Pages may be swapped or \
+                     faulted in during cycles. Grant it with `@realtime - memlock unlimited` in \
+                     /etc/security/limits.conf or `setcap cap_ipc_lock+ep <binary>`."
+                );
+                warn_once(&WARNED_MLOCK, &msg);
+                warnings.push(msg);
+            }
+        }
+    }
+    HostReport {
+        kernel: os::kernel_version(),
+        preempt_rt: os::kernel_is_preempt_rt(),
+        cpu: os::cpu_model(),
+        online_cores: os::online_cores(),
+        allowed_cores: os::allowed_cores(),
+        rt_throttling: os::rt_throttling(),
+        memory_locked,
+        warnings,
+    }
+}
+
+impl HostReport {
+    /// One line for the head of a report.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | mlockall: {} | RT throttling: {}",
+            self.cpu,
+            self.online_cores,
+            self.allowed_cores,
+            self.kernel,
+            if self.preempt_rt { "yes" } else { "no" },
+            if self.memory_locked { "yes" } else { "no" },
+            self.rt_throttling
+                .map_or("off".to_string(), |s| format!("{:.0} %", s * 100.0)),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn obtained_reflects_the_kernel() {
+        let r = std::thread::spawn(|| {
+            apply_to_current_thread(&ThreadRtRequest {
+                policy: SchedPolicy::Other,
+                priority: 0,
+                core: None,
+                prefault_stack: 64 * 1024,
+            })
+        })
+        .join()
+        .unwrap();
+        assert_eq!(r.policy, SchedPolicy::Other);
+        assert!(r.denied.is_empty());
+        assert!(r.stack_prefaulted >= 64 * 1024);
+    }
+
+    #[test]
+    fn an_invalid_request_is_reported_not_fatal() {
+        let r = std::thread::spawn(|| {
+            apply_to_current_thread(&ThreadRtRequest {
+                policy: SchedPolicy::Fifo,
+                priority: 0, // invalid for SCHED_FIFO: EINVAL
+                core: Some(100_000),
+                prefault_stack: 0,
+            })
+        })
+        .join()
+        .unwrap();
+        assert_eq!(r.denied.len(), 2);
+        assert_eq!(r.core, None);
+    }
+}

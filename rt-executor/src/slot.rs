@@ -1,0 +1,594 @@
+//! The slot that owns one component, and the protocol that keeps its callbacks exclusive.
+//!
+//! # The slot word
+//!
+//! Every slot has one `AtomicU64`:
+//!
+//! ```text
+//!   bits 63..32  owner   id of the executor allowed to run the cycle callbacks (0: none)
+//!   bit 2        CONTROL a lifecycle request is waiting: executors back off this member
+//!   bit 1        PENDING an event, a service request or a trigger waits to be processed
+//!   bit 0        BUSY    some thread is inside a callback of this component
+//! ```
+//!
+//! Rules (each is a single compare-and-swap or fetch-op on the word):
+//!
+//! 1. **Claim.** A thread may touch the component (and its context and statistics) only after it
+//!    set BUSY by a CAS from a word with BUSY clear. An executor claims *as owner*: the CAS also
+//!    requires the owner field to be its own id (and CONTROL clear); if the owner differs, the
+//!    member has moved to another executor and the executor drops it. The port service thread
+//!    and the container claim *as anyone*.
+//! 2. **Release.** The holder clears BUSY by a CAS that also requires PENDING clear. If PENDING
+//!    is set, the holder clears PENDING (keeping BUSY), processes the pending work (events,
+//!    requests, a passive trigger) and tries again. So work announced while the component was busy
+//!    is never lost and always runs right after the current callback, on the holder's thread.
+//! 3. **Notify.** Whoever has work for the component sets PENDING, then tries to claim as anyone;
+//!    if that succeeds it releases at once, which processes the work by rule 2. If the claim fails,
+//!    the current holder will see PENDING at its release.
+//! 4. **Move.** Changing the owner is a CAS that keeps the low bits; it may happen while the
+//!    component is BUSY. The old owner finishes the callback it is in, and its next claim fails
+//!    (rule 1), so from then on only the new owner runs the cycle callbacks.
+//! 5. Each cycle callback records the cycle index it ran for (`last_execute_cycle`,
+//!    `last_update_cycle`, written while BUSY): an executor never runs a callback twice for the
+//!    same cycle, even around a move.
+//!
+//! Together: at most one thread is inside a component at any time (rule 1), and no notification
+//! is lost (rules 2 and 3).
+
+use std::cell::UnsafeCell;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, Weak};
+use std::time::Duration;
+
+use crate::component::{Component, ComponentError, ComponentResult, Context, Fault};
+use crate::lifecycle::{Callback, LifecycleError, Request, State, transition};
+use crate::port::{Wake, WakeTarget};
+use crate::spec::ExecutionMode;
+use crate::stats::{self, ComponentCounters, ComponentHistograms, Reader, Recorder};
+use crate::time::MonoTime;
+
+pub(crate) const BUSY: u64 = 1;
+pub(crate) const PENDING: u64 = 1 << 1;
+pub(crate) const CONTROL: u64 = 1 << 2;
+const OWNER_SHIFT: u32 = 32;
+const LOW_BITS: u64 = (1 << OWNER_SHIFT) - 1;
+
+/// Identifies an executor as the owner of slots (0: no executor).
+pub type OwnerId = u32;
+
+/// Runs a callback, catching a panic. `Err((error, panicked))` on failure.
+pub(crate) fn guarded(f: impl FnOnce() -> ComponentResult) -> Result<(), (ComponentError, bool)> {
+    match catch_unwind(AssertUnwindSafe(f)) {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(e)) => Err((e, false)),
+        Err(payload) => {
+            let msg = if let Some(s) = payload.downcast_ref::<&'static str>() {
+                (*s).to_string()
+            } else if let Some(s) = payload.downcast_ref::<String>() {
+                s.clone()
+            } else {
+                String::from("non-string panic payload")
+            };
+            Err((ComponentError::Other(msg.into()), true))
+        }
+    }
+}
+
+pub(crate) struct SlotInner {
+    pub(crate) component: Box<dyn Component>,
+    pub(crate) ctx: Context,
+    pub(crate) hist: Recorder<ComponentHistograms>,
+    pub(crate) last_execute_cycle: Option<u64>,
+    pub(crate) last_update_cycle: Option<u64>,
+}
+
+/// Why a claim failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum ClaimError {
+    /// The slot is owned by another executor now.
+    Moved,
+    /// Another thread is inside a callback.
+    Busy,
+    /// A lifecycle request is waiting for the slot.
+    Control,
+}
+
+/// One component and everything that belongs to it.
+pub struct Slot {
+    pub(crate) index: usize,
+    pub(crate) name: Arc<str>,
+    pub(crate) mode: ExecutionMode,
+    word: AtomicU64,
+    state: AtomicU8,
+    inner: UnsafeCell<SlotInner>,
+    pub(crate) counters: Arc<ComponentCounters>,
+    pub(crate) hist_reader: Reader<ComponentHistograms>,
+    last_fault: Mutex<Option<Fault>>,
+    port_counters: crate::port::PortCounterRegistry,
+}
+
+// SAFETY: `inner` is only accessed by the thread that holds BUSY (see the module docs); every other
+// field is atomic or behind a Mutex. `SlotInner` itself is `Send` (Component: Send).
+unsafe impl Sync for Slot {}
+
+impl std::fmt::Debug for Slot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Slot")
+            .field("name", &self.name)
+            .field("state", &self.state())
+            .field("owner", &self.owner())
+            .finish()
+    }
+}
+
+/// Exclusive access to a slot's component; releasing processes pending work.
+pub(crate) struct SlotGuard<'a> {
+    slot: &'a Slot,
+}
+
+impl SlotGuard<'_> {
+    pub(crate) fn inner(&mut self) -> &mut SlotInner {
+        // SAFETY: the guard exists only while its thread holds BUSY (rule 1), so no other
+        // reference to `inner` exists; `&mut self` prevents aliasing through this guard.
+        unsafe { &mut *self.slot.inner.get() }
+    }
+}
+
+impl Drop for SlotGuard<'_> {
+    fn drop(&mut self) {
+        self.slot.release();
+    }
+}
+
+struct SlotWaker(Weak<Slot>);
+
+impl WakeTarget for SlotWaker {
+    fn wake(&self) {
+        if let Some(slot) = self.0.upgrade() {
+            slot.notify();
+        }
+    }
+}
+
+impl Slot {
+    pub(crate) fn new(
+        index: usize,
+        component: Box<dyn Component>,
+        mut ctx: Context,
+        mode: ExecutionMode,
+    ) -> Arc<Slot> {
+        let (rec, reader) = stats::channel::<ComponentHistograms>();
+        let counters = ctx.counters.clone();
+        let name = ctx.name.clone();
+        let port_counters = ctx.port_counters.clone();
+        ctx.passive_trigger = matches!(mode, ExecutionMode::Passive);
+        Arc::new_cyclic(|weak: &Weak<Slot>| {
+            ctx.wake = Some(Wake(Arc::new(SlotWaker(weak.clone()))));
+            Slot {
+                index,
+                name,
+                mode,
+                word: AtomicU64::new(0),
+                state: AtomicU8::new(State::Created as u8),
+                inner: UnsafeCell::new(SlotInner {
+                    component,
+                    ctx,
+                    hist: rec,
+                    last_execute_cycle: None,
+                    last_update_cycle: None,
+                }),
+                counters,
+                hist_reader: reader,
+                last_fault: Mutex::new(None),
+                port_counters,
+            }
+        })
+    }
+
+    /// The component's instance name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Its lifecycle state.
+    #[inline]
+    pub fn state(&self) -> State {
+        State::from_u8(self.state.load(Ordering::Acquire)).unwrap_or(State::Error)
+    }
+
+    #[inline]
+    fn set_state(&self, s: State) {
+        self.state.store(s as u8, Ordering::Release);
+    }
+
+    /// The executor allowed to run its cycle callbacks.
+    #[inline]
+    pub fn owner(&self) -> OwnerId {
+        (self.word.load(Ordering::Acquire) >> OWNER_SHIFT) as OwnerId
+    }
+
+    /// The last fault, if any.
+    pub fn last_fault(&self) -> Option<Fault> {
+        match self.last_fault.lock() {
+            Ok(g) => g.clone(),
+            Err(p) => p.into_inner().clone(),
+        }
+    }
+
+    /// Counters of the ports the component opened.
+    pub fn port_counters(&self) -> Vec<(String, Arc<crate::port::PortCounters>)> {
+        match self.port_counters.lock() {
+            Ok(g) => g.clone(),
+            Err(p) => p.into_inner().clone(),
+        }
+    }
+
+    /// Rule 4: moves the slot from executor `from` to executor `to`. False if `from` is not the
+    /// owner.
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub(crate) fn move_owner(&self, from: OwnerId, to: OwnerId) -> bool {
+        let mut w = self.word.load(Ordering::Acquire);
+        loop {
+            if (w >> OWNER_SHIFT) as OwnerId != from {
+                return false;
+            }
+            let new = (u64::from(to) << OWNER_SHIFT) | (w & LOW_BITS);
+            match self
+                .word
+                .compare_exchange_weak(w, new, Ordering::AcqRel, Ordering::Acquire)
+            {
+                Ok(_) => return true,
+                Err(cur) => w = cur,
+            }
+        }
+    }
+
+    /// Sets the owner regardless of the current one (used before any executor runs).
+    pub(crate) fn assign_owner(&self, to: OwnerId) {
+        let mut w = self.word.load(Ordering::Acquire);
+        loop {
+            let new = (u64::from(to) << OWNER_SHIFT) | (w & LOW_BITS);
+            match self
+                .word
+                .compare_exchange_weak(w, new, Ordering::AcqRel, Ordering::Acquire)
+            {
+                Ok(_) => return,
+                Err(cur) => w = cur,
+            }
+        }
+    }
+
+    /// Rule 1, as executor `owner`.
+    #[inline]
+    pub(crate) fn try_claim_as(&self, owner: OwnerId) -> Result<SlotGuard<'_>, ClaimError> {
+        let mut w = self.word.load(Ordering::Acquire);
+        loop {
+            if (w >> OWNER_SHIFT) as OwnerId != owner {
+                return Err(ClaimError::Moved);
+            }
+            if w & BUSY != 0 {
+                return Err(ClaimError::Busy);
+            }
+            if w & CONTROL != 0 {
+                return Err(ClaimError::Control);
+            }
+            match self
+                .word
+                .compare_exchange_weak(w, w | BUSY, Ordering::AcqRel, Ordering::Acquire)
+            {
+                Ok(_) => return Ok(SlotGuard { slot: self }),
+                Err(cur) => w = cur,
+            }
+        }
+    }
+
+    /// Rule 1, as anyone (port service thread, container).
+    #[inline]
+    pub(crate) fn try_claim_any(&self) -> Option<SlotGuard<'_>> {
+        let mut w = self.word.load(Ordering::Acquire);
+        loop {
+            if w & BUSY != 0 {
+                return None;
+            }
+            match self
+                .word
+                .compare_exchange_weak(w, w | BUSY, Ordering::AcqRel, Ordering::Acquire)
+            {
+                Ok(_) => return Some(SlotGuard { slot: self }),
+                Err(cur) => w = cur,
+            }
+        }
+    }
+
+    /// Claims for a lifecycle request: raises CONTROL so executors back off, then waits (sleeping
+    /// in 100 µs steps) for the slot to become free, up to `timeout`.
+    pub(crate) fn claim_for_control(&self, timeout: Duration) -> Result<SlotGuard<'_>, Duration> {
+        let start = MonoTime::now();
+        self.word.fetch_or(CONTROL, Ordering::AcqRel);
+        loop {
+            if let Some(g) = self.try_claim_any() {
+                self.word.fetch_and(!CONTROL, Ordering::AcqRel);
+                return Ok(g);
+            }
+            let waited = start.elapsed();
+            if waited >= timeout {
+                self.word.fetch_and(!CONTROL, Ordering::AcqRel);
+                return Err(waited);
+            }
+            crate::os::sleep_for(Duration::from_micros(100));
+        }
+    }
+
+    /// Rule 2.
+    fn release(&self) {
+        let mut w = self.word.load(Ordering::Acquire);
+        loop {
+            if w & PENDING != 0 {
+                self.word.fetch_and(!PENDING, Ordering::AcqRel);
+                self.process_pending();
+                w = self.word.load(Ordering::Acquire);
+                continue;
+            }
+            match self.word.compare_exchange_weak(
+                w,
+                w & !BUSY,
+                Ordering::Release,
+                Ordering::Acquire,
+            ) {
+                Ok(_) => return,
+                Err(cur) => w = cur,
+            }
+        }
+    }
+
+    /// Rule 3: something arrived for this component.
+    pub(crate) fn notify(&self) {
+        self.word.fetch_or(PENDING, Ordering::AcqRel);
+        if let Some(g) = self.try_claim_any() {
+            drop(g);
+        }
+    }
+
+    /// Processes events, requests and (for passive components) a trigger. Called with BUSY held.
+    fn process_pending(&self) {
+        // SAFETY: called from `release` by the thread holding BUSY.
+        let inner = unsafe { &mut *self.inner.get() };
+        let active = self.state() == State::Active;
+        let SlotInner { component, ctx, .. } = &mut *inner;
+        if let Some((e, panicked)) = ctx.dispatch_events(component.as_mut(), active) {
+            self.fail(inner, Callback::Event, e, panicked);
+            return;
+        }
+        let SlotInner { component, ctx, .. } = &mut *inner;
+        let active = self.state() == State::Active;
+        if let Some((e, panicked)) = ctx.dispatch_requests(component.as_mut(), active) {
+            self.fail(inner, Callback::Request, e, panicked);
+            return;
+        }
+        if matches!(self.mode, ExecutionMode::Passive) && self.state() == State::Active {
+            stats::bump(&self.counters.triggers);
+            let now = MonoTime::now();
+            inner.ctx.cycle.release = now;
+            inner.ctx.cycle.deadline = now;
+            inner.ctx.cycle.index += 1;
+            let _ = self.run_cycle_callback(inner, Callback::Execute, None)
+                && self.run_cycle_callback(inner, Callback::Update, None);
+            inner.hist.maybe_publish(MonoTime::now(), false);
+        }
+    }
+
+    /// Runs `on_execute` or `on_update` with a guard already held, records its time, and handles
+    /// a failure. Returns whether it succeeded. `cycle` is the executor's cycle index, if any.
+    #[inline]
+    pub(crate) fn run_cycle_callback(
+        &self,
+        inner: &mut SlotInner,
+        cb: Callback,
+        cycle: Option<u64>,
+    ) -> bool {
+        let start = MonoTime::now();
+        let SlotInner { component, ctx, .. } = &mut *inner;
+        let outcome = match cb {
+            Callback::Execute => guarded(|| component.on_execute(ctx)),
+            _ => guarded(|| component.on_update(ctx)),
+        };
+        let elapsed = crate::time::nanos(MonoTime::now().saturating_since(start));
+        match cb {
+            Callback::Execute => {
+                inner.hist.live().execute.saturating_record(elapsed);
+                stats::bump(&self.counters.executions);
+                inner.last_execute_cycle = cycle;
+            }
+            _ => {
+                inner.hist.live().update.saturating_record(elapsed);
+                stats::bump(&self.counters.updates);
+                inner.last_update_cycle = cycle;
+            }
+        }
+        match outcome {
+            Ok(()) => true,
+            Err((e, panicked)) => {
+                self.fail(inner, cb, e, panicked);
+                false
+            }
+        }
+    }
+
+    /// Moves to Error and calls `on_error`. Called with BUSY held. A fault path: it may allocate
+    /// (the fault message) and logs once.
+    fn fail(&self, inner: &mut SlotInner, callback: Callback, e: ComponentError, panicked: bool) {
+        if panicked {
+            stats::bump(&self.counters.panics);
+        } else {
+            stats::bump(&self.counters.errors);
+        }
+        let fault = Fault {
+            callback,
+            reason: e.to_string(),
+            panicked,
+            at: MonoTime::now(),
+        };
+        self.set_state(State::Error);
+        tracing::error!(component = %self.name, "{fault}; component is now in Error");
+        let SlotInner { component, ctx, .. } = &mut *inner;
+        if let Err((e2, p2)) = guarded(|| component.on_error(ctx, &fault)) {
+            if p2 {
+                stats::bump(&self.counters.panics);
+            } else {
+                stats::bump(&self.counters.errors);
+            }
+            tracing::error!(component = %self.name, "on_error failed too: {e2}");
+        }
+        if let Ok(mut g) = self.last_fault.try_lock() {
+            *g = Some(fault);
+        }
+    }
+
+    /// Applies a lifecycle request (see [`crate::lifecycle`]), waiting up to `timeout` for the
+    /// component to be free. Runs the callback on the calling thread.
+    pub(crate) fn request(&self, req: Request, timeout: Duration) -> Result<State, LifecycleError> {
+        let mut guard = self
+            .claim_for_control(timeout)
+            .map_err(|waited| LifecycleError::Busy {
+                component: self.name.to_string(),
+                request: req,
+                waited_ms: waited.as_millis() as u64,
+            })?;
+        let from = self.state();
+        let Some(t) = transition(from, req) else {
+            return Err(LifecycleError::Illegal {
+                component: self.name.to_string(),
+                request: req,
+                state: from,
+            });
+        };
+        let inner = guard.inner();
+        let SlotInner { component, ctx, .. } = &mut *inner;
+        let outcome = guarded(|| match req {
+            Request::Initialize => component.on_initialize(ctx),
+            Request::Start => component.on_start(ctx),
+            Request::Stop => component.on_stop(ctx),
+            Request::Recover => component.on_recover(ctx),
+            Request::Destroy => component.on_destroy(ctx),
+        });
+        match outcome {
+            Ok(()) => {
+                if req == Request::Start {
+                    // A (re)started component runs every callback of the next cycle.
+                    inner.last_execute_cycle = None;
+                    inner.last_update_cycle = None;
+                }
+                if req == Request::Stop || req == Request::Destroy {
+                    inner.hist.maybe_publish(MonoTime::now(), true);
+                }
+                self.set_state(t.on_success);
+                Ok(t.on_success)
+            }
+            Err((e, panicked)) => {
+                let reason = e.to_string();
+                if req == Request::Destroy {
+                    self.set_state(State::Destroyed);
+                    if panicked {
+                        stats::bump(&self.counters.panics);
+                    } else {
+                        stats::bump(&self.counters.errors);
+                    }
+                } else if from == State::Error {
+                    // A failed recover stays in Error; on_error is not called again.
+                    if panicked {
+                        stats::bump(&self.counters.panics);
+                    } else {
+                        stats::bump(&self.counters.errors);
+                    }
+                } else {
+                    self.fail(inner, req.callback(), e, panicked);
+                }
+                Err(LifecycleError::CallbackFailed {
+                    component: self.name.to_string(),
+                    callback: req.callback(),
+                    reason,
+                    state: self.state(),
+                })
+            }
+        }
+    }
+
+    /// Publishes the component's histograms now (the slot must be free within `timeout`).
+    pub(crate) fn publish_stats(&self, timeout: Duration) {
+        if let Ok(mut g) = self.claim_for_control(timeout) {
+            g.inner().hist.maybe_publish(MonoTime::now(), true);
+        }
+    }
+
+    /// Runs `f` on the component's context with exclusive access (cold path: tests, reports).
+    pub(crate) fn with_context<R>(
+        &self,
+        timeout: Duration,
+        f: impl FnOnce(&mut Context) -> R,
+    ) -> Option<R> {
+        let mut g = self.claim_for_control(timeout).ok()?;
+        Some(f(&mut g.inner().ctx))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Nop;
+    impl Component for Nop {
+        fn on_execute(&mut self, _: &mut Context) -> ComponentResult {
+            Ok(())
+        }
+    }
+
+    fn slot() -> Arc<Slot> {
+        Slot::new(
+            0,
+            Box::new(Nop),
+            Context::new("nop"),
+            ExecutionMode::Passive,
+        )
+    }
+
+    #[test]
+    fn claim_is_exclusive_and_owner_checked() {
+        let s = slot();
+        s.assign_owner(7);
+        let g = s.try_claim_as(7).unwrap();
+        assert_eq!(s.try_claim_as(7).err(), Some(ClaimError::Busy));
+        assert!(s.try_claim_any().is_none());
+        drop(g);
+        assert_eq!(s.try_claim_as(8).err(), Some(ClaimError::Moved));
+        assert!(s.move_owner(7, 8));
+        assert!(!s.move_owner(7, 9));
+        assert!(s.try_claim_as(8).is_ok());
+    }
+
+    #[test]
+    fn move_keeps_busy_bit() {
+        let s = slot();
+        s.assign_owner(1);
+        let g = s.try_claim_as(1).unwrap();
+        assert!(s.move_owner(1, 2));
+        assert_eq!(s.try_claim_as(2).err(), Some(ClaimError::Busy));
+        drop(g);
+        assert!(s.try_claim_as(2).is_ok());
+    }
+
+    #[test]
+    fn notify_while_busy_is_processed_at_release() {
+        let s = slot();
+        s.request(Request::Initialize, Duration::from_secs(1))
+            .unwrap();
+        s.request(Request::Start, Duration::from_secs(1)).unwrap();
+        let g = s.try_claim_any().unwrap();
+        s.notify(); // busy: deferred
+        assert_eq!(s.counters.triggers.load(Ordering::Relaxed), 0);
+        drop(g);
+        assert_eq!(s.counters.triggers.load(Ordering::Relaxed), 1);
+        s.notify(); // free: runs at once
+        assert_eq!(s.counters.triggers.load(Ordering::Relaxed), 2);
+    }
+}
