@@ -374,6 +374,51 @@ impl Container {
         Ok(())
     }
 
+    /// Takes every periodic component, in the order added, into one [`SteppedExecutor`] that runs
+    /// their cycles on the caller's thread (see there). The container must not have been started;
+    /// components are started by [`Container::start`]-free requests (`request(name, Start)`) or
+    /// by calling [`Container::initialize`] and then `request`.
+    pub fn stepped(&mut self) -> Result<crate::executor::SteppedExecutor, ContainerError> {
+        if !self.executors.is_empty() {
+            return Err(ContainerError::Running("stepped executor".into()));
+        }
+        let id = self.next_owner;
+        self.next_owner += 1;
+        let mut period = Duration::ZERO;
+        let members: Vec<Member> = self
+            .slots
+            .iter()
+            .filter_map(|s| match s.mode {
+                ExecutionMode::Periodic(p) => {
+                    s.assign_owner(id);
+                    if period.is_zero() || p.period < period {
+                        period = p.period;
+                    }
+                    Some(Member::new(s.clone(), p.deadline(), p.budget))
+                }
+                _ => None,
+            })
+            .collect();
+        Ok(crate::executor::SteppedExecutor::new(
+            id,
+            ExecutorConfig {
+                name: "stepped".into(),
+                period,
+                policy: SchedPolicy::Other,
+                priority: 0,
+                core: None,
+                prefault_stack: 0,
+            },
+            members,
+        ))
+    }
+
+    /// Starts every Ready or Inactive component without spawning executors (for a
+    /// [`SteppedExecutor`]).
+    pub fn start_components(&self) -> Result<(), ContainerError> {
+        self.apply_all(Request::Start, &[State::Ready, State::Inactive], false)
+    }
+
     /// Stops every Active component in reverse order, then stops and joins every executor.
     pub fn stop(&mut self) -> Result<(), ContainerError> {
         let r = self.apply_all(Request::Stop, &[State::Active], true);
@@ -497,6 +542,16 @@ impl Container {
             executors,
             components,
         }
+    }
+
+    /// A copy of every executor's last published histograms, by executor name (a cold path: it
+    /// allocates the copies). Use it to merge or re-bucket figures; [`Container::report`] gives
+    /// the summaries.
+    pub fn executor_histograms(&self) -> Vec<(String, crate::stats::ExecutorHistograms)> {
+        self.executors
+            .iter()
+            .map(|h| (h.shared.config.name.clone(), h.shared.hist.read(|x| x.clone())))
+            .collect()
     }
 
     /// Publishes every component's histograms now (waits for each to be free between callbacks),

@@ -370,6 +370,58 @@ fn periodic_main(
     shared.running.store(false, Ordering::Release);
 }
 
+/// Runs the two-phase cycle of a set of members on the caller's thread, one cycle per call to
+/// [`SteppedExecutor::step`], without sleeping and without realtime setup: for simulation in
+/// lockstep, for tests, and to measure the executor's own overhead. Obtained from
+/// [`crate::Container::stepped`].
+pub struct SteppedExecutor {
+    shared: Arc<ExecutorShared>,
+    members: Vec<Member>,
+    rec: Recorder<ExecutorHistograms>,
+    k: u64,
+}
+
+impl SteppedExecutor {
+    pub(crate) fn new(id: OwnerId, config: ExecutorConfig, members: Vec<Member>) -> Self {
+        let names = members.iter().map(|m| m.slot.name.to_string()).collect();
+        let (shared, rec) = new_shared(id, config, MonoTime::now(), names);
+        SteppedExecutor {
+            shared,
+            members,
+            rec,
+            k: 0,
+        }
+    }
+
+    /// Runs one cycle (every member's `on_execute`, then every member's `on_update`) released
+    /// now. Returns the cycle index.
+    #[inline]
+    pub fn step(&mut self) -> u64 {
+        let k = self.k;
+        let release = MonoTime::now();
+        let period = self.shared.config.period;
+        for m in self.members.iter_mut() {
+            run_member(&self.shared, m, Callback::Execute, k, release, period);
+        }
+        for m in self.members.iter_mut() {
+            run_member(&self.shared, m, Callback::Update, k, release, period);
+        }
+        let end = MonoTime::now();
+        self.rec
+            .live()
+            .cycle
+            .saturating_record(nanos(end.saturating_since(release)));
+        self.shared.cycles.fetch_add(1, Ordering::Relaxed);
+        self.k += 1;
+        k
+    }
+
+    /// Number of members.
+    pub fn members(&self) -> usize {
+        self.members.len()
+    }
+}
+
 /// Spawns the dedicated thread of a non-periodic component.
 pub(crate) fn spawn_non_periodic(
     id: OwnerId,

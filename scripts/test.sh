@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Runs every test of the workspace, after installing what the tests need:
+#   - Debian packages: python3-venv (the robot peers' virtualenv), rt-tests (cyclictest, for the
+#     latency comparison), strace (the no-syscall checks of the port hot path);
+#   - a Python virtualenv in .venv with the robot peers the tests talk to (python-can,
+#     python-canopen, pyserial, pycreate2; see scripts/requirements.txt).
+# Safe to run again: it installs only what is missing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+APT_PACKAGES=(python3-venv python3-pip rt-tests strace)
+
+missing=()
+for p in "${APT_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+    echo "scripts/test.sh: installing ${missing[*]}"
+    SUDO=""
+    [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+if [ ! -x .venv/bin/python ]; then
+    echo "scripts/test.sh: creating .venv"
+    python3 -m venv .venv
+fi
+if ! .venv/bin/python -c "import can, canopen, serial, pycreate2" 2>/dev/null; then
+    .venv/bin/pip install -q -r scripts/requirements.txt
+fi
+export OPROS_PY="$PWD/.venv/bin/python"
+
+cargo test --workspace --locked "$@"

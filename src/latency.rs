@@ -1,0 +1,213 @@
+//! `opros latency`: the platform's counterpart of cyclictest.
+//!
+//! One empty periodic executor per allowed core (or per chosen core), each pinned to its core with
+//! the requested policy and priority, running the platform's real cycle (absolute release,
+//! wakeup, two empty phases, statistics). It reports the wakeup latency (actual start − release)
+//! in the terms cyclictest uses, so that both can be run on the same machine and compared:
+//! `cyclictest -m -p 80 -i 1000 -t -a -D 10s` next to `opros latency --interval 1000 --duration
+//! 10s --priority 80`.
+
+use std::time::Duration;
+
+use anyhow::{Context as _, bail};
+use rt_executor::stats::LatencySummary;
+use rt_executor::{
+    Component, ComponentResult, ComponentSpec, Container, ContainerConfig, Context, CoreSelection,
+    ExecutionMode, PeriodicSpec, SchedPolicy,
+};
+use serde::Serialize;
+
+/// Options of `opros latency`.
+#[derive(Debug, clap::Args)]
+pub struct LatencyArgs {
+    /// Release interval in µs (cyclictest -i).
+    #[arg(long, default_value_t = 1000)]
+    pub interval: u64,
+    /// How long to measure (e.g. 10s, 1m).
+    #[arg(long, default_value = "10s", value_parser = humantime::parse_duration)]
+    pub duration: Duration,
+    /// SCHED_FIFO priority (cyclictest -p); 0 runs SCHED_OTHER.
+    #[arg(long, default_value_t = 80)]
+    pub priority: u8,
+    /// Scheduling policy: fifo, rr or other.
+    #[arg(long, default_value = "fifo")]
+    pub policy: String,
+    /// Cores to measure (comma-separated); default: every allowed core.
+    #[arg(long, value_delimiter = ',')]
+    pub cores: Vec<usize>,
+    /// Do not lock memory (mlockall is on by default, like cyclictest -m).
+    #[arg(long)]
+    pub no_mlock: bool,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+struct Empty;
+
+impl Component for Empty {
+    fn on_execute(&mut self, _ctx: &mut Context) -> ComponentResult {
+        Ok(())
+    }
+}
+
+#[derive(Serialize)]
+struct CoreFigures {
+    core: Option<usize>,
+    executor: String,
+    policy: String,
+    priority: u8,
+    tid: i32,
+    cycles: u64,
+    min_us: f64,
+    avg_us: f64,
+    p50_us: f64,
+    p99_us: f64,
+    p999_us: f64,
+    max_us: f64,
+}
+
+#[derive(Serialize)]
+struct LatencyOutput {
+    interval_us: u64,
+    duration_s: f64,
+    requested_policy: String,
+    requested_priority: u8,
+    kernel: String,
+    preempt_rt: bool,
+    memory_locked: bool,
+    cpu: String,
+    warnings: Vec<String>,
+    cores: Vec<CoreFigures>,
+    overall: CoreFigures,
+}
+
+/// Runs the measurement and prints it.
+pub fn run(args: LatencyArgs) -> anyhow::Result<()> {
+    if args.interval == 0 {
+        bail!("--interval must be greater than 0 µs");
+    }
+    let policy = SchedPolicy::parse(&args.policy)
+        .with_context(|| format!("unknown policy '{}' (fifo, rr, other)", args.policy))?;
+    let (policy, priority) = if args.priority == 0 {
+        (SchedPolicy::Other, 0)
+    } else {
+        if !policy.priority_range().contains(&args.priority) {
+            bail!("priority {} is outside 1..=99", args.priority);
+        }
+        (policy, args.priority)
+    };
+    let cores = if args.cores.is_empty() {
+        rt_executor::os::allowed_cores()
+    } else {
+        args.cores.clone()
+    };
+    let mut container = Container::new(ContainerConfig {
+        lock_memory: !args.no_mlock,
+        ..ContainerConfig::default()
+    });
+    for &core in &cores {
+        let mut spec = PeriodicSpec::new(Duration::from_micros(args.interval), priority);
+        spec.policy = policy;
+        spec.exclusive = true;
+        spec.core = CoreSelection::Pinned(core);
+        container
+            .add(
+                ComponentSpec::new(&format!("core{core}"), ExecutionMode::Periodic(spec)),
+                Box::new(Empty),
+            )
+            .map_err(anyhow::Error::from)?;
+    }
+    container.initialize()?;
+    if !args.json {
+        eprintln!(
+            "measuring wakeup latency on cores {cores:?}: interval {} µs, {policy} priority {priority}, for {}",
+            args.interval,
+            humantime::format_duration(args.duration)
+        );
+    }
+    container.start()?;
+    std::thread::sleep(args.duration);
+    container.stop()?;
+    let report = container.report();
+    let hists = container.executor_histograms();
+    let figures = |name: &str, s: &LatencySummary| {
+        let e = report.executors.iter().find(|e| e.name == name);
+        let ob = e.and_then(|e| e.obtained.clone());
+        CoreFigures {
+            core: ob.as_ref().and_then(|o| o.core),
+            executor: name.to_string(),
+            policy: ob.as_ref().map_or("-".into(), |o| o.policy.to_string()),
+            priority: ob.as_ref().map_or(0, |o| o.priority),
+            tid: ob.as_ref().map_or(0, |o| o.tid),
+            cycles: s.count,
+            min_us: s.min_us,
+            avg_us: s.avg_us,
+            p50_us: s.p50_us,
+            p99_us: s.p99_us,
+            p999_us: s.p999_us,
+            max_us: s.max_us,
+        }
+    };
+    let per_core: Vec<CoreFigures> = hists
+        .iter()
+        .map(|(name, h)| figures(name, &LatencySummary::of(&h.wakeup)))
+        .collect();
+    let mut all = rt_executor::stats::new_histogram();
+    for (_, h) in &hists {
+        let _ = all.add(&h.wakeup);
+    }
+    let mut overall = figures("", &LatencySummary::of(&all));
+    overall.executor = "all".into();
+    overall.policy = per_core
+        .first()
+        .map_or("-".into(), |c| c.policy.clone());
+    overall.priority = per_core.first().map_or(0, |c| c.priority);
+    let out = LatencyOutput {
+        interval_us: args.interval,
+        duration_s: args.duration.as_secs_f64(),
+        requested_policy: policy.to_string(),
+        requested_priority: priority,
+        kernel: report.host.kernel.clone(),
+        preempt_rt: report.host.preempt_rt,
+        memory_locked: report.host.memory_locked,
+        cpu: report.host.cpu.clone(),
+        warnings: report
+            .host
+            .warnings
+            .iter()
+            .cloned()
+            .chain(
+                report
+                    .executors
+                    .iter()
+                    .filter_map(|e| e.obtained.as_ref())
+                    .flat_map(|o| o.denied.clone()),
+            )
+            .collect(),
+        cores: per_core,
+        overall,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    println!("{}", report.host.summary());
+    println!(
+        "{:<6} {:>7} {:>11} {:>3} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+        "core", "tid", "policy", "pri", "cycles", "min", "avg", "p50", "p99", "p99.9", "max"
+    );
+    let row = |c: &CoreFigures, label: String| {
+        println!(
+            "{:<6} {:>7} {:>11} {:>3} {:>9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
+            label, c.tid, c.policy, c.priority, c.cycles, c.min_us, c.avg_us, c.p50_us, c.p99_us,
+            c.p999_us, c.max_us
+        )
+    };
+    for c in &out.cores {
+        row(c, c.core.map_or("-".into(), |x| format!("T{x}")));
+    }
+    row(&out.overall, "all".into());
+    println!("(wakeup latency in µs: actual start of the cycle − its absolute release)");
+    Ok(())
+}
