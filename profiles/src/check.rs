@@ -278,16 +278,16 @@ impl<'a> Assembler<'a> {
                 let composite_name = c.name.clone();
                 let outer_node = node.to_string();
                 let node_of = move |s: &Subcomponent, diags: &mut Diags| {
-                    if let Some(n) = &s.node_id {
-                        if *n != outer_node {
-                            diags.warn(
+                    if let Some(n) = &s.node_id
+                        && *n != outer_node
+                    {
+                        diags.warn(
                                 &s.loc,
                                 "node_id",
                                 format!(
                                     "node_id '{n}' of a composite's subcomponent is ignored: the members of composite '{composite_name}' run on its node '{outer_node}'"
                                 ),
                             );
-                        }
                     }
                     outer_node.clone()
                 };
@@ -380,18 +380,18 @@ impl<'a> Assembler<'a> {
                     continue;
                 }
             };
-            if let Some(d) = x.port_dir {
-                if d != view.direction {
-                    self.diags.error(
-                        &x.loc,
-                        "export_port",
-                        format!(
-                            "export port '{}' is declared {d}, but {} is an {} port",
-                            x.export_port_name, view.display, view.direction
-                        ),
-                    );
-                    continue;
-                }
+            if let Some(d) = x.port_dir
+                && d != view.direction
+            {
+                self.diags.error(
+                    &x.loc,
+                    "export_port",
+                    format!(
+                        "export port '{}' is declared {d}, but {} is an {} port",
+                        x.export_port_name, view.display, view.direction
+                    ),
+                );
+                continue;
             }
             match out
                 .iter_mut()
@@ -687,8 +687,8 @@ impl<'a> Assembler<'a> {
         &mut self,
         conn: &PortConnection,
         type_name: &str,
-        a: &PathBuf,
-        b: &PathBuf,
+        a: &std::path::Path,
+        b: &std::path::Path,
     ) {
         let la = self.loader.load(a, None, self.diags);
         let lb = self.loader.load(b, None, self.diags);
@@ -700,9 +700,9 @@ impl<'a> Assembler<'a> {
         }
         if let (Profile::ServicePortType(pa), Profile::ServicePortType(pb)) =
             (&la.profile, &lb.profile)
+            && pa.signature() != pb.signature()
         {
-            if pa.signature() != pb.signature() {
-                self.diags.error(
+            self.diags.error(
                     &conn.loc,
                     "port_connection",
                     format!(
@@ -711,7 +711,6 @@ impl<'a> Assembler<'a> {
                         lb.path.display()
                     ),
                 );
-            }
         }
     }
 

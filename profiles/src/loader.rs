@@ -121,7 +121,7 @@ fn locate(
     diags: &mut Diags,
 ) -> Option<(PathBuf, PathBuf)> {
     match std::fs::canonicalize(path) {
-        Ok(c) => return Some((path.to_path_buf(), c)),
+        Ok(c) => Some((path.to_path_buf(), c)),
         Err(e) => {
             if let (Some(dir), Some(name)) =
                 (path.parent(), path.file_name().and_then(|n| n.to_str()))

@@ -65,6 +65,8 @@ impl fmt::Display for ProfileKind {
 }
 
 /// A parsed profile of any kind.
+// Built once per file on a cold path; boxing the large variants would only cost convenience.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Serialize)]
 pub enum Profile {
     /// An atomic component.

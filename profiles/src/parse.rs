@@ -546,14 +546,14 @@ fn read_properties(props: &Element, diags: &mut Diags) -> Vec<Property> {
                 );
             }
         }
-        if let Some(t) = &type_name {
-            if let Some(msg) = property_value_problem(t, &value) {
-                diags.warn(
-                    &p.loc,
-                    "property",
-                    format!("property '{}': {msg}", name.text),
-                );
-            }
+        if let Some(t) = &type_name
+            && let Some(msg) = property_value_problem(t, &value)
+        {
+            diags.warn(
+                &p.loc,
+                "property",
+                format!("property '{}': {msg}", name.text),
+            );
         }
         if let Some(i) = out.iter().position(|q| q.name == name.text) {
             diags.error(
@@ -824,17 +824,18 @@ fn read_execution(es: &Element, diags: &mut Diags) -> ExecutionSemantics {
         f.child("creation_type", diags)
             .map(|c| (leaf_text(c, diags), c.loc.clone()))
     });
-    if let Some((c, loc)) = &creation {
-        if !c.eq_ignore_ascii_case("singleton") && !c.is_empty() {
-            diags.warn(
-                loc,
-                "creation_type",
-                format!(
-                    "creation type '{}': every subcomponent is one instance here (singleton)",
-                    shorten(c)
-                ),
-            );
-        }
+    if let Some((c, loc)) = &creation
+        && !c.eq_ignore_ascii_case("singleton")
+        && !c.is_empty()
+    {
+        diags.warn(
+            loc,
+            "creation_type",
+            format!(
+                "creation type '{}': every subcomponent is one instance here (singleton)",
+                shorten(c)
+            ),
+        );
     }
     exec.instance_creation = creation.map(|(c, _)| c);
     exec.lifecycle_type = f.value("lifecycle_type", diags).map(|v| v.text);
@@ -898,18 +899,18 @@ fn read_execution(es: &Element, diags: &mut Diags) -> ExecutionSemantics {
         };
     let deadline = ms_field("deadline", &mut f, diags);
     let budget = ms_field("budget", &mut f, diags);
-    if let (Some((d, v)), Some(p)) = (&deadline, period) {
-        if *d > p {
-            diags.error(
-                &v.loc,
-                &v.element,
-                format!(
-                    "deadline {} exceeds the period {}; a release must finish before the next one",
-                    fmt_duration(*d),
-                    fmt_duration(p)
-                ),
-            );
-        }
+    if let (Some((d, v)), Some(p)) = (&deadline, period)
+        && *d > p
+    {
+        diags.error(
+            &v.loc,
+            &v.element,
+            format!(
+                "deadline {} exceeds the period {}; a release must finish before the next one",
+                fmt_duration(*d),
+                fmt_duration(p)
+            ),
+        );
     }
     if let (Some((b, v)), Some(p)) = (&budget, period) {
         let limit = deadline.as_ref().map(|(d, _)| *d).unwrap_or(p);
@@ -973,9 +974,9 @@ fn read_execution(es: &Element, diags: &mut Diags) -> ExecutionSemantics {
 /// Formats a duration the way profiles write it (ms), with finer units when needed.
 pub fn fmt_duration(d: Duration) -> String {
     let ns = d.as_nanos();
-    if ns % 1_000_000 == 0 {
+    if ns.is_multiple_of(1_000_000) {
         format!("{} ms", ns / 1_000_000)
-    } else if ns % 1_000 == 0 {
+    } else if ns.is_multiple_of(1_000) {
         format!("{} us", ns / 1_000)
     } else {
         format!("{ns} ns")
@@ -1990,15 +1991,15 @@ fn read_composite(
             else {
                 continue;
             };
-            if let Some(d) = port_dir {
-                if !d.fits(port_type) {
-                    diags.error(
-                        &x.loc,
-                        "export_port",
-                        format!("port_dir '{d}' does not fit a {port_type} port"),
-                    );
-                    continue;
-                }
+            if let Some(d) = port_dir
+                && !d.fits(port_type)
+            {
+                diags.error(
+                    &x.loc,
+                    "export_port",
+                    format!("port_dir '{d}' does not fit a {port_type} port"),
+                );
+                continue;
             }
             let export_port_name = export_name
                 .map(|v| v.text)
@@ -2281,7 +2282,8 @@ mod tests {
                 .any(|m| m.contains("is not a known element of <ports>")),
             "{warns:?}"
         );
-        assert_eq!(c.data_ports.len(), 4);
+        // A (bad usage) and B (nested vector) are dropped; the duplicate D and Q are kept.
+        assert_eq!(c.data_ports.len(), 3);
     }
 
     #[test]

@@ -241,14 +241,13 @@ impl Plan {
                     .data_type
                     .as_ref()
                     .and_then(|t| t.registered_type_needed())
+                    && !has_type(t)
                 {
-                    if !has_type(t) {
-                        out.push(MissingRegistration::PayloadType {
-                            instance: c.name.clone(),
-                            port: p.name.clone(),
-                            type_name: t.to_string(),
-                        });
-                    }
+                    out.push(MissingRegistration::PayloadType {
+                        instance: c.name.clone(),
+                        port: p.name.clone(),
+                        type_name: t.to_string(),
+                    });
                 }
             }
         }
