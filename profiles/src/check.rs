@@ -5,6 +5,7 @@
 //! level where it is written (ports exist, kinds, directions, types) and then rewritten to the
 //! leaf ports behind the composites' export ports.
 
+use std::collections::HashSet;
 use std::path::PathBuf;
 use std::rc::Rc;
 
@@ -732,11 +733,9 @@ impl<'a> Assembler<'a> {
 
         // Duplicate connections.
         let mut unique: Vec<FlatConnection> = Vec::new();
+        let mut seen: HashSet<(PortKind, (usize, String), (usize, String))> = HashSet::new();
         for c in std::mem::take(&mut self.out.connections) {
-            if unique
-                .iter()
-                .any(|u| u.kind == c.kind && u.source == c.source && u.target == c.target)
-            {
+            if !seen.insert((c.kind, c.source.clone(), c.target.clone())) {
                 self.diags.warn(
                     &c.loc,
                     "port_connection",

@@ -5,6 +5,7 @@
 //! element it concerns. Warnings never stop a check; one error makes the check fail, but the
 //! loader keeps going so that one run reports every problem it can find.
 
+use std::collections::HashSet;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -153,7 +154,15 @@ pub(crate) fn plural(n: usize) -> &'static str {
 #[derive(Debug, Default)]
 pub(crate) struct Diags {
     list: Vec<Diagnostic>,
+    seen: HashSet<Diagnostic>,
+    /// Diagnostics beyond [`MAX_DIAGNOSTICS`]: counted, not kept.
+    dropped: usize,
+    dropped_error: bool,
+    last_file: Option<PathBuf>,
 }
+
+/// At most this many diagnostics are kept per run; the rest are counted and summarised.
+pub const MAX_DIAGNOSTICS: usize = 1000;
 
 impl Diags {
     pub(crate) fn push(
@@ -170,9 +179,17 @@ impl Diags {
             message: message.into(),
         };
         // The same problem reached twice (e.g. a file referenced from two places) is reported once.
-        if !self.list.contains(&d) {
-            self.list.push(d);
+        if self.seen.contains(&d) {
+            return;
         }
+        if self.list.len() >= MAX_DIAGNOSTICS {
+            self.dropped += 1;
+            self.dropped_error |= severity == Severity::Error;
+            self.last_file = Some(location.file.clone());
+            return;
+        }
+        self.seen.insert(d.clone());
+        self.list.push(d);
     }
 
     pub(crate) fn warn(&mut self, location: &Location, element: &str, message: impl Into<String>) {
@@ -184,7 +201,7 @@ impl Diags {
     }
 
     pub(crate) fn has_errors(&self) -> bool {
-        self.list.iter().any(Diagnostic::is_error)
+        self.dropped_error || self.list.iter().any(Diagnostic::is_error)
     }
 
     /// The diagnostics, grouped by file (in order of each file's first diagnostic) and sorted by
@@ -210,10 +227,27 @@ impl Diags {
             .collect();
         keyed.sort_unstable();
         let mut slots: Vec<Option<Diagnostic>> = self.list.into_iter().map(Some).collect();
-        keyed
+        let mut out: Vec<Diagnostic> = keyed
             .into_iter()
             .filter_map(|(_, _, _, i)| slots[i].take())
-            .collect()
+            .collect();
+        if self.dropped > 0 {
+            out.push(Diagnostic {
+                severity: if self.dropped_error {
+                    Severity::Error
+                } else {
+                    Severity::Warning
+                },
+                location: Location::file(self.last_file.unwrap_or_default()),
+                element: String::new(),
+                message: format!(
+                    "{} more diagnostic{} not shown (at most {MAX_DIAGNOSTICS} are listed)",
+                    self.dropped,
+                    plural(self.dropped)
+                ),
+            });
+        }
+        out
     }
 }
 
@@ -309,6 +343,34 @@ mod tests {
         d.error(&l, "x", "bad");
         assert!(d.has_errors());
         assert_eq!(d.into_vec().len(), 2);
+    }
+
+    #[test]
+    fn diagnostics_beyond_the_limit_are_counted() {
+        let mut d = Diags::default();
+        for i in 0..MAX_DIAGNOSTICS + 5 {
+            d.warn(&Location::new("a.xml", 1, 1), "x", format!("w{i}"));
+        }
+        d.error(&Location::new("b.xml", 2, 2), "y", "late error");
+        assert!(d.has_errors());
+        let v = d.into_vec();
+        assert_eq!(v.len(), MAX_DIAGNOSTICS + 1);
+        let last = v.last().unwrap();
+        assert!(last.is_error());
+        assert_eq!(
+            last.to_string(),
+            "b.xml: error: 6 more diagnostics not shown (at most 1000 are listed)"
+        );
+    }
+
+    #[test]
+    fn diagnostics_are_sorted_by_file_then_position() {
+        let mut d = Diags::default();
+        d.warn(&Location::new("a.xml", 9, 1), "x", "late in a");
+        d.warn(&Location::new("b.xml", 1, 1), "x", "b");
+        d.warn(&Location::new("a.xml", 2, 7), "x", "early in a");
+        let order: Vec<String> = d.into_vec().into_iter().map(|x| x.message).collect();
+        assert_eq!(order, ["early in a", "late in a", "b"]);
     }
 
     #[test]

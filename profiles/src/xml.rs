@@ -61,6 +61,9 @@ pub(crate) struct Document {
     pub root: Element,
 }
 
+/// Deepest element nesting accepted (profiles nest about six levels).
+pub(crate) const MAX_DEPTH: usize = 128;
+
 /// Strips a UTF-8 byte order mark; returns the text and the number of bytes removed.
 fn strip_bom(bytes: &[u8]) -> (&[u8], usize) {
     match bytes.strip_prefix(&[0xEF, 0xBB, 0xBF]) {
@@ -144,6 +147,14 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], diags: &mut Diags) -> Option<Docu
             }
             Event::Start(tag) => {
                 seen_anything = true;
+                if stack.len() >= MAX_DEPTH {
+                    diags.error(
+                        &loc_at(start),
+                        &tag_name(&tag),
+                        format!("elements are nested deeper than {MAX_DEPTH} levels"),
+                    );
+                    return None;
+                }
                 if stack.is_empty() && root.is_some() {
                     diags.error(
                         &loc_at(start),
@@ -505,6 +516,15 @@ mod tests {
         let (doc, diags) = parse_str("<?xml version=\"1.0\"?><a/>junk");
         assert!(doc.is_none());
         assert!(diags[0].message.contains("outside the root"));
+    }
+
+    #[test]
+    fn deep_nesting_is_refused() {
+        let src = "<a>".repeat(MAX_DEPTH + 1);
+        let (doc, diags) = parse_str(&src);
+        assert!(doc.is_none());
+        assert!(diags[0].message.contains("nested deeper than 128"));
+        assert_eq!(diags[0].location.column, 3 * MAX_DEPTH as u32 + 1);
     }
 
     #[test]
