@@ -1,1 +1,44 @@
-//! cris (under construction).
+//! CRIS, the common robot interface set: the interfaces one component uses to drive any
+//! mobile base, and their drivers.
+//!
+//! - Interfaces ([`traits`]): [`MobileBase`] (twist command, odometry, wheel speeds),
+//!   [`Bumpers`] (bumps, wheel drops, cliffs), [`Battery`], all on top of [`Driver`] (the
+//!   periodic non-blocking, allocation-free [`Driver::update`] step, faults, `reconnect`,
+//!   counters). [`Robot`] combines them; [`open_device`] opens one from a device string.
+//! - Plain `Copy` values ([`types`]): [`Twist`], [`Pose2D`], [`Odometry`], [`WheelSpeeds`],
+//!   [`BumperState`], [`BatteryState`], [`BaseLimits`].
+//! - Errors ([`error`]): hot-path `Copy` enums ([`BaseIoError`], [`BaseCommandError`]), the
+//!   cold-path [`DeviceError`] naming the device and the frame, the [`Fault`] classes that map
+//!   to the component lifecycle. Counters: [`LinkStats`].
+//! - Drivers: the simulated base ([`sim`]) and the iRobot Create 2 ([`create2`], with its
+//!   codec, stream parser, encoder odometry, probe and an emulator).
+//! - Links ([`link`]): `sim`, `serial:/dev/ttyUSB0@115200`; `slcan:` and `socketcan:` parse but
+//!   have no transport yet. Transports ([`transport`]): the raw serial tty.
+//!
+//! Time is always passed in ([`Timestamp`]); no driver reads the clock, so tests are
+//! deterministic.
+
+pub mod bringup;
+pub mod create2;
+pub mod error;
+pub mod link;
+mod open;
+pub mod rng;
+pub mod sim;
+pub mod stats;
+pub mod time;
+pub mod traits;
+pub mod transport;
+pub mod types;
+
+pub use error::{
+    BaseCommandError, BaseIoError, DeviceError, Fault, FrameDecodeError, LinkIoError, RejectKind,
+    RejectedFrame,
+};
+pub use link::{DeviceSpec, Link, SpecParseError};
+pub use open::{RobotConfig, open_device, open_robot};
+pub use stats::LinkStats;
+pub use time::Timestamp;
+pub use traits::{Battery, Bumpers, Driver, MobileBase, Robot};
+pub use transport::{SerialPort, Transport};
+pub use types::{BaseLimits, BatteryState, BumperState, Odometry, Pose2D, Twist, WheelSpeeds};
