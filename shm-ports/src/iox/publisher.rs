@@ -1,0 +1,180 @@
+//! A data/event output: one iceoryx2 publisher (zero-copy to every connected input), then a
+//! notification on the output's event service.
+
+use std::mem::MaybeUninit;
+use std::ptr::NonNull;
+use std::sync::Arc;
+
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::LoanError;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
+use rt_executor::port::{PortCounters, PortSendError, RawLoan, RawPublisher};
+
+use super::{EVENT_ARRIVED, LINE, Line64, SampleHeader, Svc, lines_for};
+
+type Loaned = SampleMutUninit<Svc, [MaybeUninit<Line64>], SampleHeader>;
+
+/// Loans a port can have out at once (the typed API has one; the raw API may have two).
+pub(crate) const MAX_LOANS: usize = 2;
+
+pub(crate) struct IoxPublisher {
+    publisher: Publisher<Svc, [Line64], SampleHeader>,
+    notifier: Notifier<Svc>,
+    loans: [Option<Loaned>; MAX_LOANS],
+    counters: Arc<PortCounters>,
+    epoch: u64,
+    seq: u64,
+    element_size: usize,
+    slice: bool,
+    max_len: usize,
+    // Keep the services open for as long as the port lives.
+    _data: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        Svc,
+        [Line64],
+        SampleHeader,
+    >,
+    _event: iceoryx2::service::port_factory::event::PortFactory<Svc>,
+}
+
+// SAFETY: the only non-`Send` parts are iceoryx2 objects whose state is counted by `PoolRc`
+// (single-threaded counts). Every handle to those counts is owned by this struct: the publisher,
+// the notifier and the samples loaned from this publisher (kept in `loans`; what the caller gets
+// is a raw pointer into shared memory). Moving the struct moves every owner together, and the
+// struct is not `Sync`, so no two threads ever touch the counts at once.
+unsafe impl Send for IoxPublisher {}
+
+impl IoxPublisher {
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn new(
+        publisher: Publisher<Svc, [Line64], SampleHeader>,
+        notifier: Notifier<Svc>,
+        data: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+            Svc,
+            [Line64],
+            SampleHeader,
+        >,
+        event: iceoryx2::service::port_factory::event::PortFactory<Svc>,
+        element_size: usize,
+        slice: bool,
+        max_len: usize,
+    ) -> Self {
+        IoxPublisher {
+            publisher,
+            notifier,
+            loans: [None, None],
+            counters: Arc::new(PortCounters::default()),
+            epoch: super::new_epoch(),
+            seq: 0,
+            element_size,
+            slice,
+            max_len,
+            _data: data,
+            _event: event,
+        }
+    }
+
+    fn bytes_for(&self, len: usize) -> usize {
+        if self.slice {
+            self.element_size * len
+        } else {
+            self.element_size
+        }
+    }
+
+    fn fail(&self, e: PortSendError) -> PortSendError {
+        PortCounters::bump(&self.counters.send_failures);
+        e
+    }
+}
+
+impl RawPublisher for IoxPublisher {
+    #[inline]
+    fn loan(&mut self, len: usize) -> Result<RawLoan, PortSendError> {
+        if self.slice && len > self.max_len {
+            return Err(self.fail(PortSendError::TooLarge {
+                requested: len,
+                max: self.max_len,
+            }));
+        }
+        let Some(slot) = self.loans.iter().position(Option::is_none) else {
+            return Err(self.fail(PortSendError::OutOfSamples));
+        };
+        let bytes = self.bytes_for(len);
+        let mut sample = match self.publisher.loan_slice_uninit(lines_for(bytes)) {
+            Ok(s) => s,
+            Err(LoanError::OutOfMemory | LoanError::ExceedsMaxLoans) => {
+                return Err(self.fail(PortSendError::OutOfSamples));
+            }
+            Err(LoanError::ExceedsMaxLoanSize) => {
+                return Err(self.fail(PortSendError::TooLarge {
+                    requested: len,
+                    max: self.max_len,
+                }));
+            }
+            Err(_) => return Err(self.fail(PortSendError::TransportFailure)),
+        };
+        let payload = sample.payload_mut();
+        let available = payload.len() * LINE;
+        let Some(ptr) = NonNull::new(payload.as_mut_ptr().cast::<u8>()) else {
+            return Err(self.fail(PortSendError::TransportFailure));
+        };
+        self.loans[slot] = Some(sample);
+        Ok(RawLoan {
+            ptr,
+            bytes: available,
+            len,
+            handle: slot as u64,
+        })
+    }
+
+    #[inline]
+    fn send(&mut self, loan: RawLoan, len: usize) -> Result<(), PortSendError> {
+        let bytes = self.bytes_for(len);
+        let Some(mut sample) = self
+            .loans
+            .get_mut(loan.handle as usize)
+            .and_then(Option::take)
+        else {
+            return Err(self.fail(PortSendError::TransportFailure));
+        };
+        if bytes > sample.payload().len() * LINE {
+            return Err(self.fail(PortSendError::TooLarge {
+                requested: len,
+                max: self.max_len,
+            }));
+        }
+        *sample.user_header_mut() = SampleHeader {
+            epoch: self.epoch,
+            seq: self.seq,
+            stamp_ns: rt_executor::MonoTime::now().as_nanos(),
+            bytes: bytes as u64,
+        };
+        // SAFETY: the caller wrote the payload it sends (the typed API writes every byte of a
+        // fixed-size value; slices may leave bytes unspecified, which `[Line64]` of plain bytes
+        // tolerates: no byte pattern is invalid for `u8`).
+        let sample = unsafe { sample.assume_init() };
+        match sample.send() {
+            Ok(_) => {
+                self.seq += 1;
+                PortCounters::bump(&self.counters.sent);
+                // A failed notification loses no data: the sample is queued and the next
+                // notification (or a poll) finds it.
+                let _ = self.notifier.notify_with_custom_event_id(EVENT_ARRIVED);
+                Ok(())
+            }
+            Err(_) => Err(self.fail(PortSendError::TransportFailure)),
+        }
+    }
+
+    #[inline]
+    fn discard(&mut self, loan: RawLoan) {
+        if let Some(slot) = self.loans.get_mut(loan.handle as usize) {
+            *slot = None;
+        }
+    }
+
+    fn counters(&self) -> &Arc<PortCounters> {
+        &self.counters
+    }
+}
