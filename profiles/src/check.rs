@@ -51,6 +51,9 @@ pub(crate) struct FlatConnection {
     pub transport: Transport,
 }
 
+/// Identity of a flattened connection: kind, source and target leaf ports.
+type ConnectionKey<'a> = (PortKind, &'a (usize, String), &'a (usize, String));
+
 /// How an export port of a composite instance maps to leaf ports.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ExportBinding {
@@ -733,9 +736,10 @@ impl<'a> Assembler<'a> {
 
         // Duplicate connections.
         let mut unique: Vec<FlatConnection> = Vec::new();
-        let mut seen: HashSet<(PortKind, (usize, String), (usize, String))> = HashSet::new();
-        for c in std::mem::take(&mut self.out.connections) {
-            if !seen.insert((c.kind, c.source.clone(), c.target.clone())) {
+        let mut seen: HashSet<ConnectionKey<'_>> = HashSet::new();
+        let all = std::mem::take(&mut self.out.connections);
+        for c in &all {
+            if !seen.insert((c.kind, &c.source, &c.target)) {
                 self.diags.warn(
                     &c.loc,
                     "port_connection",
@@ -749,7 +753,7 @@ impl<'a> Assembler<'a> {
                 );
                 continue;
             }
-            unique.push(c);
+            unique.push(c.clone());
         }
         self.out.connections = unique;
 
