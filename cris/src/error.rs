@@ -376,22 +376,20 @@ fn rejected_suffix(r: &Option<RejectedFrame>) -> String {
 #[derive(Debug, thiserror::Error)]
 pub enum DeviceError {
     /// The device could not be opened.
-    #[error("{device}: cannot open: {source}")]
+    #[error("{device}: cannot open: {cause}")]
     Open {
         /// The link string.
         device: String,
-        /// The operating system's reason.
-        #[source]
-        source: std::io::Error,
+        /// The operating system's reason (part of the message, so not repeated as a source).
+        cause: std::io::Error,
     },
     /// The device opened but could not be configured (not a tty, unsupported baud rate...).
-    #[error("{device}: cannot configure the serial line: {source}")]
+    #[error("{device}: cannot configure the serial line: {cause}")]
     Configure {
         /// The link string.
         device: String,
-        /// The operating system's reason.
-        #[source]
-        source: std::io::Error,
+        /// The operating system's reason (part of the message).
+        cause: std::io::Error,
     },
     /// A fault of a running driver, with the last dropped frame if there was one.
     #[error("{device}: {error}{}", rejected_suffix(.last_rejected))]

@@ -146,11 +146,11 @@ impl SerialPort {
         )
         .map_err(|e| DeviceError::Open {
             device: name.to_owned(),
-            source: io_err(e),
+            cause: io_err(e),
         })?;
-        configure_raw(&fd, baud).map_err(|source| DeviceError::Configure {
+        configure_raw(&fd, baud).map_err(|cause| DeviceError::Configure {
             device: name.to_owned(),
-            source,
+            cause,
         })?;
         Ok(fd)
     }

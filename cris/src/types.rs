@@ -8,9 +8,9 @@ use crate::time::Timestamp;
 /// A velocity command or measurement of a planar base.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Twist {
-    /// Forward velocity [m/s].
+    /// Forward velocity \[m/s\].
     pub linear: f64,
-    /// Yaw rate, counter-clockwise positive [rad/s].
+    /// Yaw rate, counter-clockwise positive \[rad/s\].
     pub angular: f64,
 }
 
@@ -35,11 +35,11 @@ impl Twist {
 /// A planar pose.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Pose2D {
-    /// Position along the odometry frame's x axis [m].
+    /// Position along the odometry frame's x axis \[m\].
     pub x: f64,
-    /// Position along the odometry frame's y axis [m].
+    /// Position along the odometry frame's y axis \[m\].
     pub y: f64,
-    /// Heading, normalised to (-π, π] [rad].
+    /// Heading, normalised to (-π, π] \[rad\].
     pub theta: f64,
 }
 
@@ -60,7 +60,7 @@ impl Pose2D {
         }
     }
 
-    /// Euclidean distance between the positions of two poses [m].
+    /// Euclidean distance between the positions of two poses \[m\].
     pub fn distance_to(&self, other: &Pose2D) -> f64 {
         (self.x - other.x).hypot(self.y - other.y)
     }
@@ -101,12 +101,12 @@ pub struct Odometry {
     pub stamp: Timestamp,
 }
 
-/// Left and right wheel ground speeds [m/s], forward positive.
+/// Left and right wheel ground speeds \[m/s\], forward positive.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct WheelSpeeds {
-    /// Left wheel [m/s].
+    /// Left wheel \[m/s\].
     pub left: f64,
-    /// Right wheel [m/s].
+    /// Right wheel \[m/s\].
     pub right: f64,
 }
 
@@ -120,7 +120,7 @@ impl WheelSpeeds {
         }
     }
 
-    /// The body twist these wheel speeds produce on a base with the given `wheel_base` [m].
+    /// The body twist these wheel speeds produce on a base with the given `wheel_base` \[m\].
     pub fn to_twist(self, wheel_base: f64) -> Twist {
         Twist {
             linear: 0.5 * (self.left + self.right),
@@ -195,20 +195,20 @@ impl BumperState {
 /// Battery state. Current is negative while discharging (the Create's convention).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct BatteryState {
-    /// Terminal voltage [V].
+    /// Terminal voltage \[V\].
     pub voltage: f64,
-    /// Current [A], negative while discharging.
+    /// Current \[A\], negative while discharging.
     pub current: f64,
-    /// Remaining charge [Ah].
+    /// Remaining charge \[Ah\].
     pub charge: f64,
-    /// Estimated capacity when full [Ah].
+    /// Estimated capacity when full \[Ah\].
     pub capacity: f64,
     /// When the battery was last read.
     pub stamp: Timestamp,
 }
 
 impl BatteryState {
-    /// Remaining charge as a fraction of capacity in [0, 1] (0 when the capacity is unknown).
+    /// Remaining charge as a fraction of capacity in \[0, 1\] (0 when the capacity is unknown).
     pub fn fraction(&self) -> f64 {
         if self.capacity > 0.0 {
             (self.charge / self.capacity).clamp(0.0, 1.0)
@@ -221,13 +221,13 @@ impl BatteryState {
 /// The geometric and velocity limits of a base, for controllers that need to shape commands.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BaseLimits {
-    /// Distance between the wheel contact points [m].
+    /// Distance between the wheel contact points \[m\].
     pub wheel_base: f64,
-    /// Largest wheel ground speed [m/s].
+    /// Largest wheel ground speed \[m/s\].
     pub max_wheel_speed: f64,
-    /// Largest forward speed (driving straight) [m/s].
+    /// Largest forward speed (driving straight) \[m/s\].
     pub max_linear: f64,
-    /// Largest yaw rate (turning in place) [rad/s].
+    /// Largest yaw rate (turning in place) \[rad/s\].
     pub max_angular: f64,
 }
 

@@ -4,22 +4,22 @@
 //! Facts from the Create 2 OI specification used here:
 //! - 115200 baud 8N1; every command is an opcode byte followed by its data bytes.
 //! - Start (128) → Passive; Safe (131) / Full (132) → Safe / Full; Stop (173) → Off.
-//! - Drive (137): velocity [mm/s, ±500] and radius [mm, ±2000; 0x8000/0x7FFF straight, ±1 turn
-//!   in place], big-endian i16. Drive Direct (145): right then left wheel [mm/s, ±500].
-//! - Stream (148): `[148][n][id…]`; the robot then sends every 15 ms a frame
-//!   `[19][n][id data…][checksum]` where `n` counts the bytes between itself and the checksum
+//! - Drive (137): velocity \[mm/s, ±500\] and radius [mm, ±2000; 0x8000/0x7FFF straight, ±1 turn
+//!   in place], big-endian i16. Drive Direct (145): right then left wheel \[mm/s, ±500\].
+//! - Stream (148): `[148][n]\[id…\]`; the robot then sends every 15 ms a frame
+//!   `[19][n][id data…]\[checksum\]` where `n` counts the bytes between itself and the checksum
 //!   and all bytes of the frame sum to 0 modulo 256.
 //! - Sensor packets used: 7 bumps and wheel drops (bit 0 bump right, 1 bump left, 2 drop right,
-//!   3 drop left), 9–12 cliffs, 22 voltage [mV u16], 23 current [mA i16], 25 charge [mAh u16],
-//!   26 capacity [mAh u16], 35 OI mode [u8], 43/44 left/right encoder counts [u16, wrapping].
+//!   3 drop left), 9–12 cliffs, 22 voltage \[mV u16\], 23 current \[mA i16\], 25 charge \[mAh u16\],
+//!   26 capacity \[mAh u16\], 35 OI mode \[u8\], 43/44 left/right encoder counts \[u16, wrapping\].
 
 use crate::error::FrameDecodeError;
 
 /// The header byte of a stream frame.
 pub const SYNC: u8 = 19;
-/// Largest wheel speed the OI accepts [mm/s].
+/// Largest wheel speed the OI accepts \[mm/s\].
 pub const MAX_SPEED_MM_S: i16 = 500;
-/// Largest turn radius the OI accepts [mm].
+/// Largest turn radius the OI accepts \[mm\].
 pub const MAX_RADIUS_MM: i16 = 2000;
 /// Drive radius meaning "straight" (0x8000).
 pub const RADIUS_STRAIGHT: i16 = i16::MIN;
@@ -110,33 +110,33 @@ pub mod packet {
     pub const CLIFF_FRONT_RIGHT: u8 = 11;
     /// Cliff right (1 byte).
     pub const CLIFF_RIGHT: u8 = 12;
-    /// Distance since last read [mm, i16].
+    /// Distance since last read \[mm, i16\].
     pub const DISTANCE: u8 = 19;
-    /// Angle since last read [deg, i16].
+    /// Angle since last read \[deg, i16\].
     pub const ANGLE: u8 = 20;
     /// Charging state (1 byte).
     pub const CHARGING_STATE: u8 = 21;
-    /// Battery voltage [mV, u16].
+    /// Battery voltage \[mV, u16\].
     pub const VOLTAGE: u8 = 22;
-    /// Battery current [mA, i16].
+    /// Battery current \[mA, i16\].
     pub const CURRENT: u8 = 23;
-    /// Battery temperature [°C, i8].
+    /// Battery temperature \[°C, i8\].
     pub const TEMPERATURE: u8 = 24;
-    /// Battery charge [mAh, u16].
+    /// Battery charge \[mAh, u16\].
     pub const CHARGE: u8 = 25;
-    /// Battery capacity [mAh, u16].
+    /// Battery capacity \[mAh, u16\].
     pub const CAPACITY: u8 = 26;
     /// OI mode (1 byte: 0 Off, 1 Passive, 2 Safe, 3 Full).
     pub const OI_MODE: u8 = 35;
     /// Number of stream packets (1 byte).
     pub const STREAM_PACKETS: u8 = 38;
-    /// Requested velocity [mm/s, i16].
+    /// Requested velocity \[mm/s, i16\].
     pub const REQUESTED_VELOCITY: u8 = 39;
-    /// Requested radius [mm, i16].
+    /// Requested radius \[mm, i16\].
     pub const REQUESTED_RADIUS: u8 = 40;
-    /// Requested right velocity [mm/s, i16].
+    /// Requested right velocity \[mm/s, i16\].
     pub const REQUESTED_RIGHT_VELOCITY: u8 = 41;
-    /// Requested left velocity [mm/s, i16].
+    /// Requested left velocity \[mm/s, i16\].
     pub const REQUESTED_LEFT_VELOCITY: u8 = 42;
     /// Left encoder counts (u16, wrapping).
     pub const LEFT_ENCODER: u8 = 43;
@@ -378,7 +378,7 @@ pub fn checksum_for(bytes: &[u8]) -> u8 {
     0u8.wrapping_sub(frame_sum(bytes))
 }
 
-/// Encodes a stream frame around `payload` (`[id data…]…`): `[19][n][payload][checksum]`.
+/// Encodes a stream frame around `payload` (`\[id data…\]…`): `[19][n][payload]\[checksum\]`.
 /// The payload's packet structure is checked.
 pub fn encode_stream_frame(buf: &mut [u8], payload: &[u8]) -> Result<usize, FrameEncodeError> {
     if payload.len() > 255 {
@@ -429,7 +429,7 @@ impl std::fmt::Display for FrameEncodeError {
 
 impl std::error::Error for FrameEncodeError {}
 
-/// Checks that `payload` is a sequence of `[id data…]` with known ids and sizes that exactly fill
+/// Checks that `payload` is a sequence of `\[id data…\]` with known ids and sizes that exactly fill
 /// it. `base` is the offset of the payload within its frame, for the error.
 pub fn check_structure(payload: &[u8], base: usize) -> Result<(), FrameDecodeError> {
     let mut i = 0;
@@ -503,7 +503,7 @@ impl<'a> StreamFrame<'a> {
         self.frame
     }
 
-    /// The payload: `[id data…]…`.
+    /// The payload: `\[id data…\]…`.
     pub fn payload(&self) -> &'a [u8] {
         &self.frame[2..self.frame.len() - 1]
     }
@@ -532,7 +532,7 @@ pub struct Packets<'a> {
 }
 
 impl<'a> Packets<'a> {
-    /// Iterates over `payload` (`[id data…]…`, structure already checked).
+    /// Iterates over `payload` (`\[id data…\]…`, structure already checked).
     pub fn new(payload: &'a [u8]) -> Self {
         Packets {
             payload,
@@ -591,15 +591,15 @@ pub enum Sensor {
         /// Fires.
         on: bool,
     },
-    /// Packet 22 [mV].
+    /// Packet 22 \[mV\].
     Voltage(u16),
-    /// Packet 23 [mA], negative discharging.
+    /// Packet 23 \[mA\], negative discharging.
     Current(i16),
-    /// Packet 24 [°C].
+    /// Packet 24 \[°C\].
     Temperature(i8),
-    /// Packet 25 [mAh].
+    /// Packet 25 \[mAh\].
     Charge(u16),
-    /// Packet 26 [mAh].
+    /// Packet 26 \[mAh\].
     Capacity(u16),
     /// Packet 35.
     Mode(u8),
@@ -644,7 +644,7 @@ pub fn decode_sensor(p: Packet<'_>) -> Sensor {
     }
 }
 
-/// Wheel speeds `(right, left)` [mm/s] that a Drive (137) command produces on a base of
+/// Wheel speeds `(right, left)` \[mm/s\] that a Drive (137) command produces on a base of
 /// `wheel_base_mm`, following the OI's radius convention (positive radius turns left).
 pub fn drive_wheel_speeds(velocity_mm_s: i16, radius_mm: i16, wheel_base_mm: f64) -> (f64, f64) {
     let v = f64::from(velocity_mm_s.clamp(-MAX_SPEED_MM_S, MAX_SPEED_MM_S));

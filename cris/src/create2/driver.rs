@@ -52,7 +52,7 @@ pub struct Create2Config {
     pub control_mode: ControlMode,
     /// Encoder and wheel geometry.
     pub geometry: EncoderGeometry,
-    /// Wheel speed limit [m/s], at most 0.5.
+    /// Wheel speed limit \[m/s\], at most 0.5.
     pub max_wheel_speed: f64,
     /// Deadman: the driver sends zero wheel speeds when no command arrived within this time
     /// (the Create has no command watchdog of its own).

@@ -30,13 +30,13 @@ pub struct ProbeReport {
     pub mode: OiMode,
     /// Whether the robot had to be woken with Start (it did not stream before).
     pub woken_with_start: bool,
-    /// Battery voltage [V].
+    /// Battery voltage \[V\].
     pub voltage: f64,
-    /// Battery current [A], negative discharging.
+    /// Battery current \[A\], negative discharging.
     pub current: f64,
-    /// Battery charge [Ah].
+    /// Battery charge \[Ah\].
     pub charge: f64,
-    /// Battery capacity [Ah].
+    /// Battery capacity \[Ah\].
     pub capacity: f64,
     /// Valid frames received.
     pub frames: u64,

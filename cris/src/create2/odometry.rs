@@ -8,9 +8,9 @@ use crate::types::{Pose2D, Twist, WheelSpeeds};
 pub struct EncoderGeometry {
     /// Encoder counts per wheel revolution.
     pub counts_per_rev: f64,
-    /// Wheel diameter [m].
+    /// Wheel diameter \[m\].
     pub wheel_diameter: f64,
-    /// Distance between the wheels [m].
+    /// Distance between the wheels \[m\].
     pub wheel_base: f64,
 }
 
@@ -25,7 +25,7 @@ impl Default for EncoderGeometry {
 }
 
 impl EncoderGeometry {
-    /// Wheel travel per encoder count [m] (0.4446 mm on a Create 2).
+    /// Wheel travel per encoder count \[m\] (0.4446 mm on a Create 2).
     pub fn metres_per_count(&self) -> f64 {
         std::f64::consts::PI * self.wheel_diameter / self.counts_per_rev
     }
@@ -38,7 +38,8 @@ impl EncoderGeometry {
     }
 }
 
-const WINDOW: usize = 4;
+/// Frames in the velocity window (8 frames = 105 ms at the Create's 15 ms period).
+const WINDOW: usize = 8;
 
 /// Integrates encoder readings into a pose and estimates velocities.
 ///
@@ -81,7 +82,7 @@ impl EncoderOdometry {
         self.geom
     }
 
-    /// Feeds one frame's readings; `frame_dt` is the robot time since the previous frame [s].
+    /// Feeds one frame's readings; `frame_dt` is the robot time since the previous frame \[s\].
     pub fn update(&mut self, left: u16, right: u16, frame_dt: f64) {
         let Some((l0, r0)) = self.last else {
             self.last = Some((left, right));
@@ -148,7 +149,7 @@ impl EncoderOdometry {
         self.wheels.to_twist(self.geom.wheel_base)
     }
 
-    /// Total wheel travel (left, right) since creation [m].
+    /// Total wheel travel (left, right) since creation \[m\].
     pub fn travel(&self) -> (f64, f64) {
         self.travel
     }

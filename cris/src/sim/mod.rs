@@ -33,17 +33,17 @@ pub const DELAY_LINE_CAPACITY: usize = 64;
 /// Battery model of the simulated base.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SimBatteryConfig {
-    /// Capacity [Ah].
+    /// Capacity \[Ah\].
     pub capacity: f64,
-    /// Charge at start [Ah].
+    /// Charge at start \[Ah\].
     pub initial_charge: f64,
-    /// Voltage when full [V].
+    /// Voltage when full \[V\].
     pub voltage_full: f64,
-    /// Voltage when empty [V].
+    /// Voltage when empty \[V\].
     pub voltage_empty: f64,
-    /// Current drawn standing still [A].
+    /// Current drawn standing still \[A\].
     pub idle_current: f64,
-    /// Extra current drawn with both wheels at full speed [A].
+    /// Extra current drawn with both wheels at full speed \[A\].
     pub drive_current: f64,
 }
 
@@ -64,13 +64,13 @@ impl Default for SimBatteryConfig {
 /// Configuration of the simulated base. The defaults are a Create 2's geometry.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimConfig {
-    /// Distance between the wheels [m].
+    /// Distance between the wheels \[m\].
     pub wheel_base: f64,
-    /// Radius of the round body used for collisions [m].
+    /// Radius of the round body used for collisions \[m\].
     pub robot_radius: f64,
-    /// Wheel speed limit [m/s].
+    /// Wheel speed limit \[m/s\].
     pub max_wheel_speed: f64,
-    /// Wheel acceleration limit [m/s²].
+    /// Wheel acceleration limit \[m/s²\].
     pub max_wheel_accel: f64,
     /// Standard deviation of the multiplicative wheel slip (0.01 = 1 %).
     pub slip_noise: f64,

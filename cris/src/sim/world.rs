@@ -15,7 +15,7 @@ use std::str::FromStr;
 /// An obstacle.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Shape {
-    /// An axis-aligned filled rectangle, `x0 < x1`, `y0 < y1` [m].
+    /// An axis-aligned filled rectangle, `x0 < x1`, `y0 < y1` \[m\].
     Rect {
         /// Smaller x.
         x0: f64,
@@ -26,7 +26,7 @@ pub enum Shape {
         /// Larger y.
         y1: f64,
     },
-    /// A filled circle [m].
+    /// A filled circle \[m\].
     Circle {
         /// Centre x.
         x: f64,
@@ -71,7 +71,7 @@ impl fmt::Display for Shape {
 /// The nearest obstacle point to a disc.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Contact {
-    /// Distance from the disc's rim to the obstacle (negative when overlapping) [m].
+    /// Distance from the disc's rim to the obstacle (negative when overlapping) \[m\].
     pub clearance: f64,
     /// The obstacle point nearest to the disc's centre.
     pub x: f64,

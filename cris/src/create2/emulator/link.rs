@@ -105,7 +105,7 @@ impl Transport for EmulatorLink {
         if self.unplugged {
             return Err(DeviceError::Open {
                 device: self.name.clone(),
-                source: io::Error::from_raw_os_error(nix::libc::ENOENT),
+                cause: io::Error::from_raw_os_error(nix::libc::ENOENT),
             });
         }
         self.rx.clear();

@@ -45,15 +45,15 @@ pub struct EmulatorConfig {
     pub stream_period: Duration,
     /// Encoder counts (left, right) at start, to exercise wraparound.
     pub initial_encoders: (u16, u16),
-    /// Battery voltage [mV].
+    /// Battery voltage \[mV\].
     pub voltage_mv: u16,
-    /// Current drawn standing still [mA] (reported negative).
+    /// Current drawn standing still \[mA\] (reported negative).
     pub idle_current_ma: u16,
-    /// Extra current with both wheels at 500 mm/s [mA].
+    /// Extra current with both wheels at 500 mm/s \[mA\].
     pub drive_current_ma: u16,
-    /// Charge at start [mAh].
+    /// Charge at start \[mAh\].
     pub charge_mah: u16,
-    /// Capacity [mAh].
+    /// Capacity \[mAh\].
     pub capacity_mah: u16,
     /// Seed for the garbage generator.
     pub seed: u64,
@@ -121,7 +121,7 @@ pub struct EmulatorCounters {
 pub struct EmulatorSnapshot {
     /// OI mode.
     pub mode: OiMode,
-    /// Wheel speeds in effect (right, left) [mm/s].
+    /// Wheel speeds in effect (right, left) \[mm/s\].
     pub wheels_mm_s: (i16, i16),
     /// Exact pose integrated from the wheel speeds.
     pub truth: Pose2D,

@@ -1,0 +1,227 @@
+//! `opros cris`: bring-up of robot bases through the common robot interface set.
+//!
+//! `opros cris drive` drives a base with a constant twist and prints odometry, bumpers and
+//! battery at about 10 Hz; at the end (or on Ctrl-C) it commands zero velocity, stops the
+//! Create's Open Interface (Stop, 173) and exits 0. `opros cris probe` says what answers on a
+//! link, or exactly why nothing does.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, anyhow, bail};
+use clap::{Subcommand, ValueEnum};
+use cris::bringup::{install_interrupt_flag, interrupted, status_line};
+use cris::create2::{Create2, Create2Config};
+use cris::sim::{SimBase, SimConfig, World};
+use cris::{Driver, Link, Robot, Timestamp, Twist};
+
+/// The kind of base to drive.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BaseKind {
+    /// The simulated differential base (link `sim`).
+    Sim,
+    /// An iRobot Create 2 on a serial link.
+    Create2,
+}
+
+/// `opros cris ...`
+#[derive(Debug, Subcommand)]
+pub enum CrisCommand {
+    /// Drive a base with a constant twist; print odometry, bumpers and battery at about 10 Hz.
+    Drive {
+        /// Which driver.
+        #[arg(long, value_enum, default_value_t = BaseKind::Sim)]
+        base: BaseKind,
+        /// The link: `sim`, or `serial:/dev/ttyUSB0@115200` for the Create 2.
+        #[arg(long, default_value = "sim")]
+        link: String,
+        /// Forward velocity [m/s].
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        linear: f64,
+        /// Yaw rate, counter-clockwise positive [rad/s].
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        angular: f64,
+        /// Drive for this long (`3s`, `500ms`); without it, until Ctrl-C.
+        #[arg(long = "for", value_parser = humantime::parse_duration)]
+        for_: Option<Duration>,
+        /// Obstacles for the simulated base: `rect:x0,y0,x1,y1;circle:x,y,r` [m].
+        #[arg(long)]
+        world: Option<String>,
+    },
+    /// Say what answers on a link (OI mode, battery), or exactly why nothing does.
+    Probe {
+        /// The link: `serial:/dev/ttyUSB0@115200` (or `sim`).
+        #[arg(long)]
+        link: String,
+        /// How long to wait for an answer.
+        #[arg(long, default_value = "1s", value_parser = humantime::parse_duration)]
+        timeout: Duration,
+    },
+}
+
+/// Runs an `opros cris` command.
+pub fn run(cmd: CrisCommand) -> anyhow::Result<()> {
+    match cmd {
+        CrisCommand::Drive {
+            base,
+            link,
+            linear,
+            angular,
+            for_,
+            world,
+        } => drive(
+            base,
+            &link,
+            Twist::new(linear, angular),
+            for_,
+            world.as_deref(),
+        ),
+        CrisCommand::Probe { link, timeout } => probe(&link, timeout),
+    }
+}
+
+const CYCLE: Duration = Duration::from_millis(20);
+const PRINT_EVERY: Duration = Duration::from_millis(100);
+
+fn drive(
+    base: BaseKind,
+    link: &str,
+    twist: Twist,
+    duration: Option<Duration>,
+    world: Option<&str>,
+) -> anyhow::Result<()> {
+    if !twist.is_finite() {
+        bail!("--linear and --angular must be finite numbers");
+    }
+    let link = Link::parse(link)?;
+    install_interrupt_flag().context("cannot install the SIGINT handler")?;
+    match (base, &link) {
+        (BaseKind::Sim, Link::Sim) => {
+            let mut cfg = SimConfig::default();
+            if let Some(w) = world {
+                cfg.world = World::parse(w)?;
+            }
+            let mut sim = SimBase::open(cfg, Timestamp::now())?;
+            println!("sim: simulated differential base ready");
+            drive_loop(&mut sim, twist, duration)
+        }
+        (BaseKind::Sim, other) => {
+            bail!("--base sim drives the simulation: use --link sim, not `{other}`")
+        }
+        (BaseKind::Create2, Link::Serial { .. }) => {
+            if world.is_some() {
+                bail!("--world applies to --base sim only");
+            }
+            let mut robot = Create2::open(&link, Create2Config::default(), Timestamp::now())?;
+            arm(&mut robot)?;
+            println!(
+                "{}: Create 2 armed, OI mode {}",
+                robot.device(),
+                robot
+                    .oi_mode()
+                    .map_or_else(|| "?".to_owned(), |m| m.to_string())
+            );
+            drive_loop(&mut robot, twist, duration)
+        }
+        (BaseKind::Create2, Link::Sim) => {
+            bail!("--base create2 needs a serial link: --link serial:/dev/ttyUSB0@115200")
+        }
+        (BaseKind::Create2, other) => Err(anyhow!(cris::DeviceError::Unsupported {
+            device: other.to_string(),
+            what: "the Create 2 over a CAN link",
+        })),
+    }
+}
+
+/// Updates the Create until it confirms the commanded mode (or faults).
+fn arm(robot: &mut Create2) -> anyhow::Result<()> {
+    loop {
+        if interrupted() {
+            let _ = robot.shutdown();
+            bail!("interrupted while arming {}", robot.device());
+        }
+        if let Err(e) = robot.update(Timestamp::now()) {
+            let report = robot
+                .fault_report()
+                .map_or_else(|| e.to_string(), |r| r.to_string());
+            let _ = robot.shutdown();
+            bail!("cannot arm the robot: {report}");
+        }
+        if robot.is_armed() {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn drive_loop<R: Robot>(
+    robot: &mut R,
+    twist: Twist,
+    duration: Option<Duration>,
+) -> anyhow::Result<()> {
+    let start = Instant::now();
+    let mut next_print = start;
+    let mut failure = None;
+    loop {
+        let now = Timestamp::now();
+        if interrupted() {
+            println!("interrupted: stopping");
+            break;
+        }
+        if duration.is_some_and(|d| start.elapsed() >= d) {
+            break;
+        }
+        if let Err(e) = robot.set_twist(twist, now) {
+            failure = Some(anyhow!("{}: command rejected: {e}", robot.device()));
+            break;
+        }
+        if let Err(e) = robot.update(now) {
+            failure = Some(anyhow!(
+                "{}",
+                robot
+                    .fault_report()
+                    .map_or_else(|| format!("{}: {e}", robot.device()), |r| r.to_string())
+            ));
+            break;
+        }
+        if Instant::now() >= next_print {
+            println!("{}", status_line(start.elapsed().as_secs_f64(), &*robot));
+            next_print += PRINT_EVERY;
+        }
+        std::thread::sleep(CYCLE);
+    }
+    // Zero velocity for a few cycles (so the command goes out), then release the robot.
+    for _ in 0..5 {
+        let now = Timestamp::now();
+        robot.stop(now);
+        if robot.update(now).is_err() {
+            break;
+        }
+        std::thread::sleep(CYCLE);
+    }
+    let shutdown = robot.shutdown();
+    println!("{}", status_line(start.elapsed().as_secs_f64(), &*robot));
+    println!("{}: stopped; {}", robot.device(), robot.link_stats());
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    shutdown?;
+    Ok(())
+}
+
+fn probe(link: &str, timeout: Duration) -> anyhow::Result<()> {
+    match Link::parse(link)? {
+        Link::Sim => {
+            println!("sim: the simulated base answers (it always does)");
+            Ok(())
+        }
+        l @ Link::Serial { .. } => {
+            let report = cris::create2::probe(&l, timeout)?;
+            println!("{report}");
+            Ok(())
+        }
+        other => Err(anyhow!(cris::DeviceError::Unsupported {
+            device: other.to_string(),
+            what: "probing a CAN link",
+        })),
+    }
+}

@@ -1,0 +1,193 @@
+//! `opros cris ...` against the Create 2 emulator on a pseudo-terminal, and against the
+//! simulated base.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use ::cris::create2::OiMode;
+use ::cris::create2::codec::opcode;
+use ::cris::create2::emulator::{EmulatorConfig, PtyEmulator};
+
+fn opros() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_opros"))
+}
+
+/// The `x=` values of the status lines, in order.
+fn xs(stdout: &str) -> Vec<f64> {
+    stdout
+        .lines()
+        .filter(|l| l.starts_with("t="))
+        .filter_map(|l| {
+            let x = l.split_whitespace().find_map(|w| w.strip_prefix("x="))?;
+            x.parse().ok()
+        })
+        .collect()
+}
+
+#[test]
+fn cris_drive_create2_moves_forward_and_stops_the_oi() {
+    let emu = PtyEmulator::spawn(EmulatorConfig::default()).unwrap();
+    let link = format!("serial:{}", emu.path().display());
+    let out = opros()
+        .args(["cris", "drive", "--base", "create2", "--link", &link])
+        .args(["--linear", "0.2", "--angular", "0", "--for", "1s"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "exit {}:\n{stdout}\n{stderr}",
+        out.status
+    );
+    assert!(stdout.contains("Create 2 armed, OI mode Safe"), "{stdout}");
+    let x = xs(&stdout);
+    assert!(x.len() >= 5, "about 10 status lines a second:\n{stdout}");
+    let last = *x.last().unwrap();
+    assert!(
+        last > 0.1 && last < 0.3,
+        "0.2 m/s for 1 s: x = {last}\n{stdout}"
+    );
+    assert!(
+        x.windows(2).all(|w| w[1] >= w[0]),
+        "x never decreases: {x:?}"
+    );
+    assert!(
+        stdout.contains("bump L- R-") && stdout.contains("15.60 V"),
+        "{stdout}"
+    );
+    // The emulator saw zero velocity and then Stop (173) at the end.
+    assert!(emu.wait_until(Duration::from_secs(5), |s| s.mode == OiMode::Off));
+    let s = emu.snapshot();
+    assert_eq!(s.last_opcode, Some(opcode::STOP));
+    assert_eq!(s.count(opcode::STOP), 1);
+    assert_eq!(s.wheels_mm_s, (0, 0));
+    assert!(s.count(opcode::DRIVE_DIRECT) >= 2);
+    assert!(s.truth.x > 0.1, "{:?}", s.truth);
+}
+
+#[test]
+fn cris_drive_stops_the_robot_on_sigint() {
+    let emu = PtyEmulator::spawn(EmulatorConfig::default()).unwrap();
+    let link = format!("serial:{}", emu.path().display());
+    let mut child = opros()
+        .args(["cris", "drive", "--base", "create2", "--link", &link])
+        .args(["--linear", "0.1", "--angular", "0.2"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    // Wait for a few status lines with the robot moving.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut moving = 0;
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        if line.starts_with("t=") && emu.snapshot().wheels_mm_s != (0, 0) {
+            moving += 1;
+        }
+        if moving >= 3 || Instant::now() > deadline {
+            break;
+        }
+    }
+    assert!(moving >= 3, "the robot did not start moving");
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let rest: Vec<String> = lines.map_while(Result::ok).collect();
+    let status = child.wait().unwrap();
+    assert!(status.success(), "exit {status} after SIGINT: {rest:?}");
+    assert!(
+        rest.iter().any(|l| l == "interrupted: stopping"),
+        "{rest:?}"
+    );
+    assert!(emu.wait_until(Duration::from_secs(5), |s| s.mode == OiMode::Off));
+    let s = emu.snapshot();
+    assert_eq!((s.last_opcode, s.wheels_mm_s), (Some(opcode::STOP), (0, 0)));
+}
+
+#[test]
+fn cris_drive_sim_moves_and_bumps_into_the_world() {
+    let out = opros()
+        .args([
+            "cris",
+            "drive",
+            "--base",
+            "sim",
+            "--linear",
+            "0.3",
+            "--angular",
+            "0",
+        ])
+        .args(["--for", "1500ms", "--world", "rect:0.5,-1,0.6,1"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let x = xs(&stdout);
+    let last = *x.last().unwrap();
+    // The wall at x = 0.5 stops the 0.17 m radius body at x ≈ 0.33.
+    assert!((last - 0.33).abs() < 0.02, "x = {last}\n{stdout}");
+    assert!(
+        stdout.contains("bump L* R*"),
+        "the bumpers close at the wall:\n{stdout}"
+    );
+    assert!(stdout.contains("sim: stopped"), "{stdout}");
+
+    let out = opros()
+        .args(["cris", "drive", "--base", "sim", "--world", "circle:1,1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("a circle needs 3 numbers `x,y,r`, found 2"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn cris_probe_reports_the_emulator_and_names_a_missing_device() {
+    let emu = PtyEmulator::spawn(EmulatorConfig::default()).unwrap();
+    let link = format!("serial:{}", emu.path().display());
+    let out = opros()
+        .args(["cris", "probe", "--link", &link])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("iRobot Create 2 OI answers: mode Passive"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("battery 15.60 V"), "{stdout}");
+    assert!(stdout.contains("charge 2.400/2.696 Ah"), "{stdout}");
+
+    let out = opros()
+        .args([
+            "cris",
+            "probe",
+            "--link",
+            "serial:/dev/ttyNoSuchCreate@115200",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr
+            .contains("serial:/dev/ttyNoSuchCreate@115200: cannot open: No such file or directory"),
+        "{stderr}"
+    );
+}
