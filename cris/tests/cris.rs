@@ -236,14 +236,19 @@ fn pty_deadman_stops_the_wheels() {
         ..relaxed()
     };
     let mut drv = armed(&emu, cfg);
-    run_until(
-        &mut drv,
-        Duration::from_secs(10),
-        Some(Twist::new(0.1, 0.0)),
-        "moving",
-        |_| emu.snapshot().wheels_mm_s == (100, 100),
-    );
-    let last_command = Instant::now();
+    // Command until the robot moves; remember when the last command was given.
+    let give_up = Instant::now() + Duration::from_secs(10);
+    let last_command = loop {
+        let at = Instant::now();
+        let now = Timestamp::now();
+        drv.set_twist(Twist::new(0.1, 0.0), now).unwrap();
+        drv.update(now).unwrap();
+        if emu.snapshot().wheels_mm_s == (100, 100) {
+            break at;
+        }
+        assert!(Instant::now() < give_up, "the robot did not start moving");
+        std::thread::sleep(Duration::from_millis(5));
+    };
     // Commands stop; updates go on.
     run_until(&mut drv, Duration::from_secs(10), None, "deadman", |_| {
         emu.snapshot().wheels_mm_s == (0, 0)
@@ -494,6 +499,39 @@ fn steady_state_frame_io_does_not_allocate() {
     assert_eq!(n, 1);
 }
 
+#[test]
+fn steady_state_simulation_does_not_allocate() {
+    let cfg = RobotConfig {
+        sim: cris::sim::SimConfig {
+            world: cris::sim::World::parse("rect:3,-3,3.2,3;circle:1,1.5,0.3;rect:-3,-3,-2.8,3")
+                .unwrap(),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut t = Timestamp::from_millis(0);
+    let mut robot = open_device("sim", &cfg, t).unwrap();
+    let mut step = |robot: &mut Box<dyn cris::Robot>, i: u64| {
+        t += Duration::from_millis(10);
+        let w = if (i / 300) % 2 == 0 { 0.4 } else { -0.4 };
+        robot.set_twist(Twist::new(0.3, w), t).unwrap();
+        robot.update(t).unwrap();
+        std::hint::black_box((robot.odometry(), robot.bumpers(), robot.battery()));
+    };
+    for i in 0..100 {
+        step(&mut robot, i);
+    }
+    let ((), allocations) = allocations_in(|| {
+        for i in 100..10_100 {
+            step(&mut robot, i);
+        }
+    });
+    assert_eq!(
+        allocations, 0,
+        "{allocations} allocations in 10000 simulation steps"
+    );
+}
+
 // ---------------------------------------------------------------------------------------------
 // Probe.
 
@@ -509,8 +547,9 @@ fn probe_reports_what_answers_or_exactly_why_nothing_does() {
     assert!(text.contains("mode Passive (woken with Start)"), "{text}");
     // A robot already in Safe mode keeps it and reports it.
     let mut drv = armed(&emu, relaxed());
-    drv.shutdown().ok();
+    drv.shutdown().unwrap();
     drop(drv);
+    assert!(emu.wait_until(Duration::from_secs(5), |s| s.mode == OiMode::Off));
     emu.with(|e| {
         let mut out = Vec::new();
         e.receive(&[128, 131], Timestamp::now(), &mut out);
