@@ -513,7 +513,11 @@ fn steady_state_simulation_does_not_allocate() {
     let mut robot = open_device("sim", &cfg, t).unwrap();
     let mut step = |robot: &mut Box<dyn cris::Robot>, i: u64| {
         t += Duration::from_millis(10);
-        let w = if (i / 300).is_multiple_of(2) { 0.4 } else { -0.4 };
+        let w = if (i / 300).is_multiple_of(2) {
+            0.4
+        } else {
+            -0.4
+        };
         robot.set_twist(Twist::new(0.3, w), t).unwrap();
         robot.update(t).unwrap();
         std::hint::black_box((robot.odometry(), robot.bumpers(), robot.battery()));
