@@ -32,3 +32,8 @@ fi
 export OPROS_PY="$PWD/.venv/bin/python"
 
 cargo test --workspace --locked "$@"
+
+# The slot handoff protocol under loom (every interleaving within the preemption bound); it
+# needs `--cfg loom`, hence its own target directory.
+RUSTFLAGS="--cfg loom" CARGO_TARGET_DIR=target/loom \
+    cargo test -p rt-executor --test loom --release --locked

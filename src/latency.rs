@@ -159,9 +159,7 @@ pub fn run(args: LatencyArgs) -> anyhow::Result<()> {
     }
     let mut overall = figures("", &LatencySummary::of(&all));
     overall.executor = "all".into();
-    overall.policy = per_core
-        .first()
-        .map_or("-".into(), |c| c.policy.clone());
+    overall.policy = per_core.first().map_or("-".into(), |c| c.policy.clone());
     overall.priority = per_core.first().map_or(0, |c| c.priority);
     let out = LatencyOutput {
         interval_us: args.interval,
@@ -200,8 +198,17 @@ pub fn run(args: LatencyArgs) -> anyhow::Result<()> {
     let row = |c: &CoreFigures, label: String| {
         println!(
             "{:<6} {:>7} {:>11} {:>3} {:>9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
-            label, c.tid, c.policy, c.priority, c.cycles, c.min_us, c.avg_us, c.p50_us, c.p99_us,
-            c.p999_us, c.max_us
+            label,
+            c.tid,
+            c.policy,
+            c.priority,
+            c.cycles,
+            c.min_us,
+            c.avg_us,
+            c.p50_us,
+            c.p99_us,
+            c.p999_us,
+            c.max_us
         )
     };
     for c in &out.cores {

@@ -1,5 +1,7 @@
 //! `opros`: the command-line tool and engine of the OPRoS platform.
 
+mod check;
+mod cris_cmd;
 mod latency;
 
 use clap::{Parser, Subcommand};
@@ -14,6 +16,12 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Check a profile (component, service, data, composite or application) and everything it
+    /// references; print what will run. Exit 0 if it has no errors, 1 otherwise.
+    Check(check::CheckArgs),
+    /// Bring up robot bases through the common robot interface set (CRIS).
+    #[command(subcommand)]
+    Cris(cris_cmd::CrisCommand),
     /// Measure the wakeup latency of the platform's periodic executors (a cyclictest counterpart).
     Latency(latency::LatencyArgs),
 }
@@ -28,10 +36,13 @@ fn main() -> std::process::ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Latency(a) => latency::run(a),
+        Command::Check(a) => check::run(a),
+        Command::Cris(c) => cris_cmd::run(c).map(|()| true),
+        Command::Latency(a) => latency::run(a).map(|()| true),
     };
     match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(true) => std::process::ExitCode::SUCCESS,
+        Ok(false) => std::process::ExitCode::FAILURE,
         Err(e) => {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE

@@ -59,7 +59,10 @@ impl Component for Motor {
 fn main() -> anyhow::Result<()> {
     let mut container = Container::new(ContainerConfig::default());
     let mode = ExecutionMode::Periodic(PeriodicSpec::new(Duration::from_millis(1), 80));
-    container.add(ComponentSpec::new("encoder", mode), Box::new(Encoder { counts: 0 }))?;
+    container.add(
+        ComponentSpec::new("encoder", mode),
+        Box::new(Encoder { counts: 0 }),
+    )?;
     container.add(
         ComponentSpec::new("controller", mode),
         Box::new(SpeedController {
@@ -68,7 +71,10 @@ fn main() -> anyhow::Result<()> {
             last: 0.0,
         }),
     )?;
-    container.add(ComponentSpec::new("motor", mode), Box::new(Motor { speed: 0.0 }))?;
+    container.add(
+        ComponentSpec::new("motor", mode),
+        Box::new(Motor { speed: 0.0 }),
+    )?;
     for plan in container.plan() {
         println!(
             "executor {}: period {:?}, {} priority {}, core {:?}, members {}",

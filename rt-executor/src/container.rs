@@ -20,12 +20,15 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use crate::component::{Component, Context};
-use crate::executor::{self, ExecutorConfig, ExecutorHandle, Member};
+use crate::executor::{self, ExecutorConfig, Member};
 use crate::lifecycle::{LifecycleError, Request, State};
+use crate::monitor::{self, MonitorHandle, Registry, lock};
 use crate::port::{PortDecls, PortProvider};
 use crate::properties::Properties;
 use crate::realtime::{self, HostReport};
-use crate::report::{ComponentReport, ContainerReport, ExecutorReport, PortReport};
+use crate::report::{
+    ComponentReport, ContainerReport, ExecutorReport, MigrationReport, PortReport,
+};
 use crate::slot::{OwnerId, Slot};
 use crate::spec::{CoreSelection, ExecutionMode, SchedPolicy};
 use crate::stats::LatencySummary;
@@ -40,9 +43,11 @@ pub struct ContainerConfig {
     pub prefault_stack: usize,
     /// How long a lifecycle request waits for a busy component.
     pub request_timeout: Duration,
-    /// Delay between spawning the executors and their first release (time for their realtime
-    /// setup).
+    /// Delay between the end of the executors' realtime setup and their first release.
     pub start_delay: Duration,
+    /// The cores executors may use (automatic spread and migrations); `None`: every core the
+    /// process may run on.
+    pub cores: Option<Vec<usize>>,
 }
 
 impl Default for ContainerConfig {
@@ -51,7 +56,8 @@ impl Default for ContainerConfig {
             lock_memory: true,
             prefault_stack: 512 * 1024,
             request_timeout: Duration::from_secs(5),
-            start_delay: Duration::from_millis(20),
+            start_delay: Duration::from_millis(2),
+            cores: None,
         }
     }
 }
@@ -144,9 +150,11 @@ pub struct Container {
     provider: Option<Arc<dyn PortProvider>>,
     slots: Vec<Arc<Slot>>,
     by_name: HashMap<String, usize>,
-    executors: Vec<ExecutorHandle>,
+    registry: Arc<Registry>,
+    monitor: Option<MonitorHandle>,
+    started: bool,
     host: Option<HostReport>,
-    next_owner: OwnerId,
+    stop_failures: Vec<String>,
 }
 
 impl Default for Container {
@@ -158,14 +166,20 @@ impl Default for Container {
 impl Container {
     /// An empty container.
     pub fn new(config: ContainerConfig) -> Self {
+        let registry = Registry::new();
+        if let Some(c) = &config.cores {
+            *lock(&registry.cores) = c.clone();
+        }
         Container {
             config,
             provider: None,
             slots: Vec::new(),
             by_name: HashMap::new(),
-            executors: Vec::new(),
+            registry: Arc::new(registry),
+            monitor: None,
+            started: false,
             host: None,
-            next_owner: 1,
+            stop_failures: Vec::new(),
         }
     }
 
@@ -180,7 +194,7 @@ impl Container {
         spec: ComponentSpec,
         component: Box<dyn Component>,
     ) -> Result<(), ContainerError> {
-        if !self.executors.is_empty() {
+        if self.started {
             return Err(ContainerError::Running(spec.name));
         }
         if self.by_name.contains_key(&spec.name) {
@@ -215,7 +229,7 @@ impl Container {
 
     /// The executors that will form (or have formed), without starting anything.
     pub fn plan(&self) -> Vec<ExecutorPlan> {
-        let cores = crate::os::allowed_cores();
+        let cores = lock(&self.registry.cores).clone();
         let mut auto_cursor = 0usize;
         let mut auto_core = |sel: CoreSelection| -> Option<usize> {
             match sel {
@@ -318,23 +332,35 @@ impl Container {
     /// Sets up the process (mlockall), spawns the executors, then starts every Ready component in
     /// the order added.
     pub fn start(&mut self) -> Result<(), ContainerError> {
-        if self.executors.is_empty() {
+        if !self.started {
             self.spawn_executors()?;
+            self.started = true;
         }
         let r = self.apply_all(Request::Start, &[State::Ready, State::Inactive], false);
-        for e in &self.executors {
-            e.unpark();
-        }
+        self.unpark_all();
         r
     }
 
     fn spawn_executors(&mut self) -> Result<(), ContainerError> {
         self.host = Some(realtime::setup_process(self.config.lock_memory));
         let plans = self.plan();
-        let origin = MonoTime::now() + self.config.start_delay;
+        let mut monitor_priority: Option<(SchedPolicy, u8)> = None;
+        let mut periodic = Vec::new();
         for plan in plans {
-            let id = self.next_owner;
-            self.next_owner += 1;
+            let id = self.registry.next_id();
+            if plan.periodic {
+                let p = (plan.config.policy, plan.config.priority);
+                monitor_priority = Some(match monitor_priority {
+                    None => p,
+                    Some(m)
+                        if p.0 != SchedPolicy::Other
+                            && (m.0 == SchedPolicy::Other || p.1 > m.1) =>
+                    {
+                        p
+                    }
+                    Some(m) => m,
+                });
+            }
             let slots: Vec<Arc<Slot>> = plan
                 .members
                 .iter()
@@ -345,10 +371,6 @@ impl Container {
             }
             let name = plan.config.name.clone();
             let handle = if plan.periodic {
-                let period_ns = nanos(plan.config.period).max(1);
-                // Align the time origin to a multiple of the period, so that executors of
-                // harmonic periods release together.
-                let t0 = MonoTime::from_nanos(origin.as_nanos().div_ceil(period_ns) * period_ns);
                 let members = slots
                     .into_iter()
                     .map(|s| {
@@ -359,7 +381,13 @@ impl Container {
                         Member::new(s, deadline, budget)
                     })
                     .collect();
-                executor::spawn_periodic(id, plan.config, members, t0, 0)
+                executor::spawn_periodic(executor::PeriodicJob::new(
+                    id,
+                    plan.config,
+                    members,
+                    None,
+                    0,
+                ))
             } else {
                 match slots.into_iter().next() {
                     Some(s) => executor::spawn_non_periodic(id, plan.config, s),
@@ -367,11 +395,63 @@ impl Container {
                 }
             };
             match handle {
-                Ok(h) => self.executors.push(h),
+                Ok(h) => {
+                    if !h.shared.config.period.is_zero() {
+                        periodic.push(h.shared.clone());
+                    }
+                    self.registry.add_executor(h)
+                }
                 Err(source) => return Err(ContainerError::Spawn { name, source }),
             }
         }
+        // Release the periodic executors together once every thread has done its realtime setup
+        // (prefaulting, pinning), so that no first cycle is late because a neighbour was still
+        // setting up. The time origin of each is aligned to a multiple of its period, so that
+        // executors of harmonic periods release together.
+        let setup_deadline = MonoTime::now() + Duration::from_secs(5);
+        while periodic.iter().any(|e| !e.running.load(Ordering::Acquire))
+            && MonoTime::now() < setup_deadline
+        {
+            crate::os::sleep_for(Duration::from_micros(200));
+        }
+        let origin = MonoTime::now() + self.config.start_delay;
+        for e in &periodic {
+            let period_ns = nanos(e.config.period).max(1);
+            e.set_t0(MonoTime::from_nanos(
+                origin.as_nanos().div_ceil(period_ns) * period_ns,
+            ));
+        }
+        self.unpark_all();
+        if !periodic.is_empty() {
+            self.registry
+                .start_standbys(periodic.len(), self.config.prefault_stack);
+        }
+        if let Some((policy, priority)) = monitor_priority {
+            // One level above the highest periodic executor (SCHED_FIFO), so it always runs.
+            let (policy, priority) = match policy {
+                SchedPolicy::Other => (SchedPolicy::Other, 0),
+                _ => (SchedPolicy::Fifo, priority.saturating_add(1).min(99)),
+            };
+            let m = monitor::spawn(
+                self.registry.clone(),
+                self.slots.clone(),
+                policy,
+                priority,
+                self.config.prefault_stack,
+            )
+            .map_err(|source| ContainerError::Spawn {
+                name: "deadline-monitor".into(),
+                source,
+            })?;
+            self.monitor = Some(m);
+        }
         Ok(())
+    }
+
+    fn unpark_all(&self) {
+        for e in lock(&self.registry.executors).iter() {
+            e.unpark();
+        }
     }
 
     /// Takes every periodic component, in the order added, into one [`SteppedExecutor`] that runs
@@ -379,11 +459,11 @@ impl Container {
     /// components are started by [`Container::start`]-free requests (`request(name, Start)`) or
     /// by calling [`Container::initialize`] and then `request`.
     pub fn stepped(&mut self) -> Result<crate::executor::SteppedExecutor, ContainerError> {
-        if !self.executors.is_empty() {
+        if self.started {
             return Err(ContainerError::Running("stepped executor".into()));
         }
-        let id = self.next_owner;
-        self.next_owner += 1;
+        self.started = true;
+        let id = self.registry.next_id();
         let mut period = Duration::ZERO;
         let members: Vec<Member> = self
             .slots
@@ -422,10 +502,29 @@ impl Container {
     /// Stops every Active component in reverse order, then stops and joins every executor.
     pub fn stop(&mut self) -> Result<(), ContainerError> {
         let r = self.apply_all(Request::Stop, &[State::Active], true);
-        for e in &mut self.executors {
-            e.stop_and_join();
-        }
+        self.join_threads();
         r
+    }
+
+    fn join_threads(&mut self) {
+        if let Some(m) = &mut self.monitor {
+            m.stop();
+        }
+        self.monitor = None;
+        self.registry.shutdown_standbys();
+        let timeout = self.config.request_timeout;
+        let mut failures = Vec::new();
+        for e in lock(&self.registry.executors).iter_mut() {
+            if let Err(msg) = e.stop_and_join(timeout) {
+                failures.push(msg);
+            }
+        }
+        self.stop_failures.extend(failures);
+    }
+
+    /// Executors that did not stop (a component stuck in a callback), as messages.
+    pub fn stop_failures(&self) -> &[String] {
+        &self.stop_failures
     }
 
     /// Destroys every component not yet Destroyed (stopping Active ones first), in reverse order.
@@ -453,9 +552,7 @@ impl Container {
             .ok_or_else(|| LifecycleError::NoSuchComponent(name.to_string()))?;
         let r = slot.request(req, self.config.request_timeout);
         if req == Request::Start {
-            for e in &self.executors {
-                e.unpark();
-            }
+            self.unpark_all();
         }
         r
     }
@@ -485,11 +582,11 @@ impl Container {
             .clone()
             .unwrap_or_else(|| realtime::setup_process(false));
         let mut executor_of: HashMap<OwnerId, String> = HashMap::new();
-        let executors = self
-            .executors
+        let events = lock(&self.registry.events).clone();
+        let shared = self.registry.shared_executors();
+        let executors = shared
             .iter()
-            .map(|h| {
-                let s = &h.shared;
+            .map(|s| {
                 executor_of.insert(s.id, s.config.name.clone());
                 let (wakeup, cycle) = s
                     .hist
@@ -508,8 +605,12 @@ impl Container {
                     skipped_releases: s.skipped_releases.load(Ordering::Relaxed),
                     wakeup,
                     cycle,
-                    members: s.members.lock().map(|m| m.clone()).unwrap_or_default(),
-                    migrations: Vec::new(),
+                    members: lock(&s.members).clone(),
+                    migrations: events
+                        .iter()
+                        .filter(|ev| ev.executor == s.config.name)
+                        .filter_map(|ev| MigrationReport::from_event(ev, &shared))
+                        .collect(),
                 }
             })
             .collect();
@@ -541,6 +642,8 @@ impl Container {
             host,
             executors,
             components,
+            overruns: events,
+            stop_failures: self.stop_failures.clone(),
         }
     }
 
@@ -548,10 +651,65 @@ impl Container {
     /// allocates the copies). Use it to merge or re-bucket figures; [`Container::report`] gives
     /// the summaries.
     pub fn executor_histograms(&self) -> Vec<(String, crate::stats::ExecutorHistograms)> {
-        self.executors
+        self.registry
+            .shared_executors()
             .iter()
-            .map(|h| (h.shared.config.name.clone(), h.shared.hist.read(|x| x.clone())))
+            .map(|s| (s.config.name.clone(), s.hist.read(|x| x.clone())))
             .collect()
+    }
+
+    /// Moves every member of the running periodic executor `executor` to a fresh executor of the
+    /// same period, priority and policy on `core` (`None`: the same pinning choice as a
+    /// migration), on the same release timeline and without losing or repeating a cycle (see
+    /// [`crate::handoff`]). The old executor's thread ends once it has nothing left. Returns the
+    /// new executor's name.
+    pub fn rehome(&self, executor: &str, core: Option<usize>) -> Result<String, ContainerError> {
+        let err = |reason: String| ContainerError::InvalidSpec {
+            component: executor.to_string(),
+            reason,
+        };
+        let e = self
+            .registry
+            .shared_executors()
+            .into_iter()
+            .find(|e| e.config.name == executor && e.alive.load(Ordering::Acquire))
+            .ok_or_else(|| err("no running executor of that name".into()))?;
+        if e.config.period.is_zero() {
+            return Err(err("only periodic executors can be rehomed".into()));
+        }
+        let members: Vec<Arc<Slot>> = self
+            .slots
+            .iter()
+            .filter(|s| s.owner() == e.id)
+            .cloned()
+            .collect();
+        if members.is_empty() {
+            return Err(err("the executor has no members".into()));
+        }
+        let first_cycle = if e.in_cycle.load(Ordering::Acquire) {
+            e.current_cycle.load(Ordering::Acquire)
+        } else {
+            e.next_cycle.load(Ordering::Acquire)
+        };
+        let core = core.or_else(|| monitor::choose_core(&self.registry, &e));
+        monitor::move_to_successor(
+            &self.registry,
+            &e,
+            members,
+            core,
+            first_cycle,
+            self.config.prefault_stack,
+        )
+        .map(|s| s.name)
+        .map_err(|source| ContainerError::Spawn {
+            name: format!("successor of {executor}"),
+            source,
+        })
+    }
+
+    /// Every overrun the deadline monitor detected so far.
+    pub fn overruns(&self) -> Vec<crate::monitor::OverrunEvent> {
+        lock(&self.registry.events).clone()
     }
 
     /// Publishes every component's histograms now (waits for each to be free between callbacks),
@@ -575,9 +733,7 @@ fn slot_ports(slot: &Slot) -> Vec<PortReport> {
 
 impl Drop for Container {
     fn drop(&mut self) {
-        for e in &mut self.executors {
-            e.stop_and_join();
-        }
+        self.join_threads();
     }
 }
 

@@ -11,8 +11,9 @@
 //! ```
 //!
 //! Releases are computed from `t0`, never from the previous wakeup, so there is no drift. When a
-//! cycle ends after the next release, the executor does not run a burst of late cycles: it
-//! continues with the first release still in the future and counts the ones it skipped.
+//! cycle ends after the next release (an overrun), the next cycle runs at once, late, provided its
+//! period has not wholly passed; releases whose whole period has passed are skipped and counted,
+//! so an overrun never causes a burst of late cycles.
 //!
 //! A **non-periodic executor** is a dedicated thread that calls `on_execute` then `on_update` in a
 //! loop while its one component is Active, and parks while it is not.
@@ -23,6 +24,7 @@
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
+
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
@@ -82,7 +84,8 @@ impl Member {
 pub struct ExecutorShared {
     pub(crate) id: OwnerId,
     pub(crate) config: ExecutorConfig,
-    pub(crate) t0: MonoTime,
+    /// Time origin of the release timeline (ns); 0 until the container releases the executor.
+    t0: AtomicU64,
     stop: AtomicBool,
     pub(crate) obtained: Mutex<Option<RtObtained>>,
     /// Cycles run.
@@ -102,9 +105,35 @@ pub struct ExecutorShared {
     pub(crate) hist: Reader<ExecutorHistograms>,
     pub(crate) members: Mutex<Vec<String>>,
     pub(crate) running: AtomicBool,
+    /// Whether a cycle is in progress (between its wakeup and the end of its last `on_update`).
+    pub(crate) in_cycle: AtomicBool,
+    /// The cycle the executor sleeps for, or runs.
+    pub(crate) next_cycle: AtomicU64,
+    /// Start of the first cycle this executor ran (ns; 0 until then).
+    pub(crate) first_cycle_start: AtomicU64,
+    /// Index of the second cycle it ran (`u64::MAX` until then): after a migration, the first
+    /// regular release of the moved members.
+    pub(crate) second_cycle: AtomicU64,
+    /// Start of that second cycle (ns; 0 until then).
+    pub(crate) second_cycle_start: AtomicU64,
+    /// Set by the deadline monitor when it demoted this thread; the thread restores its priority
+    /// at the end of the overrunning cycle.
+    pub(crate) demoted: AtomicBool,
+    /// False once the thread has ended.
+    pub(crate) alive: AtomicBool,
 }
 
 impl ExecutorShared {
+    /// The time origin of the release timeline (zero before the executor is released).
+    pub(crate) fn t0(&self) -> MonoTime {
+        MonoTime::from_nanos(self.t0.load(Ordering::Acquire))
+    }
+
+    /// Releases the executor: its cycle k is released at `t0 + k·period`.
+    pub(crate) fn set_t0(&self, t0: MonoTime) {
+        self.t0.store(t0.as_nanos().max(1), Ordering::Release);
+    }
+
     /// The executor's name.
     pub fn name(&self) -> &str {
         &self.config.name
@@ -123,12 +152,31 @@ pub(crate) struct ExecutorHandle {
 }
 
 impl ExecutorHandle {
-    pub(crate) fn stop_and_join(&mut self) {
+    /// Asks the thread to stop and joins it. A thread stuck in a callback (a component that
+    /// never returns) is given `timeout`, then detached: the result says so, naming the component.
+    pub(crate) fn stop_and_join(&mut self, timeout: Duration) -> Result<(), String> {
         self.shared.request_stop();
-        if let Some(t) = self.thread.take() {
-            t.thread().unpark();
-            let _ = t.join();
+        let Some(t) = self.thread.take() else {
+            return Ok(());
+        };
+        t.thread().unpark();
+        let start = MonoTime::now();
+        while !t.is_finished() {
+            if start.elapsed() >= timeout {
+                let inside = self.shared.current_member.load(Ordering::Acquire);
+                let msg = format!(
+                    "executor '{}' did not stop within {} ms: a component is still inside a                      callback (slot {}); its thread is left running until the process exits",
+                    self.shared.config.name,
+                    timeout.as_millis(),
+                    inside.saturating_sub(1)
+                );
+                tracing::error!("{msg}");
+                return Err(msg);
+            }
+            crate::os::sleep_for(Duration::from_millis(1));
         }
+        let _ = t.join();
+        Ok(())
     }
 
     pub(crate) fn unpark(&self) {
@@ -141,14 +189,29 @@ impl ExecutorHandle {
 fn new_shared(
     id: OwnerId,
     config: ExecutorConfig,
-    t0: MonoTime,
+    t0: Option<MonoTime>,
     members: Vec<String>,
 ) -> (Arc<ExecutorShared>, Recorder<ExecutorHistograms>) {
-    let (rec, reader) = stats::channel::<ExecutorHistograms>();
-    let shared = Arc::new(ExecutorShared {
+    new_shared_with(
         id,
         config,
         t0,
+        members,
+        stats::channel::<ExecutorHistograms>(),
+    )
+}
+
+fn new_shared_with(
+    id: OwnerId,
+    config: ExecutorConfig,
+    t0: Option<MonoTime>,
+    members: Vec<String>,
+    (rec, reader): (Recorder<ExecutorHistograms>, Reader<ExecutorHistograms>),
+) -> (Arc<ExecutorShared>, Recorder<ExecutorHistograms>) {
+    let shared = Arc::new(ExecutorShared {
+        id,
+        config,
+        t0: AtomicU64::new(t0.map_or(0, |t| t.as_nanos().max(1))),
         stop: AtomicBool::new(false),
         obtained: Mutex::new(None),
         cycles: AtomicU64::new(0),
@@ -161,30 +224,153 @@ fn new_shared(
         hist: reader,
         members: Mutex::new(members),
         running: AtomicBool::new(false),
+        in_cycle: AtomicBool::new(false),
+        next_cycle: AtomicU64::new(0),
+        first_cycle_start: AtomicU64::new(0),
+        second_cycle: AtomicU64::new(u64::MAX),
+        second_cycle_start: AtomicU64::new(0),
+        demoted: AtomicBool::new(false),
+        alive: AtomicBool::new(true),
     });
     (shared, rec)
 }
 
-/// Spawns a periodic executor whose first release is cycle `first_cycle` of the timeline
-/// `t0 + k·period`. Its members must already be owned by `id`.
-pub(crate) fn spawn_periodic(
-    id: OwnerId,
-    config: ExecutorConfig,
+/// A periodic executor ready to run: what its thread needs.
+pub(crate) struct PeriodicJob {
+    pub(crate) shared: Arc<ExecutorShared>,
     members: Vec<Member>,
-    t0: MonoTime,
+    rec: Recorder<ExecutorHistograms>,
     first_cycle: u64,
-) -> std::io::Result<ExecutorHandle> {
-    let names = members.iter().map(|m| m.slot.name.to_string()).collect();
-    let (shared, rec) = new_shared(id, config, t0, names);
-    let s = shared.clone();
+}
+
+impl PeriodicJob {
+    /// A job whose first release is cycle `first_cycle` of the timeline `t0 + k·period`; with
+    /// `t0 = None` the thread waits, after its realtime setup, until
+    /// [`ExecutorShared::set_t0`] releases it. Its members must already be owned by `id`.
+    pub(crate) fn new(
+        id: OwnerId,
+        config: ExecutorConfig,
+        members: Vec<Member>,
+        t0: Option<MonoTime>,
+        first_cycle: u64,
+    ) -> PeriodicJob {
+        Self::with_histograms(id, config, members, t0, first_cycle, stats::channel())
+    }
+
+    /// As [`PeriodicJob::new`], with histograms allocated beforehand (a standby holds a set, so
+    /// that a migration does not allocate and fault in megabytes on its critical path).
+    pub(crate) fn with_histograms(
+        id: OwnerId,
+        config: ExecutorConfig,
+        members: Vec<Member>,
+        t0: Option<MonoTime>,
+        first_cycle: u64,
+        hist: (Recorder<ExecutorHistograms>, Reader<ExecutorHistograms>),
+    ) -> PeriodicJob {
+        let names = members.iter().map(|m| m.slot.name.to_string()).collect();
+        let (shared, rec) = new_shared_with(id, config, t0, names, hist);
+        PeriodicJob {
+            shared,
+            members,
+            rec,
+            first_cycle,
+        }
+    }
+
+    /// Runs the executor on the calling thread until it is stopped or has no members left.
+    pub(crate) fn run(self) {
+        periodic_main(self.shared, self.members, self.rec, self.first_cycle)
+    }
+}
+
+/// Spawns a thread for a periodic executor.
+pub(crate) fn spawn_periodic(job: PeriodicJob) -> std::io::Result<ExecutorHandle> {
+    let shared = job.shared.clone();
     let thread = std::thread::Builder::new()
         .name(truncate_thread_name(&shared.config.name))
         .stack_size(EXECUTOR_STACK_SIZE)
-        .spawn(move || periodic_main(s, members, rec, first_cycle))?;
+        .spawn(move || job.run())?;
     Ok(ExecutorHandle {
         shared,
         thread: Some(thread),
     })
+}
+
+/// A parked thread with a prefaulted stack, waiting to become an executor: a migration hands it
+/// its members instead of spawning a thread (whose stack, under `mlockall`, is faulted in by the
+/// spawning thread: milliseconds), so that moved members run again within microseconds.
+pub(crate) struct Standby {
+    job: Arc<Mutex<Option<PeriodicJob>>>,
+    tid: Arc<std::sync::atomic::AtomicI32>,
+    thread: JoinHandle<()>,
+    /// Histograms for the executor it will become.
+    pub(crate) hist: Option<(Recorder<ExecutorHistograms>, Reader<ExecutorHistograms>)>,
+}
+
+impl Standby {
+    /// Spawns a standby thread that prefaults `prefault_stack` bytes of its stack and parks.
+    pub(crate) fn spawn(prefault_stack: usize, stop: Arc<AtomicBool>) -> std::io::Result<Standby> {
+        let job: Arc<Mutex<Option<PeriodicJob>>> = Arc::default();
+        let tid: Arc<std::sync::atomic::AtomicI32> = Arc::default();
+        let (j, t) = (job.clone(), tid.clone());
+        let thread = std::thread::Builder::new()
+            .name("standby".into())
+            .stack_size(EXECUTOR_STACK_SIZE)
+            .spawn(move || {
+                crate::os::prefault_stack(prefault_stack);
+                t.store(crate::os::current_tid(), Ordering::Release);
+                loop {
+                    let taken = match j.lock() {
+                        Ok(mut g) => g.take(),
+                        Err(p) => p.into_inner().take(),
+                    };
+                    if let Some(job) = taken {
+                        job.run();
+                        return;
+                    }
+                    if stop.load(Ordering::Acquire) {
+                        return;
+                    }
+                    std::thread::park_timeout(Duration::from_millis(100));
+                }
+            })?;
+        Ok(Standby {
+            job,
+            tid,
+            thread,
+            hist: Some(stats::channel()),
+        })
+    }
+
+    /// Hands the standby a job; it starts at once. Its policy, priority and core are applied
+    /// from here before it is woken: woken as an ordinary thread, it could wait behind the very
+    /// offender it replaces on the core it last ran on.
+    pub(crate) fn start(self, job: PeriodicJob) -> ExecutorHandle {
+        let shared = job.shared.clone();
+        let tid = self.tid.load(Ordering::Acquire);
+        if tid != 0 {
+            if let Some(core) = shared.config.core {
+                let _ = crate::os::pin_thread(tid, core);
+            }
+            let _ =
+                crate::os::set_thread_scheduler(tid, shared.config.policy, shared.config.priority);
+        }
+        match self.job.lock() {
+            Ok(mut g) => *g = Some(job),
+            Err(p) => *p.into_inner() = Some(job),
+        }
+        self.thread.thread().unpark();
+        ExecutorHandle {
+            shared,
+            thread: Some(self.thread),
+        }
+    }
+
+    /// Ends an unused standby.
+    pub(crate) fn dismiss(self) {
+        self.thread.thread().unpark();
+        let _ = self.thread.join();
+    }
 }
 
 fn truncate_thread_name(name: &str) -> String {
@@ -290,6 +476,7 @@ fn run_member(
         .store(slot.index as u32 + 1, Ordering::Release);
     let ok = slot.run_cycle_callback(inner, cb, Some(k));
     shared.current_member.store(0, Ordering::Release);
+    slot.apply_overrun_stop(inner, cb);
     let end = MonoTime::now();
     let spent = nanos(end.saturating_since(start));
     if cb == Callback::Execute {
@@ -315,17 +502,42 @@ fn periodic_main(
     first_cycle: u64,
 ) {
     setup_thread(&shared);
+    // Wait to be released: the container sets the time origin once every executor is set up.
+    while shared.t0.load(Ordering::Acquire) == 0 {
+        if shared.stop.load(Ordering::Acquire) {
+            shared.running.store(false, Ordering::Release);
+            shared.alive.store(false, Ordering::Release);
+            return;
+        }
+        std::thread::park_timeout(Duration::from_millis(1));
+    }
     let period = shared.config.period;
     let period_ns = nanos(period).max(1);
-    let t0 = shared.t0;
+    let t0 = shared.t0();
     let mut k = first_cycle;
+    let mut ran = 0u64;
     loop {
         let release = MonoTime::from_nanos(t0.as_nanos() + k * period_ns);
+        shared.next_cycle.store(k, Ordering::Release);
         crate::os::sleep_until(release);
         if shared.stop.load(Ordering::Acquire) {
             break;
         }
         let start = MonoTime::now();
+        shared.in_cycle.store(true, Ordering::Release);
+        match ran {
+            0 => shared
+                .first_cycle_start
+                .store(start.as_nanos(), Ordering::Release),
+            1 => {
+                shared
+                    .second_cycle_start
+                    .store(start.as_nanos(), Ordering::Release);
+                shared.second_cycle.store(k, Ordering::Release);
+            }
+            _ => {}
+        }
+        ran += 1;
         rec.live()
             .wakeup
             .saturating_record(nanos(start.saturating_since(release)));
@@ -342,9 +554,20 @@ fn periodic_main(
         }
         if members.iter().any(|m| m.moved) {
             members.retain(|m| !m.moved);
+            if let Ok(mut names) = shared.members.try_lock() {
+                names.retain(|n| members.iter().any(|m| &*m.slot.name == n.as_str()));
+            }
         }
 
         let end = MonoTime::now();
+        shared.in_cycle.store(false, Ordering::Release);
+        if shared.demoted.swap(false, Ordering::AcqRel) {
+            // The overrunning cycle is over: back to the configured priority.
+            let _ = crate::os::set_current_thread_scheduler(
+                shared.config.policy,
+                shared.config.priority,
+            );
+        }
         rec.live()
             .cycle
             .saturating_record(nanos(end.saturating_since(start)));
@@ -353,21 +576,27 @@ fn periodic_main(
         let mut next_k = k + 1;
         if end.as_nanos() > next {
             shared.overruns.fetch_add(1, Ordering::Relaxed);
-            // Continue with the first release still in the future.
+            // The next cycle runs at once, late, if its period has not wholly passed; releases
+            // whose whole period has passed are skipped and counted.
             let now = MonoTime::now().as_nanos();
-            let first_future = (now - t0.as_nanos()) / period_ns + 1;
-            if first_future > next_k {
+            let current_window = (now - t0.as_nanos()) / period_ns;
+            if current_window > next_k {
                 shared
                     .skipped_releases
-                    .fetch_add(first_future - next_k, Ordering::Relaxed);
-                next_k = first_future;
+                    .fetch_add(current_window - next_k, Ordering::Relaxed);
+                next_k = current_window;
             }
         }
         rec.maybe_publish(end, false);
         k = next_k;
+        if members.is_empty() {
+            // Every member moved away: this executor has nothing left to run.
+            break;
+        }
     }
     rec.maybe_publish(MonoTime::now(), true);
     shared.running.store(false, Ordering::Release);
+    shared.alive.store(false, Ordering::Release);
 }
 
 /// Runs the two-phase cycle of a set of members on the caller's thread, one cycle per call to
@@ -384,7 +613,7 @@ pub struct SteppedExecutor {
 impl SteppedExecutor {
     pub(crate) fn new(id: OwnerId, config: ExecutorConfig, members: Vec<Member>) -> Self {
         let names = members.iter().map(|m| m.slot.name.to_string()).collect();
-        let (shared, rec) = new_shared(id, config, MonoTime::now(), names);
+        let (shared, rec) = new_shared(id, config, Some(MonoTime::now()), names);
         SteppedExecutor {
             shared,
             members,
@@ -428,7 +657,12 @@ pub(crate) fn spawn_non_periodic(
     config: ExecutorConfig,
     slot: Arc<Slot>,
 ) -> std::io::Result<ExecutorHandle> {
-    let (shared, rec) = new_shared(id, config, MonoTime::now(), vec![slot.name.to_string()]);
+    let (shared, rec) = new_shared(
+        id,
+        config,
+        Some(MonoTime::now()),
+        vec![slot.name.to_string()],
+    );
     let s = shared.clone();
     let thread = std::thread::Builder::new()
         .name(truncate_thread_name(&shared.config.name))
@@ -492,4 +726,5 @@ fn non_periodic_main(
     }
     rec.maybe_publish(MonoTime::now(), true);
     shared.running.store(false, Ordering::Release);
+    shared.alive.store(false, Ordering::Release);
 }

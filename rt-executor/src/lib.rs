@@ -15,7 +15,9 @@
 pub mod component;
 pub mod container;
 pub mod executor;
+pub mod handoff;
 pub mod lifecycle;
+pub mod monitor;
 pub mod os;
 pub mod port;
 pub mod properties;

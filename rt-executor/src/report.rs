@@ -2,7 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::executor::ExecutorShared;
 use crate::lifecycle::State;
+use crate::monitor::{OverrunAction, OverrunEvent};
 use crate::port::PortCountersSnapshot;
 use crate::realtime::{HostReport, RtObtained};
 use crate::spec::SchedPolicy;
@@ -17,6 +19,10 @@ pub struct ContainerReport {
     pub executors: Vec<ExecutorReport>,
     /// Every component.
     pub components: Vec<ComponentReport>,
+    /// Every deadline overrun detected while the offender was running, in order.
+    pub overruns: Vec<OverrunEvent>,
+    /// Executors that did not stop (a component stuck in a callback).
+    pub stop_failures: Vec<String>,
 }
 
 /// One deadline-overrun migration (see the deadline monitor).
@@ -38,8 +44,65 @@ pub struct MigrationReport {
     pub to_core: Option<usize>,
     /// Deadline → detection (µs).
     pub detection_latency_us: f64,
-    /// Detection → first release of the moved members on the new executor (µs).
-    pub time_to_first_release_us: f64,
+    /// Detection → start of the new executor's first cycle, which completes the interrupted one
+    /// (µs; `None` if it has not run yet).
+    pub time_to_first_cycle_us: Option<f64>,
+    /// The cycle the offender overran.
+    pub overrun_cycle: u64,
+    /// The first regular (on-grid) cycle of the moved members on the new executor.
+    pub resumed_cycle: Option<u64>,
+    /// Offender's deadline → start of the moved members' first regular cycle, in periods.
+    pub periods_to_resume: Option<f64>,
+    /// Whether the offender's executor was demoted to priority 1 for the rest of its overrunning
+    /// cycle.
+    pub demoted_offender: bool,
+}
+
+impl MigrationReport {
+    /// Builds the report of a migration event, reading the new executor's first cycles.
+    pub(crate) fn from_event(
+        ev: &OverrunEvent,
+        executors: &[std::sync::Arc<ExecutorShared>],
+    ) -> Option<Self> {
+        use std::sync::atomic::Ordering;
+        let OverrunAction::Migrated {
+            moved,
+            to_executor,
+            from_core,
+            to_core,
+            demoted_offender,
+        } = &ev.action
+        else {
+            return None;
+        };
+        let to = executors.iter().find(|e| &e.config.name == to_executor);
+        let first = to
+            .map(|e| e.first_cycle_start.load(Ordering::Acquire))
+            .filter(|&t| t != 0);
+        let resumed = to
+            .map(|e| e.second_cycle.load(Ordering::Acquire))
+            .filter(|&k| k != u64::MAX);
+        let periods = to.and_then(|e| {
+            let start = e.second_cycle_start.load(Ordering::Acquire);
+            (start != 0)
+                .then(|| (start as f64 - ev.deadline_ns as f64) / e.config.period.as_nanos() as f64)
+        });
+        Some(MigrationReport {
+            detected_at_ns: ev.detected_at_ns,
+            offender: ev.offender.clone(),
+            moved: moved.clone(),
+            from_executor: ev.executor.clone(),
+            to_executor: to_executor.clone(),
+            from_core: *from_core,
+            to_core: *to_core,
+            detection_latency_us: ev.detection_latency_us,
+            time_to_first_cycle_us: first.map(|t| t.saturating_sub(ev.detected_at_ns) as f64 / 1e3),
+            overrun_cycle: ev.cycle,
+            resumed_cycle: resumed,
+            periods_to_resume: periods,
+            demoted_offender: *demoted_offender,
+        })
+    }
 }
 
 /// One executor.

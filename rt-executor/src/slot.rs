@@ -1,43 +1,9 @@
-//! The slot that owns one component, and the protocol that keeps its callbacks exclusive.
-//!
-//! # The slot word
-//!
-//! Every slot has one `AtomicU64`:
-//!
-//! ```text
-//!   bits 63..32  owner   id of the executor allowed to run the cycle callbacks (0: none)
-//!   bit 2        CONTROL a lifecycle request is waiting: executors back off this member
-//!   bit 1        PENDING an event, a service request or a trigger waits to be processed
-//!   bit 0        BUSY    some thread is inside a callback of this component
-//! ```
-//!
-//! Rules (each is a single compare-and-swap or fetch-op on the word):
-//!
-//! 1. **Claim.** A thread may touch the component (and its context and statistics) only after it
-//!    set BUSY by a CAS from a word with BUSY clear. An executor claims *as owner*: the CAS also
-//!    requires the owner field to be its own id (and CONTROL clear); if the owner differs, the
-//!    member has moved to another executor and the executor drops it. The port service thread
-//!    and the container claim *as anyone*.
-//! 2. **Release.** The holder clears BUSY by a CAS that also requires PENDING clear. If PENDING
-//!    is set, the holder clears PENDING (keeping BUSY), processes the pending work (events,
-//!    requests, a passive trigger) and tries again. So work announced while the component was busy
-//!    is never lost and always runs right after the current callback, on the holder's thread.
-//! 3. **Notify.** Whoever has work for the component sets PENDING, then tries to claim as anyone;
-//!    if that succeeds it releases at once, which processes the work by rule 2. If the claim fails,
-//!    the current holder will see PENDING at its release.
-//! 4. **Move.** Changing the owner is a CAS that keeps the low bits; it may happen while the
-//!    component is BUSY. The old owner finishes the callback it is in, and its next claim fails
-//!    (rule 1), so from then on only the new owner runs the cycle callbacks.
-//! 5. Each cycle callback records the cycle index it ran for (`last_execute_cycle`,
-//!    `last_update_cycle`, written while BUSY): an executor never runs a callback twice for the
-//!    same cycle, even around a move.
-//!
-//! Together: at most one thread is inside a component at any time (rule 1), and no notification
-//! is lost (rules 2 and 3).
+//! The slot that owns one component: its context, statistics and lifecycle state, guarded by
+//! the slot word of [`crate::handoff`] so that callbacks of one component never overlap.
 
 use std::cell::UnsafeCell;
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
@@ -48,14 +14,8 @@ use crate::spec::ExecutionMode;
 use crate::stats::{self, ComponentCounters, ComponentHistograms, Reader, Recorder};
 use crate::time::MonoTime;
 
-pub(crate) const BUSY: u64 = 1;
-pub(crate) const PENDING: u64 = 1 << 1;
-pub(crate) const CONTROL: u64 = 1 << 2;
-const OWNER_SHIFT: u32 = 32;
-const LOW_BITS: u64 = (1 << OWNER_SHIFT) - 1;
-
-/// Identifies an executor as the owner of slots (0: no executor).
-pub type OwnerId = u32;
+pub use crate::handoff::{ClaimError, OwnerId};
+use crate::handoff::{ReleaseStep, SlotWord};
 
 /// Runs a callback, catching a panic. `Err((error, panicked))` on failure.
 pub(crate) fn guarded(f: impl FnOnce() -> ComponentResult) -> Result<(), (ComponentError, bool)> {
@@ -83,28 +43,19 @@ pub(crate) struct SlotInner {
     pub(crate) last_update_cycle: Option<u64>,
 }
 
-/// Why a claim failed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum ClaimError {
-    /// The slot is owned by another executor now.
-    Moved,
-    /// Another thread is inside a callback.
-    Busy,
-    /// A lifecycle request is waiting for the slot.
-    Control,
-}
-
 /// One component and everything that belongs to it.
 pub struct Slot {
     pub(crate) index: usize,
     pub(crate) name: Arc<str>,
     pub(crate) mode: ExecutionMode,
-    word: AtomicU64,
+    word: SlotWord,
     state: AtomicU8,
     inner: UnsafeCell<SlotInner>,
     pub(crate) counters: Arc<ComponentCounters>,
     pub(crate) hist_reader: Reader<ComponentHistograms>,
     last_fault: Mutex<Option<Fault>>,
+    /// Set by the deadline monitor under the `stop` overrun policy: fail when the callback returns.
+    pub(crate) overrun_stop: AtomicBool,
     port_counters: crate::port::PortCounterRegistry,
 }
 
@@ -169,7 +120,7 @@ impl Slot {
                 index,
                 name,
                 mode,
-                word: AtomicU64::new(0),
+                word: SlotWord::new(),
                 state: AtomicU8::new(State::Created as u8),
                 inner: UnsafeCell::new(SlotInner {
                     component,
@@ -181,6 +132,7 @@ impl Slot {
                 counters,
                 hist_reader: reader,
                 last_fault: Mutex::new(None),
+                overrun_stop: AtomicBool::new(false),
                 port_counters,
             }
         })
@@ -205,7 +157,7 @@ impl Slot {
     /// The executor allowed to run its cycle callbacks.
     #[inline]
     pub fn owner(&self) -> OwnerId {
-        (self.word.load(Ordering::Acquire) >> OWNER_SHIFT) as OwnerId
+        self.word.owner()
     }
 
     /// The last fault, if any.
@@ -224,127 +176,61 @@ impl Slot {
         }
     }
 
-    /// Rule 4: moves the slot from executor `from` to executor `to`. False if `from` is not the
-    /// owner.
-    #[cfg_attr(not(test), allow(dead_code))]
+    /// Moves the slot from executor `from` to executor `to` (handoff rule 4). False if `from` is
+    /// not the owner.
     pub(crate) fn move_owner(&self, from: OwnerId, to: OwnerId) -> bool {
-        let mut w = self.word.load(Ordering::Acquire);
-        loop {
-            if (w >> OWNER_SHIFT) as OwnerId != from {
-                return false;
-            }
-            let new = (u64::from(to) << OWNER_SHIFT) | (w & LOW_BITS);
-            match self
-                .word
-                .compare_exchange_weak(w, new, Ordering::AcqRel, Ordering::Acquire)
-            {
-                Ok(_) => return true,
-                Err(cur) => w = cur,
-            }
-        }
+        self.word.move_owner(from, to)
     }
 
     /// Sets the owner regardless of the current one (used before any executor runs).
     pub(crate) fn assign_owner(&self, to: OwnerId) {
-        let mut w = self.word.load(Ordering::Acquire);
-        loop {
-            let new = (u64::from(to) << OWNER_SHIFT) | (w & LOW_BITS);
-            match self
-                .word
-                .compare_exchange_weak(w, new, Ordering::AcqRel, Ordering::Acquire)
-            {
-                Ok(_) => return,
-                Err(cur) => w = cur,
-            }
-        }
+        self.word.assign_owner(to)
     }
 
-    /// Rule 1, as executor `owner`.
+    /// Handoff rule 1, as executor `owner`.
     #[inline]
     pub(crate) fn try_claim_as(&self, owner: OwnerId) -> Result<SlotGuard<'_>, ClaimError> {
-        let mut w = self.word.load(Ordering::Acquire);
-        loop {
-            if (w >> OWNER_SHIFT) as OwnerId != owner {
-                return Err(ClaimError::Moved);
-            }
-            if w & BUSY != 0 {
-                return Err(ClaimError::Busy);
-            }
-            if w & CONTROL != 0 {
-                return Err(ClaimError::Control);
-            }
-            match self
-                .word
-                .compare_exchange_weak(w, w | BUSY, Ordering::AcqRel, Ordering::Acquire)
-            {
-                Ok(_) => return Ok(SlotGuard { slot: self }),
-                Err(cur) => w = cur,
-            }
-        }
+        self.word.try_claim_as(owner)?;
+        Ok(SlotGuard { slot: self })
     }
 
-    /// Rule 1, as anyone (port service thread, container).
+    /// Handoff rule 1, as anyone (port service thread, container).
     #[inline]
     pub(crate) fn try_claim_any(&self) -> Option<SlotGuard<'_>> {
-        let mut w = self.word.load(Ordering::Acquire);
-        loop {
-            if w & BUSY != 0 {
-                return None;
-            }
-            match self
-                .word
-                .compare_exchange_weak(w, w | BUSY, Ordering::AcqRel, Ordering::Acquire)
-            {
-                Ok(_) => return Some(SlotGuard { slot: self }),
-                Err(cur) => w = cur,
-            }
-        }
+        // `then`, not `then_some`: a guard built eagerly and dropped would release a BUSY bit
+        // that another thread holds.
+        self.word.try_claim_any().then(|| SlotGuard { slot: self })
     }
 
     /// Claims for a lifecycle request: raises CONTROL so executors back off, then waits (sleeping
     /// in 100 µs steps) for the slot to become free, up to `timeout`.
     pub(crate) fn claim_for_control(&self, timeout: Duration) -> Result<SlotGuard<'_>, Duration> {
         let start = MonoTime::now();
-        self.word.fetch_or(CONTROL, Ordering::AcqRel);
+        self.word.raise_control();
         loop {
             if let Some(g) = self.try_claim_any() {
-                self.word.fetch_and(!CONTROL, Ordering::AcqRel);
+                self.word.clear_control();
                 return Ok(g);
             }
             let waited = start.elapsed();
             if waited >= timeout {
-                self.word.fetch_and(!CONTROL, Ordering::AcqRel);
+                self.word.clear_control();
                 return Err(waited);
             }
             crate::os::sleep_for(Duration::from_micros(100));
         }
     }
 
-    /// Rule 2.
+    /// Handoff rule 2.
     fn release(&self) {
-        let mut w = self.word.load(Ordering::Acquire);
-        loop {
-            if w & PENDING != 0 {
-                self.word.fetch_and(!PENDING, Ordering::AcqRel);
-                self.process_pending();
-                w = self.word.load(Ordering::Acquire);
-                continue;
-            }
-            match self.word.compare_exchange_weak(
-                w,
-                w & !BUSY,
-                Ordering::Release,
-                Ordering::Acquire,
-            ) {
-                Ok(_) => return,
-                Err(cur) => w = cur,
-            }
+        while self.word.release_step() == ReleaseStep::Pending {
+            self.process_pending();
         }
     }
 
-    /// Rule 3: something arrived for this component.
+    /// Handoff rule 3: something arrived for this component.
     pub(crate) fn notify(&self) {
-        self.word.fetch_or(PENDING, Ordering::AcqRel);
+        self.word.announce();
         if let Some(g) = self.try_claim_any() {
             drop(g);
         }
@@ -412,6 +298,27 @@ impl Slot {
                 self.fail(inner, cb, e, panicked);
                 false
             }
+        }
+    }
+
+    /// Under the `stop` overrun policy: if the monitor flagged this component, move it to Error
+    /// now that its callback returned. Called with BUSY held.
+    pub(crate) fn apply_overrun_stop(&self, inner: &mut SlotInner, cb: Callback) {
+        if self.overrun_stop.swap(false, Ordering::AcqRel) && self.state() == State::Active {
+            self.fail(
+                inner,
+                cb,
+                ComponentError::Failed("deadline overrun (overrun policy: stop)"),
+                false,
+            );
+        }
+    }
+
+    /// The periodic spec of the component, if periodic.
+    pub(crate) fn periodic_spec(&self) -> Option<crate::spec::PeriodicSpec> {
+        match self.mode {
+            ExecutionMode::Periodic(p) => Some(p),
+            _ => None,
         }
     }
 

@@ -245,6 +245,8 @@ pub struct ComponentCounters {
     pub contention_skips: AtomicU64,
     /// Passive triggers (on_execute runs caused by a port or a call).
     pub triggers: AtomicU64,
+    /// Deadline overruns detected by the monitor while the component was still running.
+    pub overruns: AtomicU64,
 }
 
 /// A copy of [`ComponentCounters`].
@@ -274,6 +276,8 @@ pub struct ComponentCountersSnapshot {
     pub contention_skips: u64,
     /// See [`ComponentCounters::triggers`].
     pub triggers: u64,
+    /// See [`ComponentCounters::overruns`].
+    pub overruns: u64,
 }
 
 impl ComponentCounters {
@@ -293,6 +297,7 @@ impl ComponentCounters {
             requests_rejected: r(&self.requests_rejected),
             contention_skips: r(&self.contention_skips),
             triggers: r(&self.triggers),
+            overruns: r(&self.overruns),
         }
     }
 }

@@ -1,0 +1,5 @@
+//! Tests of the `opros` command line, running the built binary.
+
+mod check;
+mod cris;
+mod latency;
