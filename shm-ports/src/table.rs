@@ -102,7 +102,9 @@ pub enum TableError {
         second: PortKind,
     },
     /// A required port is connected to more than one provided port.
-    #[error("required port {required} is connected to {first} and to {second}; a required port connects to exactly one provided port")]
+    #[error(
+        "required port {required} is connected to {first} and to {second}; a required port connects to exactly one provided port"
+    )]
     RequiredTwice {
         /// The required port.
         required: Endpoint,
@@ -146,7 +148,8 @@ pub enum TableError {
 /// so a huge size is rejected at connect time rather than silently bounded.
 pub const MAX_QUEUE_SIZE: usize = 1024;
 
-pub(crate) const UFIFO_HINT: &str = "; an unbounded FIFO (UFIFO) is not realtime: give the input a bounded FIFO";
+pub(crate) const UFIFO_HINT: &str =
+    "; an unbounded FIFO (UFIFO) is not realtime: give the input a bounded FIFO";
 
 /// Checks a policy's size.
 pub(crate) fn check_policy(input: &Endpoint, policy: InputPolicy) -> Result<(), TableError> {
@@ -159,7 +162,11 @@ pub(crate) fn check_policy(input: &Endpoint, policy: InputPolicy) -> Result<(), 
             input: input.clone(),
             size,
             max: MAX_QUEUE_SIZE,
-            hint: if size > MAX_QUEUE_SIZE { UFIFO_HINT } else { "" },
+            hint: if size > MAX_QUEUE_SIZE {
+                UFIFO_HINT
+            } else {
+                ""
+            },
         });
     }
     Ok(())
@@ -313,7 +320,10 @@ impl ConnectionTable {
 
     /// The required ports connected to a provided port, sorted (the index is the caller id).
     pub fn callers_of(&self, provided: &Endpoint) -> &[Endpoint] {
-        self.provided.get(provided).map(Vec::as_slice).unwrap_or(&[])
+        self.provided
+            .get(provided)
+            .map(Vec::as_slice)
+            .unwrap_or(&[])
     }
 
     /// The declaration of a data/event port, if known.
@@ -335,9 +345,7 @@ impl ConnectionTable {
         if let Some(d) = local {
             return d.policy;
         }
-        self.port_decl(input)
-            .map(|d| d.policy)
-            .unwrap_or_default()
+        self.port_decl(input).map(|d| d.policy).unwrap_or_default()
     }
 
     /// Distinct components among `endpoints` (an upper bound of the processes involved).
@@ -432,14 +440,18 @@ mod tests {
             BTreeMap::new(),
         )
         .unwrap_err();
-        assert!(err.to_string().contains("exactly one provided port"), "{err}");
+        assert!(
+            err.to_string().contains("exactly one provided port"),
+            "{err}"
+        );
     }
 
     #[test]
     fn sizing_follows_policies_and_rejects_unbounded_queues() {
         let t = ConnectionTable::new(
             vec![
-                Connection::data(("a", "out"), ("b", "in")).with_queue(InputPolicy::Lifo { size: 4 }),
+                Connection::data(("a", "out"), ("b", "in"))
+                    .with_queue(InputPolicy::Lifo { size: 4 }),
                 Connection::data(("a", "out"), ("c", "in")).with_queue(InputPolicy::Last),
             ],
             BTreeMap::new(),
@@ -456,8 +468,10 @@ mod tests {
             }
         );
         let err = ConnectionTable::new(
-            vec![Connection::data(("a", "out"), ("b", "in"))
-                .with_queue(InputPolicy::Fifo { size: 1 << 20 })],
+            vec![
+                Connection::data(("a", "out"), ("b", "in"))
+                    .with_queue(InputPolicy::Fifo { size: 1 << 20 }),
+            ],
             BTreeMap::new(),
         )
         .unwrap_err();

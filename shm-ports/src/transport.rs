@@ -8,13 +8,13 @@ use std::thread::JoinHandle;
 
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder};
+use iceoryx2::prelude::PortFactory;
 use iceoryx2::prelude::{
     AllocationStrategy, BackpressureStrategy, FileName, Path, SemanticString, SignalHandlingMode,
 };
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::service::port_factory::request_response::PortFactory as RrFactory;
-use iceoryx2::prelude::PortFactory;
 use rt_executor::port::{
     PortDecl, PortDecls, PortDirection, PortKind, PortOpenError, PortProvider, RawClient,
     RawPublisher, RawServer, RawSubscriber, ServiceDecl, Wake,
@@ -32,7 +32,7 @@ use crate::iox::{
     SampleHeader, Svc, TypeKey, lines_for, transport_err,
 };
 use crate::table::{
-    Connection, ConnectionTable, Endpoint, OutputSizing, TableError, check_policy, queue_len,
+    Connection, ConnectionTable, Endpoint, OutputSizing, TableError, borrowed_for, check_policy, queue_len,
 };
 
 /// Creating the transport failed.
@@ -129,7 +129,12 @@ impl ShmTransportBuilder {
             .unwrap_or_else(|| format!("opros-{}", std::process::id()));
         let node = NodeBuilder::new()
             .config(&config)
-            .name(&node_name.as_str().try_into().map_err(|e| setup(format!("node name: {e:?}")))?)
+            .name(
+                &node_name
+                    .as_str()
+                    .try_into()
+                    .map_err(|e| setup(format!("node name: {e:?}")))?,
+            )
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .map_err(|e| setup(format!("node: {e:?}")))?;
@@ -140,8 +145,8 @@ impl ShmTransportBuilder {
             listeners: 1,
             nodes: 2,
         };
-        let ctl_factory = iox::open_event(&node, &me, &ctl_name, ctl_sizing)
-            .map_err(|e| setup(e.to_string()))?;
+        let ctl_factory =
+            iox::open_event(&node, &me, &ctl_name, ctl_sizing).map_err(|e| setup(e.to_string()))?;
         let ctl_notifier = ctl_factory
             .notifier_builder()
             .default_event_id(iox::EVENT_COMMAND)
@@ -341,7 +346,8 @@ impl ShmTransport {
     /// Removes the resources of dead peers now (the port service thread also does it
     /// periodically). Returns how many dead nodes were cleaned up.
     pub fn cleanup_dead_peers(&self) -> usize {
-        self.shared.with_node(|n| n.try_cleanup_dead_nodes().cleanups as usize)
+        self.shared
+            .with_node(|n| n.try_cleanup_dead_nodes().cleanups as usize)
     }
 
     /// The estimated bytes of the data segment the output `component.port` creates.
@@ -394,7 +400,11 @@ impl Shared {
 }
 
 fn payload_lines(decl: &PortDecl) -> usize {
-    let len = if decl.payload.slice { decl.max_len.max(1) } else { 1 };
+    let len = if decl.payload.slice {
+        decl.max_len.max(1)
+    } else {
+        1
+    };
     lines_for(decl.payload.bytes_for(len))
 }
 
@@ -446,7 +456,13 @@ fn open_pubsub(
         node,
         me,
         &format!("the data service of {output}"),
-        || builder().open_with_attributes(&verifier).map_err(dne),
+        || {
+            node.service_builder(&sn)
+                .publish_subscribe::<[Line64]>()
+                .user_header::<SampleHeader>()
+                .open_with_attributes(&verifier)
+                .map_err(dne)
+        },
         || builder().create_with_attributes(&specifier).map_err(exists),
         || {
             let f = node
@@ -519,7 +535,14 @@ fn open_rr(
         node,
         me,
         &format!("the service of {provided}"),
-        || builder().open_with_attributes(&verifier).map_err(dne),
+        || {
+            node.service_builder(&sn)
+                .request_response::<[Line64], [Line64]>()
+                .request_user_header::<RequestHeader>()
+                .response_user_header::<ResponseHeader>()
+                .open_with_attributes(&verifier)
+                .map_err(dne)
+        },
         || builder().create_with_attributes(&specifier).map_err(exists),
         || {
             let f = node
@@ -589,7 +612,11 @@ impl PortProvider for ShmTransport {
             ));
         }
         let key = TypeKey::of_payload(&decl.payload);
-        let max_len = if decl.payload.slice { decl.max_len.max(1) } else { 1 };
+        let max_len = if decl.payload.slice {
+            decl.max_len.max(1)
+        } else {
+            1
+        };
         sh.with_node(|node| {
             let data = open_pubsub(node, &me, &me, true, &key, sizing)?;
             let publisher = with_cleanup(node, &me, "the publisher", || {
@@ -653,8 +680,25 @@ impl PortProvider for ShmTransport {
             let sizing = sh.table.output_sizing(o, Some(decl));
             let (factory, subscriber, listener) = sh.with_node(|node| {
                 let data = open_pubsub(node, o, &me, false, &key, sizing)?;
+                let need = borrowed_for(policy);
+                let has = data.static_config().subscriber_max_borrowed_samples();
+                let max_buffer = data.static_config().subscriber_max_buffer_size();
+                if has < need || max_buffer < queue_len(policy) {
+                    return Err(transport_err(
+                        &me,
+                        format!(
+                            "the service of {o} was sized for queues of {max_buffer} and {has} \
+                             held samples, this input ({policy:?}) needs {} and {need}: give \
+                             the transport the declarations of every component, or set the \
+                             connection's queue",
+                            queue_len(policy)
+                        ),
+                    ));
+                }
                 let sub = with_cleanup(node, &me, "the subscriber", || {
-                    data.subscriber_builder().buffer_size(queue_len(policy)).create()
+                    data.subscriber_builder()
+                        .buffer_size(queue_len(policy))
+                        .create()
                 })?;
                 let listener = match &wake {
                     None => None,
@@ -726,7 +770,8 @@ impl PortProvider for ShmTransport {
                     nodes,
                 },
             )?;
-            let listener = with_cleanup(node, &me, "the listener", || ev.listener_builder().create())?;
+            let listener =
+                with_cleanup(node, &me, "the listener", || ev.listener_builder().create())?;
             let mut caller_events = Vec::with_capacity(callers.len());
             for c in &callers {
                 let cev = iox::open_event(
@@ -740,7 +785,9 @@ impl PortProvider for ShmTransport {
                     },
                 )?;
                 let n = with_cleanup(node, &me, "a caller's notifier", || {
-                    cev.notifier_builder().default_event_id(EVENT_ARRIVED).create()
+                    cev.notifier_builder()
+                        .default_event_id(EVENT_ARRIVED)
+                        .create()
                 })?;
                 caller_events.push((cev, n));
             }
@@ -826,7 +873,9 @@ impl PortProvider for ShmTransport {
                 },
             )?;
             let notifier = with_cleanup(node, &me, "the request notifier", || {
-                req.notifier_builder().default_event_id(EVENT_ARRIVED).create()
+                req.notifier_builder()
+                    .default_event_id(EVENT_ARRIVED)
+                    .create()
             })?;
             Ok::<_, PortOpenError>((rr, client, vec![own, req], listener, notifier))
         })?;
@@ -843,4 +892,3 @@ impl PortProvider for ShmTransport {
         )))
     }
 }
-

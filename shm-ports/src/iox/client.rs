@@ -14,10 +14,10 @@ use std::time::Duration;
 
 use iceoryx2::node::Node;
 use iceoryx2::pending_response::PendingResponse;
+use iceoryx2::port::LoanError;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::LoanError;
 use iceoryx2::prelude::PortFactory;
 use iceoryx2::request_mut_uninit::RequestMutUninit;
 use rt_executor::MonoTime;
@@ -163,11 +163,7 @@ impl IoxClient {
                 // SAFETY: the response holds `n` initialised bytes (checked against its lines),
                 // `out` has room for them, and the two do not overlap.
                 unsafe {
-                    std::ptr::copy_nonoverlapping(
-                        lines.as_ptr().cast::<u8>(),
-                        out.as_mut_ptr(),
-                        n,
-                    )
+                    std::ptr::copy_nonoverlapping(lines.as_ptr().cast::<u8>(), out.as_mut_ptr(), n)
                 };
                 Ok(Some(n))
             };
@@ -178,7 +174,9 @@ impl IoxClient {
             }
             return result;
         }
-        if !o.pending.is_connected() {
+        // `is_connected` is also false while the response channel is still being set up, so
+        // only believe it when the service has no provider at all (it died and was cleaned up).
+        if self.factory.dynamic_config().number_of_servers() == 0 && !o.pending.is_connected() {
             // No provider holds the request any more, and none answered.
             self.pending[slot] = None;
             return Err(PortCallError::NoProvider);

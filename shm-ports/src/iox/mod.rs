@@ -62,6 +62,15 @@ pub struct SampleHeader {
     pub stamp_ns: u64,
     /// Payload bytes (the lines may hold more).
     pub bytes: u64,
+    /// `CLOCK_MONOTONIC` when the publisher was created, in ns: an input that existed before
+    /// then was connected for the whole epoch, so a first sample with `seq = k` means `k` lost.
+    pub started_ns: u64,
+    /// The first sequence number sent after the publisher last saw its set of subscribers change.
+    pub join_seq: u64,
+    /// When it saw that change (`CLOCK_MONOTONIC`, ns). An input created before then joined at
+    /// the latest at `join_seq`, so a first sample `seq` means at least `seq - join_seq` lost
+    /// (exact when it is the input that joined last; never more than were lost).
+    pub join_ns: u64,
 }
 
 /// The user header of a request.
@@ -124,7 +133,8 @@ pub(crate) fn caller_event(required: &Endpoint) -> String {
 }
 
 pub(crate) fn service_name(name: &str, at: &Endpoint) -> Result<ServiceName, PortOpenError> {
-    ServiceName::new(name).map_err(|e| transport_err(at, format!("invalid service name '{name}': {e:?}")))
+    ServiceName::new(name)
+        .map_err(|e| transport_err(at, format!("invalid service name '{name}': {e:?}")))
 }
 
 /// A cold-path transport error for `at`.
@@ -203,9 +213,19 @@ fn attr_err(at: &Endpoint, what: &str) -> PortOpenError {
 
 pub(crate) fn verifier(at: &Endpoint, t: &TypeKey) -> Result<AttributeVerifier, PortOpenError> {
     let k1 = ATTR_TYPE.try_into().map_err(|_| attr_err(at, ATTR_TYPE))?;
-    let v1 = t.name.as_str().try_into().map_err(|_| attr_err(at, &t.name))?;
-    let k2 = ATTR_LAYOUT.try_into().map_err(|_| attr_err(at, ATTR_LAYOUT))?;
-    let v2 = t.layout.as_str().try_into().map_err(|_| attr_err(at, &t.layout))?;
+    let v1 = t
+        .name
+        .as_str()
+        .try_into()
+        .map_err(|_| attr_err(at, &t.name))?;
+    let k2 = ATTR_LAYOUT
+        .try_into()
+        .map_err(|_| attr_err(at, ATTR_LAYOUT))?;
+    let v2 = t
+        .layout
+        .as_str()
+        .try_into()
+        .map_err(|_| attr_err(at, &t.layout))?;
     AttributeVerifier::new()
         .require(&k1, &v1)
         .and_then(|v| v.require(&k2, &v2))
@@ -214,12 +234,27 @@ pub(crate) fn verifier(at: &Endpoint, t: &TypeKey) -> Result<AttributeVerifier, 
 
 pub(crate) fn specifier(at: &Endpoint, t: &TypeKey) -> Result<AttributeSpecifier, PortOpenError> {
     let k1 = ATTR_TYPE.try_into().map_err(|_| attr_err(at, ATTR_TYPE))?;
-    let v1 = t.name.as_str().try_into().map_err(|_| attr_err(at, &t.name))?;
-    let k2 = ATTR_LAYOUT.try_into().map_err(|_| attr_err(at, ATTR_LAYOUT))?;
-    let v2 = t.layout.as_str().try_into().map_err(|_| attr_err(at, &t.layout))?;
-    let k3 = ATTR_CREATOR.try_into().map_err(|_| attr_err(at, ATTR_CREATOR))?;
+    let v1 = t
+        .name
+        .as_str()
+        .try_into()
+        .map_err(|_| attr_err(at, &t.name))?;
+    let k2 = ATTR_LAYOUT
+        .try_into()
+        .map_err(|_| attr_err(at, ATTR_LAYOUT))?;
+    let v2 = t
+        .layout
+        .as_str()
+        .try_into()
+        .map_err(|_| attr_err(at, &t.layout))?;
+    let k3 = ATTR_CREATOR
+        .try_into()
+        .map_err(|_| attr_err(at, ATTR_CREATOR))?;
     let creator = at.to_string();
-    let v3 = creator.as_str().try_into().map_err(|_| attr_err(at, &creator))?;
+    let v3 = creator
+        .as_str()
+        .try_into()
+        .map_err(|_| attr_err(at, &creator))?;
     AttributeSpecifier::new()
         .define(&k1, &v1)
         .and_then(|s| s.define(&k2, &v2))
@@ -255,10 +290,12 @@ pub(crate) fn incompatible(
     attrs: &AttributeSet,
 ) -> PortOpenError {
     let (creator, theirs) = read_attrs(attrs);
+    // Same name: the layouts differ, so show them.
+    let same_name = theirs.name == mine.name;
     let show = |t: &TypeKey| {
         if t.name.is_empty() {
             "an untyped service".to_string()
-        } else if t.name == mine.name {
+        } else if same_name {
             format!("{} [{}]", t.name, t.layout)
         } else {
             t.name.clone()
@@ -358,29 +395,28 @@ pub(crate) fn open_event(
     sizing: EventSizing,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, PortOpenError> {
     let sn = service_name(name, at)?;
-    let mut cleaned = false;
     let mut last = String::new();
     for _ in 0..50 {
-        let r = node
-            .service_builder(&sn)
-            .event()
-            .max_notifiers(sizing.notifiers)
-            .max_listeners(sizing.listeners)
-            .max_nodes(sizing.nodes)
-            .event_id_max_value(7)
-            .notifier_dead_event(EVENT_PEER_DEAD)
-            .disable_notifier_created_event()
-            .disable_notifier_dropped_event()
-            .open_or_create();
+        let r = match node.service_builder(&sn).event().open() {
+            Ok(f) => Ok(f),
+            Err(e) if format!("{e:?}").contains("DoesNotExist") => node
+                .service_builder(&sn)
+                .event()
+                .max_notifiers(sizing.notifiers)
+                .max_listeners(sizing.listeners)
+                .max_nodes(sizing.nodes)
+                .event_id_max_value(7)
+                .notifier_dead_event(EVENT_PEER_DEAD)
+                .disable_notifier_created_event()
+                .disable_notifier_dropped_event()
+                .create()
+                .map_err(|e| format!("{e:?}")),
+            Err(e) => Err(format!("{e:?}")),
+        };
         match r {
             Ok(f) => return Ok(f),
             Err(e) => {
-                last = format!("{e:?}");
-                if !cleaned && last.contains("DoesNotSupportRequestedAmountOf") {
-                    cleaned = true;
-                    node.try_cleanup_dead_nodes();
-                    continue;
-                }
+                last = e;
                 if last.contains("AlreadyExists")
                     || last.contains("DoesNotExist")
                     || last.contains("ServiceInCorruptedState")
@@ -394,5 +430,8 @@ pub(crate) fn open_event(
             }
         }
     }
-    Err(transport_err(at, format!("cannot open event service '{name}': {last}")))
+    Err(transport_err(
+        at,
+        format!("cannot open event service '{name}': {last}"),
+    ))
 }

@@ -5,9 +5,10 @@ use std::mem::MaybeUninit;
 use std::ptr::NonNull;
 use std::sync::Arc;
 
+use iceoryx2::port::LoanError;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::LoanError;
+use iceoryx2::prelude::PortFactory;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use rt_executor::port::{PortCounters, PortSendError, RawLoan, RawPublisher};
 
@@ -24,7 +25,11 @@ pub(crate) struct IoxPublisher {
     loans: [Option<Loaned>; MAX_LOANS],
     counters: Arc<PortCounters>,
     epoch: u64,
+    started_ns: u64,
     seq: u64,
+    subscribers_seen: usize,
+    join_seq: u64,
+    join_ns: u64,
     element_size: usize,
     slice: bool,
     max_len: usize,
@@ -65,7 +70,11 @@ impl IoxPublisher {
             loans: [None, None],
             counters: Arc::new(PortCounters::default()),
             epoch: super::new_epoch(),
+            started_ns: rt_executor::MonoTime::now().as_nanos(),
             seq: 0,
+            subscribers_seen: 0,
+            join_seq: 0,
+            join_ns: 0,
             element_size,
             slice,
             max_len,
@@ -144,11 +153,22 @@ impl RawPublisher for IoxPublisher {
                 max: self.max_len,
             }));
         }
+        let now = rt_executor::MonoTime::now().as_nanos();
+        // One atomic load: has an input joined (or left) since the last send?
+        let subscribers = self._data.dynamic_config().number_of_subscribers();
+        if subscribers != self.subscribers_seen {
+            self.subscribers_seen = subscribers;
+            self.join_seq = self.seq;
+            self.join_ns = now;
+        }
         *sample.user_header_mut() = SampleHeader {
             epoch: self.epoch,
             seq: self.seq,
-            stamp_ns: rt_executor::MonoTime::now().as_nanos(),
+            stamp_ns: now,
             bytes: bytes as u64,
+            started_ns: self.started_ns,
+            join_seq: self.join_seq,
+            join_ns: self.join_ns,
         };
         // SAFETY: the caller wrote the payload it sends (the typed API writes every byte of a
         // fixed-size value; slices may leave bytes unspecified, which `[Line64]` of plain bytes

@@ -9,9 +9,7 @@ use std::sync::Arc;
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::server::Server;
-use rt_executor::port::{
-    PortCounters, PortReceiveError, PortSendError, RawRequest, RawServer,
-};
+use rt_executor::port::{PortCounters, PortReceiveError, PortSendError, RawRequest, RawServer};
 
 use super::thread::WakeRegistration;
 use super::{
@@ -75,7 +73,12 @@ impl IoxServer {
         }
     }
 
-    fn answer(&mut self, request: RawRequest, status: u32, response: &[u8]) -> Result<(), PortSendError> {
+    fn answer(
+        &mut self,
+        request: RawRequest,
+        status: u32,
+        response: &[u8],
+    ) -> Result<(), PortSendError> {
         let Some(active) = self
             .held
             .get_mut(request.handle as usize)

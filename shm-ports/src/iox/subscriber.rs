@@ -25,8 +25,11 @@ type Received = Sample<Svc, [Line64], SampleHeader>;
 
 pub(crate) struct Source {
     pub(crate) subscriber: Subscriber<Svc, [Line64], SampleHeader>,
-    pub(crate) _factory:
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [Line64], SampleHeader>,
+    pub(crate) _factory: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        Svc,
+        [Line64],
+        SampleHeader,
+    >,
     epoch: u64,
     next_seq: u64,
     staged: Option<Received>,
@@ -60,6 +63,7 @@ pub(crate) struct IoxSubscriber {
     /// The sample the reader has in hand.
     held: Option<Received>,
     counters: Arc<PortCounters>,
+    created_ns: u64,
     _wake: Vec<(WakeRegistration, EventFactory<Svc>)>,
 }
 
@@ -91,6 +95,7 @@ impl IoxSubscriber {
             stack_size,
             held: None,
             counters: Arc::new(PortCounters::default()),
+            created_ns: rt_executor::MonoTime::now().as_nanos(),
             _wake: wake,
         }
     }
@@ -109,11 +114,21 @@ impl IoxSubscriber {
                 PortCounters::bump(&self.counters.malformed);
                 continue;
             }
-            if h.epoch != src.epoch {
-                // A new publisher (or a restarted one): start counting afresh.
+            let lost = if h.epoch != src.epoch {
+                // A new publisher (or a restarted one). If it started after this input existed,
+                // this input was connected for its whole life: samples before this one are lost.
                 src.epoch = h.epoch;
-            } else if h.seq > src.next_seq {
-                let lost = h.seq - src.next_seq;
+                if h.started_ns >= self.created_ns {
+                    h.seq
+                } else if h.join_ns >= self.created_ns {
+                    h.seq.saturating_sub(h.join_seq)
+                } else {
+                    0
+                }
+            } else {
+                h.seq.saturating_sub(src.next_seq)
+            };
+            if lost > 0 {
                 let c = if matches!(self.policy, InputPolicy::Last) {
                     &self.counters.overwritten
                 } else {

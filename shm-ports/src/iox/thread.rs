@@ -18,9 +18,9 @@ use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder};
+use rt_executor::SchedPolicy;
 use rt_executor::port::Wake;
 use rt_executor::realtime::{RtObtained, ThreadRtRequest, apply_to_current_thread};
-use rt_executor::SchedPolicy;
 
 use super::{EVENT_COMMAND, Svc};
 
