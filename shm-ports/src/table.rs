@@ -109,9 +109,9 @@ pub enum TableError {
         /// The required port.
         required: Endpoint,
         /// First provided port.
-        first: Endpoint,
+        first: Box<Endpoint>,
         /// Second provided port.
-        second: Endpoint,
+        second: Box<Endpoint>,
     },
     /// Two connections to one input give different queue overrides.
     #[error("input {input}: its connections give different queues ({first:?} and {second:?})")]
@@ -274,8 +274,8 @@ impl ConnectionTable {
                         Some(p) if *p != c.to => {
                             return Err(TableError::RequiredTwice {
                                 required: c.from.clone(),
-                                first: p.clone(),
-                                second: c.to.clone(),
+                                first: Box::new(p.clone()),
+                                second: Box::new(c.to.clone()),
                             });
                         }
                         Some(_) => continue,

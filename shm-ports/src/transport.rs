@@ -32,7 +32,8 @@ use crate::iox::{
     SampleHeader, Svc, TypeKey, lines_for, transport_err,
 };
 use crate::table::{
-    Connection, ConnectionTable, Endpoint, OutputSizing, TableError, borrowed_for, check_policy, queue_len,
+    Connection, ConnectionTable, Endpoint, OutputSizing, TableError, borrowed_for, check_policy,
+    queue_len,
 };
 
 /// Creating the transport failed.
@@ -247,11 +248,11 @@ pub fn shm_usage(namespace: &str) -> (u64, u64) {
     let mut a = (0, 0);
     if let Ok(dir) = std::fs::read_dir("/dev/shm") {
         for e in dir.flatten() {
-            if e.file_name().to_string_lossy().starts_with(&prefix) {
-                if let Ok(m) = e.metadata() {
-                    a.0 += m.len();
-                    a.1 += m.blocks() * 512;
-                }
+            if e.file_name().to_string_lossy().starts_with(&prefix)
+                && let Ok(m) = e.metadata()
+            {
+                a.0 += m.len();
+                a.1 += m.blocks() * 512;
             }
         }
     }

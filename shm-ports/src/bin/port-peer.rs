@@ -320,7 +320,8 @@ impl Peer {
                     // A woken input reads only after a wake it has not consumed yet: what it
                     // receives was announced by the port service thread.
                     if let Some(f) = &i.flag {
-                        let now = f.wait_past(i.consumed, if drain { Instant::now() } else { until });
+                        let now =
+                            f.wait_past(i.consumed, if drain { Instant::now() } else { until });
                         if now <= i.consumed {
                             break;
                         }
@@ -592,13 +593,15 @@ fn main() {
                 let wake = flag.clone().map(|f| Wake(f as Arc<dyn WakeTarget>));
                 match transport.open_subscriber(&comp, &decl, wake) {
                     Ok(raw) => {
-                        peer.inputs
-                            .insert(parts[0].to_string(), Input {
+                        peer.inputs.insert(
+                            parts[0].to_string(),
+                            Input {
                                 raw,
                                 ty,
                                 flag,
                                 consumed: 0,
-                            });
+                            },
+                        );
                     }
                     Err(e) => fail(&e.to_string()),
                 }

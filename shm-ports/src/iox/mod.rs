@@ -95,7 +95,7 @@ pub struct RequestHeader {
 #[repr(C)]
 #[type_name("opros::ResponseHeader")]
 pub struct ResponseHeader {
-    /// [`STATUS_OK`] or [`STATUS_FAILED`].
+    /// 0: answered; 1: the provider refused the request.
     pub status: u32,
     /// Padding.
     pub reserved: u32,
@@ -355,10 +355,10 @@ pub(crate) fn open_or_create_typed<F, EO: std::fmt::Debug, EC: std::fmt::Debug>(
             },
             Err((false, e)) => {
                 let text = format!("{e:?}");
-                if text.contains("IncompatibleAttributes") {
-                    if let Some(err) = read_existing() {
-                        return Ok(OpenOutcome::Incompatible(err));
-                    }
+                if text.contains("IncompatibleAttributes")
+                    && let Some(err) = read_existing()
+                {
+                    return Ok(OpenOutcome::Incompatible(err));
                 }
                 if !cleaned && text.contains("DoesNotSupportRequestedAmountOf") {
                     cleaned = true;

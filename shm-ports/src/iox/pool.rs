@@ -10,7 +10,7 @@
 //! * Size classes: 64, 128, ..., 4096 bytes, 64-byte aligned. A larger (or more aligned) state is
 //!   allocated and freed directly (this only happens for port creation, never per sample).
 //! * A block freed on another thread goes to that thread's list (blocks are ordinary heap
-//!   blocks; a list is only a cache). At most [`MAX_FREE_PER_CLASS`] blocks are cached per class
+//!   blocks; a list is only a cache). At most `MAX_FREE_PER_CLASS` (4096) blocks are cached per class
 //!   and thread; a thread's cache is returned to the allocator when the thread ends.
 //! * `PoolRc` is neither `Send` nor `Sync` (like `Rc`): the port wrappers of this crate move a port
 //!   together with every sample it loaned, so all owners of one count always live on one thread.

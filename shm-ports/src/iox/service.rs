@@ -2,7 +2,7 @@
 //!
 //! It is iceoryx2's `ipc::Service` (POSIX shared memory, unix-datagram events, file-lock
 //! monitoring of nodes) with one difference: port and sample state is reference counted by
-//! [`PoolRc`](super::pool::PoolRc), so loaning a sample does not call the global allocator in
+//! `PoolRc` (see the `pool` module), so loaning a sample does not call the global allocator in
 //! steady state. Both ends of a connection must use the same variant; a raw `ipc::Service`
 //! program cannot open these services' ports (different reference counting is invisible on the
 //! wire, but keep the variants apart for clarity).

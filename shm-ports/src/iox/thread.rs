@@ -47,7 +47,8 @@ pub struct ServiceThreadConfig {
     pub priority: u8,
     /// Core to pin the thread to.
     pub core: Option<usize>,
-    /// How often dead peers are looked for and their resources removed.
+    /// How often dead peers are looked for and their resources removed (zero: never by this
+    /// thread; ports still clean up when they are created and when a call times out).
     pub cleanup_interval: Duration,
     /// Stack bytes to prefault.
     pub prefault_stack: usize,
@@ -85,7 +86,7 @@ pub struct ServiceThreadStats {
 pub(crate) enum Command {
     Attach {
         token: u64,
-        listener: SendListener,
+        listener: Box<SendListener>,
         wake: Wake,
     },
     Detach {
@@ -137,7 +138,7 @@ impl ThreadLink {
         let token = self.next_token.fetch_add(1, Ordering::Relaxed);
         self.send(Command::Attach {
             token,
-            listener: SendListener(listener),
+            listener: Box::new(SendListener(listener)),
             wake,
         })
         .then(|| WakeRegistration {
@@ -161,7 +162,7 @@ impl Drop for WakeRegistration {
 
 struct Entry {
     token: u64,
-    listener: SendListener,
+    listener: Box<SendListener>,
     wake: Wake,
 }
 
@@ -219,7 +220,11 @@ pub(crate) fn run(
             tracing::error!("port service thread: cannot attach its control listener");
             break;
         };
-        let tick = waitset.attach_interval(config.cleanup_interval).ok();
+        let tick = if config.cleanup_interval.is_zero() {
+            None
+        } else {
+            waitset.attach_interval(config.cleanup_interval).ok()
+        };
         let mut guards = Vec::with_capacity(entries.len());
         for e in &entries {
             match waitset.attach_notification(&e.listener.0) {
@@ -237,18 +242,18 @@ pub(crate) fn run(
                     rebuild = true;
                     return CallbackProgression::Stop;
                 }
-                if let Some(t) = &tick {
-                    if id.has_event_from(t) {
-                        stats.cleanups.fetch_add(1, Ordering::Relaxed);
-                        let removed = match node.lock() {
-                            Ok(n) => n.try_cleanup_dead_nodes().cleanups,
-                            Err(p) => p.into_inner().try_cleanup_dead_nodes().cleanups,
-                        };
-                        stats
-                            .dead_nodes_removed
-                            .fetch_add(removed as u64, Ordering::Relaxed);
-                        return CallbackProgression::Continue;
-                    }
+                if let Some(t) = &tick
+                    && id.has_event_from(t)
+                {
+                    stats.cleanups.fetch_add(1, Ordering::Relaxed);
+                    let removed = match node.lock() {
+                        Ok(n) => n.try_cleanup_dead_nodes().cleanups,
+                        Err(p) => p.into_inner().try_cleanup_dead_nodes().cleanups,
+                    };
+                    stats
+                        .dead_nodes_removed
+                        .fetch_add(removed, Ordering::Relaxed);
+                    return CallbackProgression::Continue;
                 }
                 for (k, g) in guards.iter().enumerate() {
                     if id.has_event_from(g) {
