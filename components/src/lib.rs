@@ -1,1 +1,28 @@
-//! components (under construction).
+//! Reusable components of the OPRoS platform.
+//!
+//! * [`hello`]: the OPRoS helloworld (`HelloMaker`, `MessagePrinter`).
+//!
+//! [`register`] adds every component type of this crate to a registry, under the names their
+//! profiles use.
+#![forbid(unsafe_code)]
+
+pub mod hello;
+
+use rt_executor::registry::Registry;
+
+/// Registers every component type of this crate.
+pub fn register(r: &mut Registry) {
+    r.component(
+        "HelloMaker",
+        "OPRoS helloworld: sends a message as data, event and service call every period",
+        |i| {
+            let message = i.properties.get("message").unwrap_or("Hello World");
+            Ok(Box::new(hello::HelloMaker::new(message)))
+        },
+    );
+    r.component(
+        "MessagePrinter",
+        "OPRoS helloworld: prints what arrives on its data, event and service ports",
+        |_| Ok(Box::new(hello::MessagePrinter::default())),
+    );
+}

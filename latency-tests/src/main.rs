@@ -1,1 +1,3 @@
+//! Reproduction of the OPRoS paper's Table 1 (under construction).
+
 fn main() {}

@@ -41,7 +41,7 @@ mod diag;
 mod loader;
 pub mod model;
 mod parse;
-mod plan;
+pub mod plan;
 pub mod types;
 mod xml;
 
@@ -51,7 +51,7 @@ use std::rc::Rc;
 
 pub use check::{CompositeInstance, DEFAULT_NODE, ExportBinding};
 pub use diag::{Diagnostic, LoadError, Location, Severity};
-pub use model::{Profile, ProfileKind};
+pub use model::{NodeSpec, Profile, ProfileKind, QueuePolicy, QueueSpec, RestartPolicy};
 pub use parse::{DEFAULT_PRIORITY, DEFAULT_QUEUE_SIZE, fmt_duration};
 pub use plan::{
     ComponentInstance, ConnectionPlan, ExecutorKind, ExecutorPlan, MissingRegistration, NodePlan,

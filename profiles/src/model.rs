@@ -157,6 +157,27 @@ impl PortKind {
     }
 }
 
+impl From<PortKind> for rt_executor::port::PortKind {
+    fn from(k: PortKind) -> Self {
+        match k {
+            PortKind::Data => rt_executor::port::PortKind::Data,
+            PortKind::Event => rt_executor::port::PortKind::Event,
+            PortKind::Service => rt_executor::port::PortKind::Service,
+        }
+    }
+}
+
+impl From<PortDirection> for rt_executor::port::PortDirection {
+    fn from(d: PortDirection) -> Self {
+        match d {
+            PortDirection::Input => rt_executor::port::PortDirection::Input,
+            PortDirection::Output => rt_executor::port::PortDirection::Output,
+            PortDirection::Provided => rt_executor::port::PortDirection::Provided,
+            PortDirection::Required => rt_executor::port::PortDirection::Required,
+        }
+    }
+}
+
 impl fmt::Display for PortKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.as_str())
@@ -277,6 +298,17 @@ impl QueueSpec {
         policy: QueuePolicy::Fifo,
         size: 16,
     };
+
+    /// The input policy the port layer applies.
+    pub fn to_policy(self) -> rt_executor::port::InputPolicy {
+        use rt_executor::port::InputPolicy;
+        let size = (self.size as usize).max(1);
+        match self.policy {
+            QueuePolicy::Fifo => InputPolicy::Fifo { size },
+            QueuePolicy::Lifo => InputPolicy::Lifo { size },
+            QueuePolicy::Last => InputPolicy::Last,
+        }
+    }
 }
 
 impl fmt::Display for QueueSpec {

@@ -94,6 +94,9 @@ pub struct PortDecl {
     pub data_type: Option<TypeName>,
     /// Service port type name of a service port.
     pub service_type: Option<String>,
+    /// The service port type profile a service port references (its methods), resolved.
+    #[serde(default)]
+    pub service_profile: Option<PathBuf>,
     /// Queue of an input data or event port (the port's own; a connection may override it, see
     /// [`ConnectionPlan::queue`]).
     pub queue: Option<QueueSpec>,
@@ -435,6 +438,10 @@ pub(crate) fn lower(
                         data_type: port.data_type().cloned(),
                         service_type: match port {
                             PortRef::Service(s) => Some(s.type_name.clone()),
+                            _ => None,
+                        },
+                        service_profile: match port {
+                            PortRef::Service(s) => s.reference_path.clone(),
                             _ => None,
                         },
                         queue: port.queue(),

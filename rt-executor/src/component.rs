@@ -502,8 +502,12 @@ impl Context {
                         d.service_type, code.service_type
                     )));
                 }
-                // Layouts come from the code; names and order must agree with the profile.
+                // Layouts come from the code; names and order must agree with the profile. A
+                // profile that names the service type but lists no methods takes the code's.
                 let mut out = d.clone();
+                if out.methods.is_empty() {
+                    out.methods = code.methods.clone();
+                }
                 for m in &mut out.methods {
                     let c = code
                         .methods

@@ -48,6 +48,9 @@ pub struct ContainerConfig {
     /// The cores executors may use (automatic spread and migrations); `None`: every core the
     /// process may run on.
     pub cores: Option<Vec<usize>>,
+    /// Where the automatic spread starts (0: the highest-numbered core). Engines of one
+    /// application use different offsets, so that their executors spread over the host.
+    pub auto_core_offset: usize,
 }
 
 impl Default for ContainerConfig {
@@ -58,6 +61,7 @@ impl Default for ContainerConfig {
             request_timeout: Duration::from_secs(5),
             start_delay: Duration::from_millis(2),
             cores: None,
+            auto_core_offset: 0,
         }
     }
 }
@@ -230,7 +234,7 @@ impl Container {
     /// The executors that will form (or have formed), without starting anything.
     pub fn plan(&self) -> Vec<ExecutorPlan> {
         let cores = lock(&self.registry.cores).clone();
-        let mut auto_cursor = 0usize;
+        let mut auto_cursor = self.config.auto_core_offset;
         let mut auto_core = |sel: CoreSelection| -> Option<usize> {
             match sel {
                 CoreSelection::Pinned(c) => Some(c),

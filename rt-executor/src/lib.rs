@@ -22,6 +22,7 @@ pub mod os;
 pub mod port;
 pub mod properties;
 pub mod realtime;
+pub mod registry;
 pub mod report;
 pub mod slot;
 pub mod spec;

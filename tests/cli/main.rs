@@ -3,3 +3,4 @@
 mod check;
 mod cris;
 mod latency;
+mod run;

@@ -1,0 +1,638 @@
+//! `opros run`: starts, watches and stops the engine processes of an application.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Read};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::os::unix::process::ExitStatusExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitStatus, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context as _, bail};
+use rt_executor::registry::Registry;
+
+use super::protocol::{self, EngineMsg, SupervisorCmd};
+use super::report::{NodeReport, RunReport, SupervisionEvent};
+
+/// Options of `opros run`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// The application (or composite) profile to run.
+    pub file: PathBuf,
+    /// Stop after this long (`5s`, `1m`); without it, run until SIGINT/SIGTERM.
+    #[arg(long = "for", value_parser = humantime::parse_duration)]
+    pub for_: Option<Duration>,
+    /// Write the run report (JSON) here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// How long engines may take to initialise their components.
+    #[arg(long, default_value = "30s", value_parser = humantime::parse_duration)]
+    pub init_timeout: Duration,
+}
+
+enum Event {
+    Hello {
+        node: String,
+        pid: u32,
+        writer: UnixStream,
+    },
+    Msg {
+        node: String,
+        pid: u32,
+        msg: EngineMsg,
+    },
+    Exited {
+        node: String,
+        pid: u32,
+        status: std::io::Result<ExitStatus>,
+    },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// Spawned, not yet ready.
+    Starting,
+    /// Components initialised.
+    Ready,
+    /// Components started.
+    Running,
+    /// Asked to stop.
+    Stopping,
+    /// No process.
+    Dead,
+}
+
+struct NodeState {
+    id: String,
+    spec: profiles::NodeSpec,
+    phase: Phase,
+    pid: Option<u32>,
+    writer: Option<UnixStream>,
+    starts: u32,
+    restarts: u32,
+    pids: Vec<u32>,
+    exit: Option<String>,
+    gave_up: bool,
+    restart_at: Option<Instant>,
+    /// Whether it must be started as soon as it is ready (a restart while the run is up).
+    autostart: bool,
+    failure: Option<String>,
+    core_offset: usize,
+}
+
+struct Supervisor<'a> {
+    exe: PathBuf,
+    plan_path: PathBuf,
+    socket: PathBuf,
+    dir: PathBuf,
+    namespace: String,
+    nodes: Vec<NodeState>,
+    tx: Sender<Event>,
+    rx: Receiver<Event>,
+    t0: Instant,
+    events: Vec<SupervisionEvent>,
+    _registry: &'a Registry,
+}
+
+fn describe(status: &std::io::Result<ExitStatus>) -> String {
+    match status {
+        Ok(s) => match (s.code(), s.signal()) {
+            (Some(c), _) => format!("exited with status {c}"),
+            (None, Some(sig)) => format!("killed by signal {sig}"),
+            _ => "ended".into(),
+        },
+        Err(e) => format!("wait failed: {e}"),
+    }
+}
+
+impl Supervisor<'_> {
+    fn record(&mut self, node: &str, event: &str, detail: String) {
+        let at_s = self.t0.elapsed().as_secs_f64();
+        eprintln!("opros: [{at_s:8.3} s] node {node}: {event} {detail}");
+        self.events.push(SupervisionEvent {
+            at_s,
+            node: node.to_string(),
+            event: event.to_string(),
+            detail,
+        });
+    }
+
+    fn node_mut(&mut self, id: &str) -> Option<&mut NodeState> {
+        self.nodes.iter_mut().find(|n| n.id == id)
+    }
+
+    fn report_path(&self, node: &str) -> PathBuf {
+        self.dir
+            .join(format!("report-{}.json", node.replace('/', "_")))
+    }
+
+    fn spawn(&mut self, idx: usize) -> anyhow::Result<()> {
+        let id = self.nodes[idx].id.clone();
+        let report = self.report_path(&id);
+        let _ = std::fs::remove_file(&report);
+        let mut child = Command::new(&self.exe)
+            .arg("engine")
+            .arg("--plan")
+            .arg(&self.plan_path)
+            .arg("--node")
+            .arg(&id)
+            .arg("--namespace")
+            .arg(&self.namespace)
+            .arg("--socket")
+            .arg(&self.socket)
+            .arg("--report")
+            .arg(&report)
+            .arg("--core-offset")
+            .arg(self.nodes[idx].core_offset.to_string())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("cannot start the engine of node {id}"))?;
+        let pid = child.id();
+        for (stream, to_err) in [
+            (
+                child
+                    .stdout
+                    .take()
+                    .map(|s| Box::new(s) as Box<dyn Read + Send>),
+                false,
+            ),
+            (
+                child
+                    .stderr
+                    .take()
+                    .map(|s| Box::new(s) as Box<dyn Read + Send>),
+                true,
+            ),
+        ] {
+            if let Some(s) = stream {
+                let prefix = format!("[{id}] ");
+                std::thread::spawn(move || forward(s, &prefix, to_err));
+            }
+        }
+        let tx = self.tx.clone();
+        let node = id.clone();
+        std::thread::spawn(move || {
+            let status = child.wait();
+            let _ = tx.send(Event::Exited { node, pid, status });
+        });
+        let n = &mut self.nodes[idx];
+        n.pid = Some(pid);
+        n.phase = Phase::Starting;
+        n.writer = None;
+        n.starts += 1;
+        n.pids.push(pid);
+        self.record(&id, "spawned", format!("pid {pid}"));
+        Ok(())
+    }
+
+    fn send(&mut self, id: &str, cmd: SupervisorCmd) {
+        if let Some(n) = self.node_mut(id)
+            && let Some(w) = n.writer.as_mut() {
+                let _ = protocol::send_line(w, cmd.encode());
+            }
+    }
+
+    /// Handles one event; returns the node it concerned.
+    fn handle(&mut self, ev: Event, running: bool) {
+        match ev {
+            Event::Hello { node, pid, writer } => {
+                if let Some(n) = self.node_mut(&node)
+                    && n.pid == Some(pid) {
+                        n.writer = Some(writer);
+                    }
+            }
+            Event::Msg { node, pid, msg } => {
+                let Some(n) = self.node_mut(&node) else {
+                    return;
+                };
+                if n.pid != Some(pid) {
+                    return;
+                }
+                match msg {
+                    EngineMsg::Ready => {
+                        n.phase = Phase::Ready;
+                        if n.autostart {
+                            n.autostart = false;
+                            self.send(&node, SupervisorCmd::Start);
+                        }
+                    }
+                    EngineMsg::Started => {
+                        n.phase = Phase::Running;
+                        self.record(&node, "started", format!("pid {pid}"));
+                    }
+                    EngineMsg::Failed(reason) => {
+                        n.failure = Some(reason.clone());
+                        self.record(&node, "failed", reason);
+                    }
+                    EngineMsg::Stopped => {
+                        n.phase = Phase::Dead;
+                    }
+                    EngineMsg::Hello { .. } => {}
+                }
+            }
+            Event::Exited { node, pid, status } => {
+                let detail = format!("pid {pid} {}", describe(&status));
+                let clean = matches!(&status, Ok(s) if s.success());
+                let Some(n) = self.node_mut(&node) else {
+                    return;
+                };
+                if n.pid != Some(pid) {
+                    return;
+                }
+                let was = n.phase;
+                n.pid = None;
+                n.writer = None;
+                n.phase = Phase::Dead;
+                n.exit = Some(describe(&status));
+                if was == Phase::Stopping || (clean && !running) {
+                    self.record(&node, "stopped", detail);
+                    return;
+                }
+                self.record(&node, "crashed", detail);
+                let n = self.node_mut(&node).expect("node exists");
+                let may_restart = running
+                    && n.spec.restart == profiles::RestartPolicy::OnFailure
+                    && n.restarts < n.spec.max_restarts;
+                if may_restart {
+                    n.restarts += 1;
+                    n.restart_at = Some(Instant::now() + n.spec.backoff);
+                    let (r, max, b) = (n.restarts, n.spec.max_restarts, n.spec.backoff);
+                    self.record(
+                        &node,
+                        "restarting",
+                        format!("restart {r} of {max} in {} ms", b.as_millis()),
+                    );
+                } else if running {
+                    n.gave_up = true;
+                    let why = if n.spec.restart == profiles::RestartPolicy::Never {
+                        "restart policy is never".to_string()
+                    } else {
+                        format!("{} restarts used", n.spec.max_restarts)
+                    };
+                    self.record(&node, "gave_up", why);
+                }
+            }
+        }
+    }
+
+    fn pump(&mut self, timeout: Duration, running: bool) {
+        if let Ok(ev) = self.rx.recv_timeout(timeout) {
+            self.handle(ev, running);
+            while let Ok(ev) = self.rx.try_recv() {
+                self.handle(ev, running);
+            }
+        }
+    }
+
+    /// Waits until every live node has reached `phase` (or died), up to `timeout`.
+    fn wait_all(&mut self, phase: Phase, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let pending = self
+                .nodes
+                .iter()
+                .any(|n| n.phase != phase && n.phase != Phase::Dead);
+            if !pending {
+                return self.nodes.iter().all(|n| n.phase == phase);
+            }
+            if Instant::now() >= deadline {
+                return false;
+            }
+            self.pump(Duration::from_millis(20), false);
+        }
+    }
+
+    fn stop_all(&mut self) {
+        for idx in (0..self.nodes.len()).rev() {
+            let id = self.nodes[idx].id.clone();
+            if self.nodes[idx].phase == Phase::Dead {
+                continue;
+            }
+            self.nodes[idx].phase = Phase::Stopping;
+            self.send(&id, SupervisorCmd::Stop);
+            let deadline = Instant::now() + Duration::from_secs(15);
+            while self.nodes[idx].pid.is_some() && Instant::now() < deadline {
+                self.pump(Duration::from_millis(20), false);
+            }
+            if let Some(pid) = self.nodes[idx].pid {
+                self.record(&id, "killed", format!("pid {pid} did not stop within 15 s"));
+                let _ = nix::sys::signal::kill(
+                    nix::unistd::Pid::from_raw(pid as i32),
+                    nix::sys::signal::Signal::SIGKILL,
+                );
+                let deadline = Instant::now() + Duration::from_secs(5);
+                while self.nodes[idx].pid.is_some() && Instant::now() < deadline {
+                    self.pump(Duration::from_millis(20), false);
+                }
+            }
+        }
+    }
+}
+
+fn forward(stream: Box<dyn Read + Send>, prefix: &str, to_err: bool) {
+    for line in BufReader::new(stream).lines() {
+        let Ok(line) = line else { return };
+        if to_err {
+            eprintln!("{prefix}{line}");
+        } else {
+            println!("{prefix}{line}");
+        }
+    }
+}
+
+fn accept_loop(listener: UnixListener, tx: Sender<Event>) {
+    for stream in listener.incoming() {
+        let Ok(stream) = stream else { continue };
+        let tx = tx.clone();
+        std::thread::spawn(move || {
+            let Ok(writer) = stream.try_clone() else {
+                return;
+            };
+            let mut reader = BufReader::new(stream);
+            let mut first = String::new();
+            if reader.read_line(&mut first).is_err() {
+                return;
+            }
+            let Some(EngineMsg::Hello { node, pid }) = EngineMsg::decode(&first) else {
+                return;
+            };
+            let _ = tx.send(Event::Hello {
+                node: node.clone(),
+                pid,
+                writer,
+            });
+            for line in reader.lines() {
+                let Ok(line) = line else { return };
+                if let Some(msg) = EngineMsg::decode(&line) {
+                    let _ = tx.send(Event::Msg {
+                        node: node.clone(),
+                        pid,
+                        msg,
+                    });
+                }
+            }
+        });
+    }
+}
+
+/// A namespace unique to this run.
+fn namespace() -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!("run{}x{:x}", std::process::id(), nanos)
+}
+
+/// Runs an application. Returns whether everything ran and stopped cleanly.
+pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
+    let (plan, warnings) = match profiles::load_plan(&args.file) {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("{e}");
+            return Ok(false);
+        }
+    };
+    for w in &warnings {
+        eprintln!("{w}");
+    }
+    // Every component type and port type must have a Rust implementation.
+    let missing = plan.missing_registrations(
+        |c| registry.component_type(c).is_some(),
+        |t| registry.payload_type(t).is_some(),
+    );
+    if !missing.is_empty() {
+        for m in &missing {
+            eprintln!("error: {m}");
+        }
+        eprintln!(
+            "registered component types: {}",
+            registry.component_names().join(", ")
+        );
+        return Ok(false);
+    }
+    for c in &plan.components {
+        super::port_decls(registry, c).map_err(|e| anyhow::anyhow!(e))?;
+    }
+    if let Some(c) = plan
+        .connections
+        .iter()
+        .find(|c| c.transport == profiles::model::Transport::Zenoh)
+    {
+        bail!(
+            "connection {}.{} -> {}.{} crosses hosts: the Zenoh transport for remote nodes is not \
+             available in this build; place both nodes on this host",
+            c.source.component,
+            c.source.port,
+            c.target.component,
+            c.target.port
+        );
+    }
+
+    let ns = namespace();
+    let dir = std::env::temp_dir().join(format!("opros-{ns}"));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let plan_path = dir.join("plan.json");
+    std::fs::write(&plan_path, serde_json::to_vec(&plan)?)?;
+    let socket = dir.join("control.sock");
+    let listener = UnixListener::bind(&socket)
+        .with_context(|| format!("cannot listen on {}", socket.display()))?;
+    let (tx, rx) = mpsc::channel();
+    {
+        let tx = tx.clone();
+        std::thread::spawn(move || accept_loop(listener, tx));
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
+
+    let mut sup = Supervisor {
+        exe: std::env::current_exe().context("cannot find the host binary")?,
+        plan_path,
+        socket,
+        dir: dir.clone(),
+        namespace: ns.clone(),
+        nodes: plan
+            .nodes
+            .iter()
+            .scan(0usize, |offset, n| {
+                let o = *offset;
+                *offset += n.executors.len();
+                Some((o, n))
+            })
+            .map(|(core_offset, n)| NodeState {
+                core_offset,
+                id: n.spec.id.clone(),
+                spec: n.spec.clone(),
+                phase: Phase::Dead,
+                pid: None,
+                writer: None,
+                starts: 0,
+                restarts: 0,
+                pids: Vec::new(),
+                exit: None,
+                gave_up: false,
+                restart_at: None,
+                autostart: false,
+                failure: None,
+            })
+            .collect(),
+        tx,
+        rx,
+        t0: Instant::now(),
+        events: Vec::new(),
+        _registry: registry,
+    };
+    eprintln!(
+        "opros: running '{}' ({} components on {} nodes, namespace {ns})",
+        plan.name,
+        plan.components.len(),
+        plan.nodes.len()
+    );
+    for i in 0..sup.nodes.len() {
+        sup.spawn(i)?;
+    }
+    let mut ok = sup.wait_all(Phase::Ready, args.init_timeout);
+    let mut started_at = Instant::now();
+    if ok {
+        let ids: Vec<String> = sup.nodes.iter().map(|n| n.id.clone()).collect();
+        for id in &ids {
+            sup.send(id, SupervisorCmd::Start);
+        }
+        ok = sup.wait_all(Phase::Running, Duration::from_secs(30));
+        started_at = Instant::now();
+    }
+    if !ok {
+        for n in &sup.nodes {
+            if let Some(f) = &n.failure {
+                eprintln!("error: node {}: {f}", n.id);
+            } else if n.phase != Phase::Running {
+                eprintln!("error: node {} did not come up ({:?})", n.id, n.phase);
+            }
+        }
+    } else {
+        eprintln!("opros: all {} nodes running", sup.nodes.len());
+        let deadline = args.for_.map(|d| started_at + d);
+        loop {
+            if stop.load(Ordering::Acquire) || deadline.is_some_and(|d| Instant::now() >= d) {
+                break;
+            }
+            sup.pump(Duration::from_millis(20), true);
+            // Restarts that are due.
+            let now = Instant::now();
+            for i in 0..sup.nodes.len() {
+                if sup.nodes[i].restart_at.is_some_and(|t| now >= t) {
+                    sup.nodes[i].restart_at = None;
+                    sup.nodes[i].autostart = true;
+                    if let Err(e) = sup.spawn(i) {
+                        let id = sup.nodes[i].id.clone();
+                        sup.record(&id, "failed", format!("{e:#}"));
+                    }
+                }
+            }
+        }
+    }
+    let duration = started_at.elapsed();
+    sup.stop_all();
+
+    let nodes = sup
+        .nodes
+        .iter()
+        .map(|n| NodeReport {
+            node: n.id.clone(),
+            starts: n.starts,
+            restarts: n.restarts,
+            pids: n.pids.clone(),
+            exit: n.exit.clone(),
+            gave_up: n.gave_up,
+            report: std::fs::read(sup.report_path(&n.id))
+                .ok()
+                .and_then(|b| serde_json::from_slice(&b).ok()),
+        })
+        .collect::<Vec<_>>();
+    let clean = ok && nodes.iter().all(|n| !n.gave_up && n.report.is_some());
+    let report = RunReport {
+        application: plan.name.clone(),
+        profile: args.file.display().to_string(),
+        namespace: ns.clone(),
+        duration_s: duration.as_secs_f64(),
+        host: rt_executor::realtime::setup_process(false),
+        nodes,
+        supervision: std::mem::take(&mut sup.events),
+    };
+    print_summary(&report);
+    if let Some(path) = &args.report {
+        write_report(path, &report)?;
+        eprintln!("opros: report written to {}", path.display());
+    }
+    let _ = shm_ports::remove_namespace(&ns);
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(clean)
+}
+
+fn write_report(path: &Path, report: &RunReport) -> anyhow::Result<()> {
+    std::fs::write(path, serde_json::to_vec_pretty(report)?)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn print_summary(r: &RunReport) {
+    let mut by_node: BTreeMap<&str, &NodeReport> = BTreeMap::new();
+    for n in &r.nodes {
+        by_node.insert(&n.node, n);
+    }
+    eprintln!(
+        "opros: '{}' ran {:.1} s; {}",
+        r.application,
+        r.duration_s,
+        r.host.summary()
+    );
+    for n in &r.nodes {
+        eprintln!(
+            "  node {}: {} start(s), {} restart(s), last exit: {}{}",
+            n.node,
+            n.starts,
+            n.restarts,
+            n.exit.as_deref().unwrap_or("-"),
+            if n.gave_up { " (gave up)" } else { "" }
+        );
+        let Some(rep) = &n.report else {
+            eprintln!("    no report (the engine did not stop cleanly)");
+            continue;
+        };
+        for e in &rep.executors {
+            let ob = e
+                .obtained
+                .as_ref()
+                .map(|o| format!("{} {} core {:?}", o.policy, o.priority, o.core))
+                .unwrap_or_else(|| "-".into());
+            eprintln!(
+                "    executor {} ({} ms, {ob}): {} cycles, wakeup p50 {:.1} p99 {:.1} max {:.1} µs, {} overruns",
+                e.name,
+                e.period_ms,
+                e.cycles,
+                e.wakeup.p50_us,
+                e.wakeup.p99_us,
+                e.wakeup.max_us,
+                e.overruns
+            );
+        }
+        for c in &rep.components {
+            let drops: u64 = c.ports.iter().map(|p| p.counters.dropped).sum();
+            eprintln!(
+                "    component {} [{}]: {} executions, {} misses, {} events, {} requests, {} dropped",
+                c.name,
+                c.state,
+                c.counters.executions,
+                c.counters.deadline_misses,
+                c.counters.events,
+                c.counters.requests,
+                drops
+            );
+        }
+    }
+}
