@@ -1189,3 +1189,44 @@ mod components {
         assert_eq!(field(&srv.cmd("events"), "events"), 20);
     }
 }
+
+#[test]
+fn the_port_service_thread_stops_and_woken_inputs_then_refuse_to_open() {
+    let ns = Ns::new("stop");
+    let conns = [
+        Connection::event(("a", "ev"), ("b", "ev")),
+        Connection::data(("a", "out"), ("b", "in")),
+    ];
+    let t = ShmTransport::builder()
+        .namespace(&ns.0)
+        .connections(conns)
+        .create()
+        .unwrap();
+    assert!(t.service_thread_running());
+    t.stop();
+    assert!(!t.service_thread_running());
+    let ty = <u64 as PortPayload>::payload_type();
+    let ev = decl(
+        "ev",
+        PortKind::Event,
+        PortDirection::Input,
+        ty,
+        InputPolicy::default(),
+    );
+    let flag = Arc::new(Flag(Mutex::new(0), Condvar::new()));
+    let err = match t.open_subscriber("b", &ev, Some(Wake(flag))) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("a woken input opened without its thread"),
+    };
+    assert!(
+        err.contains("b") && err.contains("port service thread is stopped"),
+        "{err}"
+    );
+    // Polled ports keep working.
+    let mut out = t.open_publisher("a", &out_u64("out")).unwrap();
+    let mut input = t
+        .open_subscriber("b", &in_u64("in", InputPolicy::Fifo { size: 4 }), None)
+        .unwrap();
+    send_u64(out.as_mut(), 7);
+    assert_eq!(recv_all(input.as_mut()), vec![7]);
+}

@@ -27,7 +27,8 @@ use rt_executor::port::{
 };
 
 use super::{
-    EVENT_ARRIVED, LINE, Line64, RequestHeader, ResponseHeader, STATUS_OK, Svc, lines_for,
+    EVENT_ARRIVED, FLAG_NOTIFY_CALLER, LINE, Line64, RequestHeader, ResponseHeader, STATUS_OK, Svc,
+    lines_for,
 };
 
 type Pending = PendingResponse<Svc, [Line64], RequestHeader, [Line64], ResponseHeader>;
@@ -248,7 +249,12 @@ impl RawClient for IoxClient {
         *r.user_header_mut() = RequestHeader {
             method,
             caller: self.caller,
-            reserved: 0,
+            // A spinning caller never sleeps: spare the provider the notification.
+            flags: if self.wait == CallWait::Spin {
+                0
+            } else {
+                FLAG_NOTIFY_CALLER
+            },
             call,
             bytes: bytes as u64,
         };

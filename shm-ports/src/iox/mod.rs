@@ -82,8 +82,8 @@ pub struct RequestHeader {
     pub method: u16,
     /// Index of the calling required port among the provided port's callers.
     pub caller: u16,
-    /// Padding.
-    pub reserved: u32,
+    /// Bit 0: notify the caller's response event when answering (it may sleep on it).
+    pub flags: u32,
     /// The caller's call number.
     pub call: u64,
     /// Request payload bytes.
@@ -104,6 +104,9 @@ pub struct ResponseHeader {
     /// Response payload bytes.
     pub bytes: u64,
 }
+
+/// `RequestHeader::flags`: the caller may sleep on its response event.
+pub(crate) const FLAG_NOTIFY_CALLER: u32 = 1;
 
 /// The provider answered.
 pub(crate) const STATUS_OK: u32 = 0;

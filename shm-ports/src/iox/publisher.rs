@@ -178,9 +178,13 @@ impl RawPublisher for IoxPublisher {
             Ok(_) => {
                 self.seq += 1;
                 PortCounters::bump(&self.counters.sent);
-                // A failed notification loses no data: the sample is queued and the next
-                // notification (or a poll) finds it.
-                let _ = self.notifier.notify_with_custom_event_id(EVENT_ARRIVED);
+                // Notify only when some input listens (one atomic load otherwise). A listener
+                // registered after this check is woken once when the port service thread
+                // attaches it, so nothing sent before is missed. A failed notification loses
+                // no data either: the sample is queued and the next notification finds it.
+                if self._event.dynamic_config().number_of_listeners() > 0 {
+                    let _ = self.notifier.notify_with_custom_event_id(EVENT_ARRIVED);
+                }
                 Ok(())
             }
             Err(_) => Err(self.fail(PortSendError::TransportFailure)),

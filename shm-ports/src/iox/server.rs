@@ -13,8 +13,8 @@ use rt_executor::port::{PortCounters, PortReceiveError, PortSendError, RawReques
 
 use super::thread::WakeRegistration;
 use super::{
-    EVENT_ARRIVED, LINE, Line64, RequestHeader, ResponseHeader, STATUS_FAILED, STATUS_OK, Svc,
-    lines_for,
+    EVENT_ARRIVED, FLAG_NOTIFY_CALLER, LINE, Line64, RequestHeader, ResponseHeader, STATUS_FAILED,
+    STATUS_OK, Svc, lines_for,
 };
 
 type Active = ActiveRequest<Svc, [Line64], RequestHeader, [Line64], ResponseHeader>;
@@ -95,12 +95,13 @@ impl IoxServer {
             });
         }
         let caller = usize::from(active.user_header().caller);
+        let notify = active.user_header().flags & FLAG_NOTIFY_CALLER != 0;
         let r = answer_with(&active, status, response);
         drop(active);
         match r {
             Ok(()) => {
                 PortCounters::bump(&self.counters.sent);
-                if let Some(Some(n)) = self.callers.get(caller) {
+                if notify && let Some(Some(n)) = self.callers.get(caller) {
                     let _ = n.notify_with_custom_event_id(EVENT_ARRIVED);
                 }
                 Ok(())

@@ -193,11 +193,15 @@ pub(crate) fn run(
                     token,
                     listener,
                     wake,
-                }) => entries.push(Entry {
-                    token,
-                    listener,
-                    wake,
-                }),
+                }) => {
+                    // Whatever arrived before the listener existed was not notified: look once.
+                    wake.wake();
+                    entries.push(Entry {
+                        token,
+                        listener,
+                        wake,
+                    });
+                }
                 Ok(Command::Detach { token }) => entries.retain(|e| e.token != token),
                 Ok(Command::Stop) | Err(std::sync::mpsc::TryRecvError::Disconnected) => {
                     break 'outer;
