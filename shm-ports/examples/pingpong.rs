@@ -13,6 +13,10 @@
 //!   and a `Wake`; raw: a WaitSet on a listener; both notify after publishing);
 //! * `call`: a service call, the provider busy-polls, the caller spins for the response.
 //!
+//! `PP_RAW_FIRST=1` runs raw iceoryx2 first in each pair; `PP_CLEANUP_MS` sets the pong port
+//! service thread's cleanup interval (0: none); `pingpong poll N` is the system-call check
+//! (`strace -f -c`, compare N = 0 with N = 100000).
+//!
 //! One-way latency is taken as half the round trip. Needs `CAP_SYS_NICE` (or root) for
 //! `SCHED_FIFO`; without it the run goes on as `SCHED_OTHER` and says so.
 
