@@ -9,6 +9,7 @@ use std::io::Write as _;
 use rt_executor::port::{
     Event, InputPort, MethodId, OutputPort, PendingCall, PortId, RequiredPort, ServiceMethod,
 };
+use rt_executor::stats::Counter;
 use rt_executor::{Component, ComponentResult, Context, PortOptions, ServiceRequest};
 
 /// Longest message, in bytes.
@@ -57,10 +58,10 @@ pub struct HelloMaker {
     print: Option<(RequiredPort, MethodId<Print>)>,
     pending: Option<PendingCall<Print>>,
     buf: [u8; MAX_MESSAGE],
-    /// Calls answered.
-    pub answered: u64,
-    /// Calls that failed (no provider, timeout, rejected).
-    pub failed: u64,
+    /// Calls answered (counter `answered`).
+    answered: Counter,
+    /// Calls that failed: no provider, timeout, rejected (counter `failed`).
+    failed: Counter,
 }
 
 impl HelloMaker {
@@ -74,8 +75,8 @@ impl HelloMaker {
             print: None,
             pending: None,
             buf: [0; MAX_MESSAGE],
-            answered: 0,
-            failed: 0,
+            answered: Counter::default(),
+            failed: Counter::default(),
         }
     }
 }
@@ -90,6 +91,8 @@ impl Component for HelloMaker {
         let port = ctx.service_required(&message_print("MessagePrint"))?;
         let m = port.method::<Print>()?;
         self.print = Some((port, m));
+        self.answered = ctx.counter("answered");
+        self.failed = ctx.counter("failed");
         Ok(())
     }
 
@@ -110,24 +113,24 @@ impl Component for HelloMaker {
             if let Some(p) = &self.pending {
                 match port.poll(p) {
                     Ok(Some(())) => {
-                        self.answered += 1;
+                        self.answered.incr();
                         self.pending = None;
                     }
                     Ok(None) => {}
                     Err(_) => {
-                        self.failed += 1;
+                        self.failed.incr();
                         self.pending = None;
                     }
                 }
             }
             if let Some(p) = self.pending.take() {
                 // Still unanswered a period later: forget it.
-                self.failed += 1;
+                self.failed.incr();
                 port.cancel(p);
             }
             match port.call_nonblocking(*m, text) {
                 Ok(p) => self.pending = Some(p),
-                Err(_) => self.failed += 1,
+                Err(_) => self.failed.incr(),
             }
         }
         Ok(())
@@ -140,8 +143,8 @@ pub struct MessagePrinter {
     data: Option<InputPort<str>>,
     event: Option<PortId>,
     service: Option<PortId>,
-    /// Messages printed, by port kind: data, event, service.
-    pub printed: [u64; 3],
+    /// Messages printed, by port kind (counters `data`, `events`, `calls`).
+    printed: [Counter; 3],
 }
 
 impl Component for MessagePrinter {
@@ -149,6 +152,11 @@ impl Component for MessagePrinter {
         self.data = Some(ctx.data_input_with::<str>("DataIn", STR_PORT)?);
         self.event = Some(ctx.event_input_with::<str>("EventIn", STR_PORT)?);
         self.service = Some(ctx.service_provided(&message_print("MessagePrint"))?);
+        self.printed = [
+            ctx.counter("data"),
+            ctx.counter("events"),
+            ctx.counter("calls"),
+        ];
         Ok(())
     }
 
@@ -156,7 +164,7 @@ impl Component for MessagePrinter {
         if let Some(d) = &mut self.data {
             while let Some(s) = d.receive()? {
                 println!("{}: data    {}", ctx.name(), s.as_str()?);
-                self.printed[0] += 1;
+                self.printed[0].incr();
             }
         }
         Ok(())
@@ -164,7 +172,7 @@ impl Component for MessagePrinter {
 
     fn on_event(&mut self, ctx: &mut Context, event: &Event<'_>) -> ComponentResult {
         println!("{}: event   {}", ctx.name(), event.get::<str>()?);
-        self.printed[1] += 1;
+        self.printed[1].incr();
         Ok(())
     }
 
@@ -175,7 +183,7 @@ impl Component for MessagePrinter {
     ) -> ComponentResult {
         if let Some(text) = request.decode::<Print>()? {
             println!("{}: service {}", ctx.name(), text);
-            self.printed[2] += 1;
+            self.printed[2].incr();
             request.respond::<Print>(&())?;
         }
         Ok(())

@@ -1,12 +1,14 @@
 //! Reusable components of the OPRoS platform.
 //!
 //! * [`hello`]: the OPRoS helloworld (`HelloMaker`, `MessagePrinter`).
+//! * [`robot`]: robot components over CRIS (`RobotProcessor`, `BumperSensor`, `Cruise`).
 //!
 //! [`register`] adds every component type of this crate to a registry, under the names their
 //! profiles use.
 #![forbid(unsafe_code)]
 
 pub mod hello;
+pub mod robot;
 
 use rt_executor::registry::Registry;
 
@@ -25,4 +27,5 @@ pub fn register(r: &mut Registry) {
         "OPRoS helloworld: prints what arrives on its data, event and service ports",
         |_| Ok(Box::new(hello::MessagePrinter::default())),
     );
+    robot::register(r);
 }

@@ -237,6 +237,7 @@ pub struct Context {
     pub(crate) event_inputs: Vec<EventInputEntry>,
     pub(crate) servers: Vec<ServerEntry>,
     pub(crate) port_counters: crate::port::PortCounterRegistry,
+    pub(crate) user_counters: crate::stats::CounterRegistry,
     pub(crate) passive_trigger: bool,
 }
 
@@ -257,6 +258,7 @@ impl Context {
             event_inputs: Vec::new(),
             servers: Vec::new(),
             port_counters: Arc::default(),
+            user_counters: Arc::default(),
             passive_trigger: false,
         }
     }
@@ -299,6 +301,22 @@ impl Context {
             Ok(g) => g.clone(),
             Err(p) => p.into_inner().clone(),
         }
+    }
+
+    /// A counter of this component's own, reported by name in the run report (creating it is a
+    /// cold path: do it in `on_initialize`; incrementing it allocates nothing). Asking twice for
+    /// one name gives the same counter.
+    pub fn counter(&mut self, name: &str) -> crate::stats::Counter {
+        let mut g = match self.user_counters.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
+        if let Some((_, c)) = g.iter().find(|(n, _)| n == name) {
+            return c.clone();
+        }
+        let c = crate::stats::Counter::default();
+        g.push((name.to_string(), c.clone()));
+        c
     }
 
     fn register_counters(&self, port: &str, counters: &Arc<PortCounters>) {

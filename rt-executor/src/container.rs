@@ -638,6 +638,7 @@ impl Container {
                     update,
                     counters: slot.counters.snapshot(),
                     ports,
+                    metrics: slot.user_counters().into_iter().collect(),
                     last_fault: slot.last_fault().map(|f| f.to_string()),
                 }
             })

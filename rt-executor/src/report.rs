@@ -166,6 +166,9 @@ pub struct ComponentReport {
     pub counters: ComponentCountersSnapshot,
     /// Ports and their counters.
     pub ports: Vec<PortReport>,
+    /// The component's own counters (`Context::counter`), by name.
+    #[serde(default)]
+    pub metrics: std::collections::BTreeMap<String, u64>,
     /// Last fault, if any.
     pub last_fault: Option<String>,
 }

@@ -57,6 +57,7 @@ pub struct Slot {
     /// Set by the deadline monitor under the `stop` overrun policy: fail when the callback returns.
     pub(crate) overrun_stop: AtomicBool,
     port_counters: crate::port::PortCounterRegistry,
+    user_counters: crate::stats::CounterRegistry,
 }
 
 // SAFETY: `inner` is only accessed by the thread that holds BUSY (see the module docs); every other
@@ -113,6 +114,7 @@ impl Slot {
         let counters = ctx.counters.clone();
         let name = ctx.name.clone();
         let port_counters = ctx.port_counters.clone();
+        let user_counters = ctx.user_counters.clone();
         ctx.passive_trigger = matches!(mode, ExecutionMode::Passive);
         Arc::new_cyclic(|weak: &Weak<Slot>| {
             ctx.wake = Some(Wake(Arc::new(SlotWaker(weak.clone()))));
@@ -134,6 +136,7 @@ impl Slot {
                 last_fault: Mutex::new(None),
                 overrun_stop: AtomicBool::new(false),
                 port_counters,
+                user_counters,
             }
         })
     }
@@ -166,6 +169,15 @@ impl Slot {
             Ok(g) => g.clone(),
             Err(p) => p.into_inner().clone(),
         }
+    }
+
+    /// The component's own counters (`Context::counter`), by name.
+    pub fn user_counters(&self) -> Vec<(String, u64)> {
+        let g = match self.user_counters.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
+        g.iter().map(|(n, c)| (n.clone(), c.get())).collect()
     }
 
     /// Counters of the ports the component opened.

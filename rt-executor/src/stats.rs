@@ -217,6 +217,39 @@ pub fn bump(c: &AtomicU64) {
     c.fetch_add(1, Ordering::Relaxed);
 }
 
+/// A counter a component defines for itself (`Context::counter`), reported by name beside the
+/// platform's counters. Incrementing it is one relaxed atomic add: no allocation, no lock.
+#[derive(Debug, Clone, Default)]
+pub struct Counter(std::sync::Arc<AtomicU64>);
+
+impl Counter {
+    /// Adds one.
+    #[inline]
+    pub fn incr(&self) {
+        self.0.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Adds `n`.
+    #[inline]
+    pub fn add(&self, n: u64) {
+        self.0.fetch_add(n, Ordering::Relaxed);
+    }
+
+    /// Sets the value (for gauges).
+    #[inline]
+    pub fn set(&self, v: u64) {
+        self.0.store(v, Ordering::Relaxed);
+    }
+
+    /// The value.
+    pub fn get(&self) -> u64 {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// A component's own counters by name, shared between its context and reports.
+pub type CounterRegistry = std::sync::Arc<Mutex<Vec<(String, Counter)>>>;
+
 /// Per-component counters, readable at any time.
 #[derive(Debug, Default)]
 pub struct ComponentCounters {

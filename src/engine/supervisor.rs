@@ -192,9 +192,10 @@ impl Supervisor<'_> {
 
     fn send(&mut self, id: &str, cmd: SupervisorCmd) {
         if let Some(n) = self.node_mut(id)
-            && let Some(w) = n.writer.as_mut() {
-                let _ = protocol::send_line(w, cmd.encode());
-            }
+            && let Some(w) = n.writer.as_mut()
+        {
+            let _ = protocol::send_line(w, cmd.encode());
+        }
     }
 
     /// Handles one event; returns the node it concerned.
@@ -202,9 +203,10 @@ impl Supervisor<'_> {
         match ev {
             Event::Hello { node, pid, writer } => {
                 if let Some(n) = self.node_mut(&node)
-                    && n.pid == Some(pid) {
-                        n.writer = Some(writer);
-                    }
+                    && n.pid == Some(pid)
+                {
+                    n.writer = Some(writer);
+                }
             }
             Event::Msg { node, pid, msg } => {
                 let Some(n) = self.node_mut(&node) else {

@@ -43,9 +43,10 @@ fn wait_line(rx: &mpsc::Receiver<String>, pat: &str, timeout: Duration) -> Optio
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
         if let Ok(l) = rx.recv_timeout(Duration::from_millis(100))
-            && l.contains(pat) {
-                return Some(l);
-            }
+            && l.contains(pat)
+        {
+            return Some(l);
+        }
     }
     None
 }
@@ -232,5 +233,37 @@ fn a_crashed_engine_is_restarted_and_the_other_node_keeps_its_period() {
             "started",
             "stopped"
         ]
+    );
+}
+
+#[test]
+fn the_robot_demo_stops_at_the_wall_through_the_bumper_safety() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("r.json");
+    let app = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/examples/robot/robot.xml");
+    let out = opros()
+        .arg("run")
+        .arg(&app)
+        .args(["--for", "4s", "--report"])
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = read_report(&report);
+    let base = node(&r, "base");
+    let control = node(&r, "control");
+    let rp = component(base, "RobotProcessor");
+    let bs = component(base, "BumperSensor");
+    let cruise = component(control, "Cruise");
+    assert_eq!(rp["metrics"]["emergency_stops"], 1, "{rp}");
+    assert_eq!(bs["metrics"]["stops"], 1);
+    assert!(cruise["metrics"]["accepted"].as_u64().unwrap() > 0);
+    assert!(
+        cruise["metrics"]["refused"].as_u64().unwrap() > 0,
+        "commands after the stop are refused"
     );
 }
