@@ -34,16 +34,16 @@ pub enum CrisCommand {
         /// The link: `sim`, or `serial:/dev/ttyUSB0@115200` for the Create 2.
         #[arg(long, default_value = "sim")]
         link: String,
-        /// Forward velocity [m/s].
+        /// Forward velocity (m/s).
         #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         linear: f64,
-        /// Yaw rate, counter-clockwise positive [rad/s].
+        /// Yaw rate, counter-clockwise positive (rad/s).
         #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         angular: f64,
         /// Drive for this long (`3s`, `500ms`); without it, until Ctrl-C.
         #[arg(long = "for", value_parser = humantime::parse_duration)]
         for_: Option<Duration>,
-        /// Obstacles for the simulated base: `rect:x0,y0,x1,y1;circle:x,y,r` [m].
+        /// Obstacles for the simulated base: `rect:x0,y0,x1,y1;circle:x,y,r` (m).
         #[arg(long)]
         world: Option<String>,
     },

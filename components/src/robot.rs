@@ -26,32 +26,32 @@ use rt_executor::port::{
 use rt_executor::stats::Counter;
 use rt_executor::{Component, ComponentError, ComponentResult, Context, Fault, ServiceRequest};
 
-/// A velocity command: forward [m/s] and yaw rate [rad/s].
+/// A velocity command: forward (m/s) and yaw rate (rad/s).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct TwistCmd {
-    /// Forward velocity [m/s].
+    /// Forward velocity (m/s).
     pub linear: f64,
-    /// Yaw rate, counter-clockwise positive [rad/s].
+    /// Yaw rate, counter-clockwise positive (rad/s).
     pub angular: f64,
 }
 rt_executor::port_data!(TwistCmd);
 
-/// Odometry: pose [m, rad], velocity, time of the measurement (CLOCK_MONOTONIC ns).
+/// Odometry: pose (m, rad), velocity, time of the measurement (CLOCK_MONOTONIC ns).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct OdometryMsg {
-    /// x [m].
+    /// x (m).
     pub x: f64,
-    /// y [m].
+    /// y (m).
     pub y: f64,
-    /// Heading [rad].
+    /// Heading (rad).
     pub theta: f64,
-    /// Forward velocity [m/s].
+    /// Forward velocity (m/s).
     pub linear: f64,
-    /// Yaw rate [rad/s].
+    /// Yaw rate (rad/s).
     pub angular: f64,
-    /// Measurement time [ns].
+    /// Measurement time (ns).
     pub stamp_ns: u64,
 }
 rt_executor::port_data!(OdometryMsg);
@@ -60,15 +60,15 @@ rt_executor::port_data!(OdometryMsg);
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SensorMsg {
-    /// Battery voltage [V].
+    /// Battery voltage (V).
     pub voltage: f64,
-    /// Battery current [A] (negative: discharging).
+    /// Battery current (A) (negative: discharging).
     pub current: f64,
-    /// Charge [Ah].
+    /// Charge (Ah).
     pub charge: f64,
-    /// Capacity [Ah].
+    /// Capacity (Ah).
     pub capacity: f64,
-    /// Measurement time [ns].
+    /// Measurement time (ns).
     pub stamp_ns: u64,
     /// Left and right bumpers (1: pressed).
     pub bump: [u8; 2],
@@ -83,7 +83,7 @@ rt_executor::port_data!(SensorMsg);
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BumperEvent {
-    /// When it was seen [ns].
+    /// When it was seen (ns).
     pub stamp_ns: u64,
     /// Left and right bumpers (1: pressed).
     pub bump: [u8; 2],
@@ -478,7 +478,7 @@ impl Component for BumperSensor {
 }
 
 /// Drives forward: calls `WheelControl.set_twist` every period with the properties `linear`
-/// [m/s] and `angular` [rad/s] (a stand-in for a planner in demos).
+/// (m/s) and `angular` (rad/s) (a stand-in for a planner in demos).
 pub struct Cruise {
     twist: TwistCmd,
     control: Option<(RequiredPort, MethodId<SetTwist>)>,

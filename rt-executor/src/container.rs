@@ -458,7 +458,7 @@ impl Container {
         }
     }
 
-    /// Takes every periodic component, in the order added, into one [`SteppedExecutor`] that runs
+    /// Takes every periodic component, in the order added, into one [`SteppedExecutor`](crate::executor::SteppedExecutor) that runs
     /// their cycles on the caller's thread (see there). The container must not have been started;
     /// components are started by [`Container::start`]-free requests (`request(name, Start)`) or
     /// by calling [`Container::initialize`] and then `request`.
@@ -498,7 +498,7 @@ impl Container {
     }
 
     /// Starts every Ready or Inactive component without spawning executors (for a
-    /// [`SteppedExecutor`]).
+    /// [`SteppedExecutor`](crate::executor::SteppedExecutor)).
     pub fn start_components(&self) -> Result<(), ContainerError> {
         self.apply_all(Request::Start, &[State::Ready, State::Inactive], false)
     }
