@@ -182,7 +182,12 @@ pub fn run(args: LatencyArgs) -> anyhow::Result<()> {
                     .filter_map(|e| e.obtained.as_ref())
                     .flat_map(|o| o.denied.clone()),
             )
-            .collect(),
+            .fold(Vec::new(), |mut v, w| {
+                if !v.contains(&w) {
+                    v.push(w);
+                }
+                v
+            }),
         cores: per_core,
         overall,
     };

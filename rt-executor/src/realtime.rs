@@ -69,7 +69,6 @@ static WARNED_MLOCK: AtomicBool = AtomicBool::new(false);
 fn warn_once(flag: &AtomicBool, msg: &str) {
     if !flag.swap(true, Ordering::Relaxed) {
         tracing::warn!("{msg}");
-        eprintln!("warning: {msg}");
     }
 }
 

@@ -80,9 +80,9 @@ fn engine(args: &EngineArgs, registry: &Registry, sock: &mut UnixStream) -> anyh
         .with_context(|| format!("cannot read the plan {}", args.plan.display()))?;
     let plan: profiles::Plan = serde_json::from_str(&text)
         .with_context(|| format!("{} is not a plan", args.plan.display()))?;
-    if plan.node(&args.node).is_none() {
+    let Some(node) = plan.node(&args.node) else {
         bail!("the plan has no node '{}'", args.node);
-    }
+    };
     let mut decls = BTreeMap::new();
     let mut errors = Vec::new();
     for c in &plan.components {
@@ -96,8 +96,24 @@ fn engine(args: &EngineArgs, registry: &Registry, sock: &mut UnixStream) -> anyh
     if !errors.is_empty() {
         bail!("{}", errors.join("\n"));
     }
+    // The port service thread runs on_event, on_request and passive components: realtime, at
+    // the highest priority of the node's realtime executors (events are handled at once, beside
+    // the cycles rather than behind them), unpinned.
+    let service_thread = node
+        .executors
+        .iter()
+        .filter(|e| e.policy != rt_executor::SchedPolicy::Other)
+        .map(|e| (e.policy, e.priority))
+        .max_by_key(|(_, p)| *p)
+        .map(|(policy, priority)| shm_ports::ServiceThreadConfig {
+            policy,
+            priority,
+            ..Default::default()
+        })
+        .unwrap_or_default();
     let mut builder = shm_ports::ShmTransport::builder()
         .namespace(&args.namespace)
+        .service_thread(service_thread)
         .connections(super::connections(&plan))
         .node_name(&format!("{}-{}", sanitize(&args.node), std::process::id()));
     for (name, d) in &decls {
