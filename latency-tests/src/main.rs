@@ -1,3 +1,2 @@
-//! Reproduction of the OPRoS paper's Table 1 (under construction).
-
+//! placeholder during development
 fn main() {}
