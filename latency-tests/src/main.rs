@@ -1,2 +1,3 @@
-//! placeholder during development
+//! Reproduction of the OPRoS paper's Table 1 (under construction).
+
 fn main() {}
