@@ -84,16 +84,23 @@ pub fn sleep_for(d: Duration) {
     sleep_until(monotonic_now() + d);
 }
 
-/// Applies a scheduling policy and priority to the calling thread.
-pub fn set_current_thread_scheduler(policy: SchedPolicy, priority: u8) -> Result<(), OsError> {
+fn sched_param(policy: SchedPolicy, priority: u8) -> (libc::c_int, libc::sched_param) {
     let (pol, prio) = match policy {
         SchedPolicy::Other => (libc::SCHED_OTHER, 0),
         SchedPolicy::Fifo => (libc::SCHED_FIFO, i32::from(priority)),
         SchedPolicy::RoundRobin => (libc::SCHED_RR, i32::from(priority)),
     };
-    let param = libc::sched_param {
-        sched_priority: prio,
-    };
+    (
+        pol,
+        libc::sched_param {
+            sched_priority: prio,
+        },
+    )
+}
+
+/// Applies a scheduling policy and priority to the calling thread.
+pub fn set_current_thread_scheduler(policy: SchedPolicy, priority: u8) -> Result<(), OsError> {
+    let (pol, param) = sched_param(policy, priority);
     // SAFETY: pthread_self() is the calling thread; `param` is a valid sched_param.
     let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), pol, &param) };
     if rc == 0 {
@@ -108,14 +115,7 @@ pub fn set_current_thread_scheduler(policy: SchedPolicy, priority: u8) -> Result
 
 /// Applies a scheduling policy and priority to another thread of this process, by kernel tid.
 pub fn set_thread_scheduler(tid: i32, policy: SchedPolicy, priority: u8) -> Result<(), OsError> {
-    let (pol, prio) = match policy {
-        SchedPolicy::Other => (libc::SCHED_OTHER, 0),
-        SchedPolicy::Fifo => (libc::SCHED_FIFO, i32::from(priority)),
-        SchedPolicy::RoundRobin => (libc::SCHED_RR, i32::from(priority)),
-    };
-    let param = libc::sched_param {
-        sched_priority: prio,
-    };
+    let (pol, param) = sched_param(policy, priority);
     // SAFETY: `param` is a valid sched_param; an unknown tid yields ESRCH, not memory unsafety.
     let rc = unsafe { libc::sched_setscheduler(tid, pol, &param) };
     if rc == 0 {
@@ -144,26 +144,11 @@ pub fn current_thread_scheduler() -> (SchedPolicy, u8) {
 
 /// Pins the calling thread to one CPU core.
 pub fn pin_current_thread(core: usize) -> Result<(), OsError> {
-    if core >= libc::CPU_SETSIZE as usize {
-        return Err(OsError {
-            call: "sched_setaffinity",
-            errno: libc::EINVAL,
-        });
-    }
-    // SAFETY: cpu_set_t is plain data; zeroed is the empty set.
-    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-    // SAFETY: `core` < CPU_SETSIZE, checked above.
-    unsafe { libc::CPU_SET(core, &mut set) };
-    // SAFETY: pid 0 is the calling thread; `set` is a valid cpu_set_t of the given size.
-    let rc = unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
-    if rc == 0 {
-        Ok(())
-    } else {
-        Err(OsError::last("sched_setaffinity"))
-    }
+    // tid 0 is the calling thread for sched_setaffinity.
+    pin_thread(0, core)
 }
 
-/// Pins another thread of this process (by kernel tid) to one CPU core.
+/// Pins a thread of this process (by kernel tid; 0: the calling thread) to one CPU core.
 pub fn pin_thread(tid: i32, core: usize) -> Result<(), OsError> {
     if core >= libc::CPU_SETSIZE as usize {
         return Err(OsError {
