@@ -3,7 +3,7 @@
 use clap::{Parser, Subcommand};
 use rt_executor::registry::Registry;
 
-use crate::{check, cris_cmd, engine, latency};
+use crate::{check, cris_cmd, engine, latency, new};
 
 /// The OPRoS robot component platform.
 #[derive(Debug, Parser)]
@@ -22,6 +22,8 @@ enum Command {
     Check(check::CheckArgs),
     /// List the component types this host binary can instantiate.
     Components,
+    /// Create a crate with a component skeleton, its profiles and a host binary.
+    New(new::NewArgs),
     /// Bring up robot bases through the common robot interface set (CRIS).
     #[command(subcommand)]
     Cris(cris_cmd::CrisCommand),
@@ -51,6 +53,7 @@ pub fn main(registry: Registry) -> std::process::ExitCode {
             }
             Ok(true)
         }
+        Command::New(a) => new::run(a),
         Command::Cris(c) => cris_cmd::run(c).map(|()| true),
         Command::Latency(a) => latency::run(a).map(|()| true),
         Command::Engine(a) => engine::node::run(a, &registry),

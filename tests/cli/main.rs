@@ -3,4 +3,5 @@
 mod check;
 mod cris;
 mod latency;
+mod new;
 mod run;

@@ -1,0 +1,308 @@
+//! `opros new NAME`: a new crate with a component skeleton, its profiles and a host binary.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, bail};
+
+/// Options of `opros new`.
+#[derive(Debug, clap::Args)]
+pub struct NewArgs {
+    /// The crate (and directory) name.
+    pub name: String,
+    /// The component type to create (CamelCase).
+    #[arg(long, default_value = "MyComponent")]
+    pub component: String,
+    /// Where to create the crate (default: ./NAME).
+    #[arg(long)]
+    pub path: Option<PathBuf>,
+    /// Path of the OPRoS platform's source (the directory with its workspace Cargo.toml).
+    #[arg(long)]
+    pub platform: Option<PathBuf>,
+}
+
+fn valid_ident(s: &str, camel: bool) -> bool {
+    let mut chars = s.chars();
+    let Some(first) = chars.next() else {
+        return false;
+    };
+    let first_ok = if camel {
+        first.is_ascii_uppercase()
+    } else {
+        first.is_ascii_lowercase()
+    };
+    first_ok && chars.all(|c| c.is_ascii_alphanumeric() || (!camel && (c == '_' || c == '-')))
+}
+
+fn snake(camel: &str) -> String {
+    let mut out = String::new();
+    for (i, c) in camel.chars().enumerate() {
+        if c.is_ascii_uppercase() {
+            if i > 0 {
+                out.push('_');
+            }
+            out.push(c.to_ascii_lowercase());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// The files of a new crate, relative to its directory.
+pub fn skeleton(name: &str, component: &str, platform: &Path) -> Vec<(PathBuf, String)> {
+    let module = snake(component);
+    let platform = platform.display();
+    let cargo = format!(
+        r#"[package]
+name = "{name}"
+version = "0.1.0"
+edition = "2024"
+publish = false
+
+[dependencies]
+opros = {{ path = "{platform}" }}
+rt-executor = {{ path = "{platform}/rt-executor" }}
+
+# Debug builds that still hold a 1 kHz period (the platform's own setting).
+[profile.dev]
+opt-level = 1
+
+[profile.release]
+debug = 1
+"#
+    );
+    let main = format!(
+        r#"//! The host binary of `{name}`: the platform's components plus this crate's.
+//!
+//! `cargo run --release -- run profiles/app.xml --for 5s` runs the application; every `opros`
+//! command (`check`, `run`, `components`, `latency`, `cris`) is available.
+
+mod {module};
+
+fn main() -> std::process::ExitCode {{
+    let mut registry = opros::default_registry();
+    registry.component("{component}", "{component} (from {name})", |i| {{
+        Ok(Box::new({module}::{component}::new(i.properties)?))
+    }});
+    opros::cli::main(registry)
+}}
+"#
+    );
+    let comp = format!(
+        r#"//! `{component}`: a periodic component with one data input and one data output.
+
+use rt_executor::port::{{InputPort, OutputPort}};
+use rt_executor::stats::Counter;
+use rt_executor::{{Component, ComponentError, ComponentResult, Context, Fault, Properties}};
+
+/// Reads `input`, scales it by the property `gain`, writes `output`.
+pub struct {component} {{
+    gain: f64,
+    input: Option<InputPort<f64>>,
+    output: Option<OutputPort<f64>>,
+    processed: Counter,
+}}
+
+impl {component} {{
+    /// Reads the properties of the profile.
+    pub fn new(properties: &Properties) -> Result<Self, ComponentError> {{
+        Ok({component} {{
+            gain: properties.parse_or("gain", 1.0)?,
+            input: None,
+            output: None,
+            processed: Counter::default(),
+        }})
+    }}
+}}
+
+impl Component for {component} {{
+    /// Created → Ready: open ports and allocate everything the cycle needs.
+    fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {{
+        self.input = Some(ctx.data_input::<f64>("input")?);
+        self.output = Some(ctx.data_output::<f64>("output")?);
+        self.processed = ctx.counter("processed");
+        Ok(())
+    }}
+
+    /// Ready/Inactive → Active.
+    fn on_start(&mut self, _ctx: &mut Context) -> ComponentResult {{
+        Ok(())
+    }}
+
+    /// Phase 1 of every cycle. No allocation, locking or logging here.
+    fn on_execute(&mut self, _ctx: &mut Context) -> ComponentResult {{
+        if let (Some(input), Some(output)) = (&mut self.input, &mut self.output) {{
+            while let Some(x) = input.receive()? {{
+                output.send(*x * self.gain)?;
+                self.processed.incr();
+            }}
+        }}
+        Ok(())
+    }}
+
+    /// Phase 2: runs after every component of the executor has run `on_execute`.
+    fn on_update(&mut self, _ctx: &mut Context) -> ComponentResult {{
+        Ok(())
+    }}
+
+    /// Active → Inactive.
+    fn on_stop(&mut self, _ctx: &mut Context) -> ComponentResult {{
+        Ok(())
+    }}
+
+    /// A callback failed; the component is in Error.
+    fn on_error(&mut self, _ctx: &mut Context, _fault: &Fault) -> ComponentResult {{
+        Ok(())
+    }}
+
+    /// Error → Ready.
+    fn on_recover(&mut self, _ctx: &mut Context) -> ComponentResult {{
+        Ok(())
+    }}
+
+    /// → Destroyed: release what `on_initialize` took.
+    fn on_destroy(&mut self, _ctx: &mut Context) -> ComponentResult {{
+        Ok(())
+    }}
+}}
+"#
+    );
+    let profile = format!(
+        r#"<?xml version="1.0" encoding="UTF-8"?>
+<component_profile>
+	<name>{component}</name>
+	<description>Scales its input by a gain</description>
+	<execution_semantics>
+		<type>periodic</type>
+		<period>10</period>
+		<priority>50</priority>
+		<policy>SCHED_FIFO</policy>
+		<overrun_policy>migrate</overrun_policy>
+	</execution_semantics>
+	<properties>
+		<property name="gain" type="double">2.0</property>
+	</properties>
+	<ports>
+		<data_port>
+			<name>input</name>
+			<data_type>double</data_type>
+			<usage>input</usage>
+			<policy>FIFO</policy>
+			<policy_param name="size">16</policy_param>
+		</data_port>
+		<data_port>
+			<name>output</name>
+			<data_type>double</data_type>
+			<usage>output</usage>
+		</data_port>
+	</ports>
+</component_profile>
+"#
+    );
+    let app = format!(
+        r#"<?xml version="1.0" encoding="UTF-8"?>
+<!-- Two {component}s in a chain, on two nodes (two engine processes). -->
+<application_profile>
+	<name>{name}</name>
+	<description>A chain of two {component}s</description>
+	<subcomponents>
+		<subcomponent>
+			<node_id>first</node_id>
+			<name>A</name>
+			<reference>{component}.xml</reference>
+		</subcomponent>
+		<subcomponent>
+			<node_id>second</node_id>
+			<name>B</name>
+			<reference>{component}.xml</reference>
+		</subcomponent>
+	</subcomponents>
+	<port_connections>
+		<port_connection port_type="data">
+			<source component_name="A" port_name="output"/>
+			<target component_name="B" port_name="input"/>
+		</port_connection>
+	</port_connections>
+</application_profile>
+"#
+    );
+    let readme = format!(
+        "# {name}\n\nA component crate for the OPRoS platform, made by `opros new`.\n\n\
+         - `src/{module}.rs`: the `{component}` component (every lifecycle callback).\n\
+         - `src/main.rs`: the host binary: the platform's components plus `{component}`.\n\
+         - `profiles/{component}.xml`: its component profile; `profiles/app.xml`: an application.\n\n\
+         ```sh\ncargo run --release -- check profiles/app.xml\n\
+         cargo run --release -- run profiles/app.xml --for 5s --report report.json\n```\n"
+    );
+    vec![
+        (PathBuf::from("Cargo.toml"), cargo),
+        (PathBuf::from("src/main.rs"), main),
+        (PathBuf::from(format!("src/{module}.rs")), comp),
+        (PathBuf::from(format!("profiles/{component}.xml")), profile),
+        (PathBuf::from("profiles/app.xml"), app),
+        (PathBuf::from("README.md"), readme),
+        (PathBuf::from(".gitignore"), "/target\n".to_string()),
+    ]
+}
+
+/// Writes the crate.
+pub fn run(args: NewArgs) -> anyhow::Result<bool> {
+    if !valid_ident(&args.name, false) {
+        bail!(
+            "'{}' is not a crate name: use lower case letters, digits, '_' or '-', starting with a letter",
+            args.name
+        );
+    }
+    if !valid_ident(&args.component, true) {
+        bail!(
+            "'{}' is not a component type name: use CamelCase letters and digits",
+            args.component
+        );
+    }
+    let platform = match args.platform {
+        Some(p) => p,
+        None => {
+            let built = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+            if !built.join("rt-executor").is_dir() {
+                bail!("pass --platform with the path of the OPRoS platform's source");
+            }
+            built
+        }
+    };
+    let platform = platform
+        .canonicalize()
+        .with_context(|| format!("platform path {}", platform.display()))?;
+    let dir = args.path.unwrap_or_else(|| PathBuf::from(&args.name));
+    if dir.exists()
+        && dir
+            .read_dir()
+            .map(|mut d| d.next().is_some())
+            .unwrap_or(true)
+    {
+        bail!("{} exists and is not empty", dir.display());
+    }
+    for (rel, text) in skeleton(&args.name, &args.component, &platform) {
+        let path = dir.join(rel);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("cannot create {}", parent.display()))?;
+        }
+        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+        println!("created {}", path.display());
+    }
+    Ok(true)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_checked_and_converted() {
+        assert!(valid_ident("my_robot", false));
+        assert!(!valid_ident("My robot", false));
+        assert!(valid_ident("LidarFilter", true));
+        assert!(!valid_ident("lidar", true));
+        assert_eq!(snake("LidarFilter"), "lidar_filter");
+    }
+}

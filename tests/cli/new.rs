@@ -1,0 +1,97 @@
+//! `opros new`: the generated crate checks, builds and runs.
+
+use std::path::Path;
+use std::process::Command;
+
+#[test]
+fn a_new_crate_checks_builds_and_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let krate = dir.path().join("demo_bot");
+    let out = Command::new(env!("CARGO_BIN_EXE_opros"))
+        .args(["new", "demo_bot", "--component", "LidarFilter", "--path"])
+        .arg(&krate)
+        .arg("--platform")
+        .arg(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "Cargo.toml",
+        "src/main.rs",
+        "src/lidar_filter.rs",
+        "profiles/LidarFilter.xml",
+        "profiles/app.xml",
+    ] {
+        assert!(krate.join(f).is_file(), "{f} missing");
+    }
+    let check = Command::new(env!("CARGO_BIN_EXE_opros"))
+        .arg("check")
+        .arg(krate.join("profiles/app.xml"))
+        .output()
+        .unwrap();
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    // Build it against this checkout, sharing this build's target directory (and so its
+    // compiled dependencies).
+    let target = Path::new(env!("CARGO_BIN_EXE_opros"))
+        .parent()
+        .and_then(Path::parent)
+        .unwrap();
+    let build = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+        .args(["build", "--quiet", "--offline"])
+        .current_dir(&krate)
+        .env("CARGO_TARGET_DIR", target)
+        .output()
+        .unwrap();
+    assert!(
+        build.status.success(),
+        "{}",
+        String::from_utf8_lossy(&build.stderr)
+    );
+    let bin = target.join("debug/demo_bot");
+    let report = dir.path().join("r.json");
+    let run = Command::new(&bin)
+        .arg("run")
+        .arg(krate.join("profiles/app.xml"))
+        .args(["--for", "1s", "--report"])
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(r["nodes"].as_array().unwrap().len(), 2);
+    // The generated crate's binary lists its component beside the platform's.
+    let list = Command::new(&bin).arg("components").output().unwrap();
+    assert!(String::from_utf8_lossy(&list.stdout).contains("LidarFilter"));
+}
+
+#[test]
+fn new_refuses_bad_names_and_existing_directories() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_opros"))
+        .args(["new", "Bad Name", "--path"])
+        .arg(dir.path().join("x"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a crate name"));
+    std::fs::write(dir.path().join("file"), "x").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_opros"))
+        .args(["new", "ok_name", "--path"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not empty"));
+}
