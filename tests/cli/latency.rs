@@ -56,7 +56,10 @@ fn without_privileges_the_run_goes_on_and_says_what_was_denied() {
     let setpriv = std::path::Path::new("/usr/bin/setpriv");
     // The effective uid, from /proc: dropping to another user needs root.
     let is_root = std::fs::read_to_string("/proc/self/status")
-        .map(|s| s.lines().any(|l| l.starts_with("Uid:") && l.split_whitespace().nth(2) == Some("0")))
+        .map(|s| {
+            s.lines()
+                .any(|l| l.starts_with("Uid:") && l.split_whitespace().nth(2) == Some("0"))
+        })
         .unwrap_or(false);
     if !is_root || !setpriv.exists() {
         println!("SKIPPED: needs root and /usr/bin/setpriv to run as an unprivileged user");
@@ -65,11 +68,24 @@ fn without_privileges_the_run_goes_on_and_says_what_was_denied() {
     let out = Command::new(setpriv)
         .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
         .arg(env!("CARGO_BIN_EXE_opros"))
-        .args(["latency", "--interval", "1000", "--duration", "1s", "--priority", "80", "--json"])
+        .args([
+            "latency",
+            "--interval",
+            "1000",
+            "--duration",
+            "1s",
+            "--priority",
+            "80",
+            "--json",
+        ])
         .env("OPROS_LOG", "warn")
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["overall"]["policy"], "SCHED_OTHER");
     assert_eq!(v["requested_policy"], "SCHED_FIFO");
@@ -80,11 +96,23 @@ fn without_privileges_the_run_goes_on_and_says_what_was_denied() {
         .map(|w| w.as_str().unwrap())
         .collect();
     assert!(
-        warnings.iter().any(|w| w.contains("SCHED_FIFO priority 80 denied") && w.contains("rtprio")),
+        warnings
+            .iter()
+            .any(|w| w.contains("SCHED_FIFO priority 80 denied") && w.contains("rtprio")),
         "{warnings:?}"
     );
     // One warning per kind of denial on stderr, however many executors were refused.
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(stderr.matches("SCHED_FIFO priority 80 denied").count(), 1, "{stderr}");
-    assert!(v["cores"].as_array().unwrap().iter().all(|c| c["cycles"].as_u64().unwrap() > 0));
+    assert_eq!(
+        stderr.matches("SCHED_FIFO priority 80 denied").count(),
+        1,
+        "{stderr}"
+    );
+    assert!(
+        v["cores"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["cycles"].as_u64().unwrap() > 0)
+    );
 }
