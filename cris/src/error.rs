@@ -80,6 +80,60 @@ pub enum BaseIoError {
     },
     /// The robot never confirmed the commanded mode after (re)arming.
     ArmTimeout,
+    /// CANopen: a node's heartbeat stopped (none within the consumer timeout).
+    HeartbeatLost {
+        /// The node id.
+        node: u8,
+    },
+    /// CANopen: a node sends heartbeats but no process data (TPDO) within the PDO timeout.
+    PdoTimeout {
+        /// The node id.
+        node: u8,
+    },
+    /// CANopen: an SDO transfer of the bring-up failed (a timeout is a lost link; an abort or
+    /// a protocol error is a protocol fault).
+    Sdo {
+        /// The node id.
+        node: u8,
+        /// What failed.
+        error: crate::canopen::SdoError,
+    },
+    /// CANopen: the node's device type (0x1000) is not the CiA 402 drive profile.
+    WrongDevice {
+        /// The node id.
+        node: u8,
+        /// Object 0x1000 as read.
+        device_type: u32,
+    },
+    /// CiA 402: the drive did not reach Operation enabled within the enable timeout.
+    EnableTimeout {
+        /// The node id.
+        node: u8,
+        /// The last statusword (0 if none arrived).
+        statusword: u16,
+    },
+    /// CiA 402: the drive reports a fault (an EMCY error code, or the statusword's Fault state;
+    /// `code` is the EMCY error code, 0 if none was sent).
+    DriveFault {
+        /// The node id.
+        node: u8,
+        /// The EMCY error code.
+        code: u16,
+    },
+    /// CiA 402: the drive left Operation enabled by itself (quick stop input, disabled locally).
+    DriveStateLost {
+        /// The node id.
+        node: u8,
+        /// The statusword.
+        statusword: u16,
+    },
+    /// CANopen: the node left NMT Operational by itself (it reports another state, or booted).
+    NmtStateLost {
+        /// The node id.
+        node: u8,
+        /// The NMT state byte of its heartbeat (0 boot-up, 4 Stopped, 0x7F Pre-operational).
+        state: u8,
+    },
 }
 
 impl BaseIoError {
@@ -91,6 +145,17 @@ impl BaseIoError {
                 Fault::SafetyStop
             }
             BaseIoError::NoValidFrame | BaseIoError::ArmTimeout => Fault::Protocol,
+            BaseIoError::HeartbeatLost { .. } | BaseIoError::PdoTimeout { .. } => Fault::LinkLost,
+            BaseIoError::Sdo {
+                error: crate::canopen::SdoError::Timeout { .. },
+                ..
+            } => Fault::LinkLost,
+            BaseIoError::Sdo { .. }
+            | BaseIoError::WrongDevice { .. }
+            | BaseIoError::EnableTimeout { .. } => Fault::Protocol,
+            BaseIoError::DriveFault { .. }
+            | BaseIoError::DriveStateLost { .. }
+            | BaseIoError::NmtStateLost { .. } => Fault::SafetyStop,
         }
     }
 }
@@ -127,6 +192,67 @@ impl fmt::Display for BaseIoError {
                 "{}: the robot did not confirm the commanded mode",
                 Fault::Protocol
             ),
+            BaseIoError::HeartbeatLost { node } => write!(
+                f,
+                "{}: node {node}: heartbeat lost (none within the consumer timeout)",
+                Fault::LinkLost
+            ),
+            BaseIoError::PdoTimeout { node } => write!(
+                f,
+                "{}: node {node}: no process data (TPDO) within the PDO timeout",
+                Fault::LinkLost
+            ),
+            BaseIoError::Sdo { node, error } => {
+                write!(f, "{}: node {node}: {error}", self.fault())
+            }
+            BaseIoError::WrongDevice { node, device_type } => write!(
+                f,
+                "{}: node {node} is not a CiA 402 drive (device type 0x{device_type:08X}, profile {})",
+                Fault::Protocol,
+                device_type & 0xFFFF
+            ),
+            BaseIoError::EnableTimeout { node, statusword } => write!(
+                f,
+                "{}: node {node} did not reach Operation enabled (statusword {})",
+                Fault::Protocol,
+                crate::cia402::Statusword(*statusword)
+            ),
+            BaseIoError::DriveFault { node, code: 0 } => write!(
+                f,
+                "{}: node {node}: drive fault (statusword Fault, no EMCY code)",
+                Fault::SafetyStop
+            ),
+            BaseIoError::DriveFault { node, code } => write!(
+                f,
+                "{}: node {node}: drive fault, EMCY 0x{code:04X} ({})",
+                Fault::SafetyStop,
+                crate::canopen::emcy::code_name(*code)
+            ),
+            BaseIoError::DriveStateLost { node, statusword } => write!(
+                f,
+                "{}: node {node} left Operation enabled (statusword {})",
+                Fault::SafetyStop,
+                crate::cia402::Statusword(*statusword)
+            ),
+            BaseIoError::NmtStateLost { node, state } => {
+                match crate::canopen::NmtState::from_code(*state) {
+                    Some(crate::canopen::NmtState::BootUp) => write!(
+                        f,
+                        "{}: node {node} rebooted (boot-up message)",
+                        Fault::SafetyStop
+                    ),
+                    Some(s) => write!(
+                        f,
+                        "{}: node {node} left NMT Operational (reports {s})",
+                        Fault::SafetyStop
+                    ),
+                    None => write!(
+                        f,
+                        "{}: node {node} left NMT Operational (reports state 0x{state:02X})",
+                        Fault::SafetyStop
+                    ),
+                }
+            }
         }
     }
 }

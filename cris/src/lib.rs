@@ -10,15 +10,21 @@
 //! - Errors ([`error`]): hot-path `Copy` enums ([`BaseIoError`], [`BaseCommandError`]), the
 //!   cold-path [`DeviceError`] naming the device and the frame, the [`Fault`] classes that map
 //!   to the component lifecycle. Counters: [`LinkStats`].
-//! - Drivers: the simulated base ([`sim`]) and the iRobot Create 2 ([`create2`], with its
-//!   codec, stream parser, encoder odometry, probe and an emulator).
-//! - Links ([`link`]): `sim`, `serial:/dev/ttyUSB0@115200`; `slcan:` and `socketcan:` parse but
-//!   have no transport yet. Transports ([`transport`]): the raw serial tty.
+//! - Drivers: the simulated base ([`sim`]), the iRobot Create 2 ([`create2`], with its
+//!   codec, stream parser, encoder odometry, probe and an emulator), and a differential base
+//!   over two CiA 402 drives ([`cia402`], with a drive simulator).
+//! - CAN ([`can`]): the frame type, the slcan codec and streaming parser, the slcan and
+//!   SocketCAN buses. CANopen ([`canopen`]): NMT, SDO, PDO, heartbeat, EMCY, a bus probe.
+//! - Links ([`link`]): `sim`, `serial:/dev/ttyUSB0@115200`, `slcan:/dev/ttyACM0@115200`,
+//!   `socketcan:can0`. Transports ([`transport`]): the raw serial tty.
 //!
 //! Time is always passed in ([`Timestamp`]); no driver reads the clock, so tests are
 //! deterministic.
 
 pub mod bringup;
+pub mod can;
+pub mod canopen;
+pub mod cia402;
 pub mod create2;
 pub mod error;
 pub mod link;

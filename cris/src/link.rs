@@ -6,12 +6,20 @@
 //! |------------------------------|------------------------------------------------------------|
 //! | `sim`                        | no link: the simulated base                                |
 //! | `serial:/dev/ttyUSB0@115200` | a tty, raw 8N1 at the given baud (default 115200)          |
-//! | `slcan:/dev/ttyACM0@115200`  | CAN over a Lawicel/slcan serial adapter (not supported yet) |
-//! | `socketcan:can0`             | a Linux SocketCAN interface (not supported yet)            |
+//! | `slcan:/dev/ttyACM0@115200`  | CAN over a Lawicel/slcan serial adapter (serial baud)      |
+//! | `socketcan:can0`             | a Linux SocketCAN interface                                |
 //!
 //! A *device string* (the profile's `cris_device` element) names the driver and its link:
 //! `sim`, `create2:serial:/dev/ttyUSB0@115200`, or the shorthand `create2:/dev/ttyUSB0`
-//! (serial at 115200). `cia402:...` and `odrive:...` parse but are not supported yet.
+//! (serial at 115200). A pair of CiA 402 drives: `cia402:<CAN link>[#options]`, e.g.
+//! `cia402:slcan:/dev/ttyACM0@1000000#left=2,right=3` or `cia402:socketcan:can0#left=2,right=3`
+//! (`cia402:/dev/ttyACM0` is short for an slcan adapter). The options, comma-separated
+//! `key=value` ([`Cia402Options`]): `left`, `right` (node ids 1..127), `cpr` (encoder counts
+//! per motor revolution), `gear` (motor revolutions per wheel revolution), `wheel` (wheel
+//! diameter, m), `base` (wheel base, m), `max_speed` (wheel speed limit, m/s), `bitrate` (CAN
+//! bitrate of an slcan adapter, bit/s), `invert` (`left`, `right`, `both`, `none`: drives whose
+//! positive direction drives the wheel backwards). A path cannot contain `#`. `odrive:...`
+//! parses but is not supported yet.
 
 use std::fmt;
 use std::path::PathBuf;
@@ -65,14 +73,14 @@ pub enum Link {
         /// Baud rate.
         baud: u32,
     },
-    /// CAN over an slcan (Lawicel) serial adapter. Parsed; no transport yet.
+    /// CAN over an slcan (Lawicel) serial adapter ([`crate::can::SlcanBus`]).
     Slcan {
         /// Device path of the adapter.
         path: PathBuf,
         /// Serial baud rate of the adapter.
         baud: u32,
     },
-    /// A SocketCAN interface. Parsed; no transport yet.
+    /// A SocketCAN interface ([`crate::can::SocketCanBus`]).
     SocketCan {
         /// Interface name, e.g. `can0`.
         interface: String,
@@ -85,9 +93,14 @@ impl Link {
         parse_link(s, s, 0)
     }
 
-    /// Whether a transport exists for this link kind.
+    /// Whether a transport exists for this link kind (all kinds have one).
     pub fn is_supported(&self) -> bool {
-        matches!(self, Link::Sim | Link::Serial { .. })
+        true
+    }
+
+    /// Whether this is a CAN link (`slcan:` or `socketcan:`).
+    pub fn is_can(&self) -> bool {
+        matches!(self, Link::Slcan { .. } | Link::SocketCan { .. })
     }
 }
 
@@ -228,6 +241,323 @@ fn parse_path_baud(whole: &str, rest: &str, at: usize) -> Result<(PathBuf, u32),
     Ok((PathBuf::from(path), baud))
 }
 
+/// Which wheels' drives count backwards (their positive direction drives the robot back).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Invert {
+    /// Neither.
+    #[default]
+    None,
+    /// The left drive.
+    Left,
+    /// The right drive (the usual case for mirrored motors).
+    Right,
+    /// Both drives.
+    Both,
+}
+
+impl Invert {
+    /// (left inverted, right inverted).
+    pub fn sides(self) -> (bool, bool) {
+        match self {
+            Invert::None => (false, false),
+            Invert::Left => (true, false),
+            Invert::Right => (false, true),
+            Invert::Both => (true, true),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Invert::None => "none",
+            Invert::Left => "left",
+            Invert::Right => "right",
+            Invert::Both => "both",
+        }
+    }
+}
+
+/// The options of a `cia402:` device string (after `#`); unset options keep the values of
+/// the driver configuration ([`crate::cia402::Cia402Config`]).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Cia402Options {
+    /// `left=`: node id of the left wheel's drive.
+    pub left: Option<u8>,
+    /// `right=`: node id of the right wheel's drive.
+    pub right: Option<u8>,
+    /// `cpr=`: encoder increments per motor revolution.
+    pub counts_per_rev: Option<u32>,
+    /// `gear=`: motor revolutions per wheel revolution.
+    pub gear_ratio: Option<f64>,
+    /// `wheel=`: wheel diameter \[m\].
+    pub wheel_diameter: Option<f64>,
+    /// `base=`: distance between the wheels \[m\].
+    pub wheel_base: Option<f64>,
+    /// `max_speed=`: wheel speed limit \[m/s\].
+    pub max_wheel_speed: Option<f64>,
+    /// `bitrate=`: CAN bitrate of an slcan adapter \[bit/s\].
+    pub bitrate: Option<u32>,
+    /// `invert=`: drives that count backwards.
+    pub invert: Option<Invert>,
+}
+
+impl Cia402Options {
+    fn key(&self) -> impl PartialEq + std::hash::Hash + '_ {
+        let b = |v: Option<f64>| v.map(f64::to_bits);
+        (
+            self.left,
+            self.right,
+            self.counts_per_rev,
+            b(self.gear_ratio),
+            b(self.wheel_diameter),
+            b(self.wheel_base),
+            b(self.max_wheel_speed),
+            self.bitrate,
+            self.invert,
+        )
+    }
+
+    /// Whether no option is set.
+    pub fn is_empty(&self) -> bool {
+        *self == Cia402Options::default()
+    }
+}
+
+impl PartialEq for Cia402Options {
+    fn eq(&self, other: &Self) -> bool {
+        self.key() == other.key()
+    }
+}
+
+impl Eq for Cia402Options {}
+
+impl std::hash::Hash for Cia402Options {
+    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+        self.key().hash(state);
+    }
+}
+
+impl fmt::Display for Cia402Options {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let mut sep = "";
+        let mut item = |f: &mut fmt::Formatter<'_>, k: &str, v: &dyn fmt::Display| {
+            let r = write!(f, "{sep}{k}={v}");
+            sep = ",";
+            r
+        };
+        if let Some(v) = self.left {
+            item(f, "left", &v)?;
+        }
+        if let Some(v) = self.right {
+            item(f, "right", &v)?;
+        }
+        if let Some(v) = self.counts_per_rev {
+            item(f, "cpr", &v)?;
+        }
+        if let Some(v) = self.gear_ratio {
+            item(f, "gear", &v)?;
+        }
+        if let Some(v) = self.wheel_diameter {
+            item(f, "wheel", &v)?;
+        }
+        if let Some(v) = self.wheel_base {
+            item(f, "base", &v)?;
+        }
+        if let Some(v) = self.max_wheel_speed {
+            item(f, "max_speed", &v)?;
+        }
+        if let Some(v) = self.bitrate {
+            item(f, "bitrate", &v)?;
+        }
+        if let Some(v) = self.invert {
+            item(f, "invert", &v.name())?;
+        }
+        Ok(())
+    }
+}
+
+/// A `cia402:` device: the CAN link and the options.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct Cia402Spec {
+    /// The CAN link (`slcan:` or `socketcan:`).
+    pub link: Link,
+    /// The options after `#`.
+    pub options: Cia402Options,
+}
+
+impl fmt::Display for Cia402Spec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.link)?;
+        if !self.options.is_empty() {
+            write!(f, "#{}", self.options)?;
+        }
+        Ok(())
+    }
+}
+
+/// Parses `rest` (starting at byte `at` of `whole`) as `<CAN link>[#options]`.
+fn parse_cia402(whole: &str, rest: &str, at: usize) -> Result<Cia402Spec, SpecParseError> {
+    let (link_part, opts) = match rest.split_once('#') {
+        Some((l, o)) => (l, Some(o)),
+        None => (rest, None),
+    };
+    let link = if link_part.starts_with('/') {
+        let (path, baud) = parse_path_baud(whole, link_part, at)?;
+        Link::Slcan { path, baud }
+    } else {
+        parse_link(whole, link_part, at)?
+    };
+    if !link.is_can() {
+        return Err(SpecParseError::new(
+            whole,
+            at,
+            format!(
+                "CiA 402 drives need a CAN link (`slcan:<path>[@baud]` or \
+                 `socketcan:<interface>`), not `{link}`"
+            ),
+        ));
+    }
+    let mut options = Cia402Options::default();
+    if let Some(opts) = opts {
+        let mut pos = at + link_part.len() + 1;
+        if opts.trim().is_empty() {
+            return Err(SpecParseError::new(
+                whole,
+                pos,
+                "no options after `#` (e.g. `#left=2,right=3`)",
+            ));
+        }
+        for item in opts.split(',') {
+            parse_option(whole, item, pos, &mut options)?;
+            pos += item.len() + 1;
+        }
+        if let (Some(l), Some(r)) = (options.left, options.right)
+            && l == r
+        {
+            return Err(SpecParseError::new(
+                whole,
+                at + link_part.len() + 1,
+                format!("left and right are the same node ({l})"),
+            ));
+        }
+    }
+    Ok(Cia402Spec { link, options })
+}
+
+fn parse_option(
+    whole: &str,
+    item: &str,
+    at: usize,
+    o: &mut Cia402Options,
+) -> Result<(), SpecParseError> {
+    let Some((key, value)) = item.split_once('=') else {
+        return Err(SpecParseError::new(
+            whole,
+            at,
+            format!("`{item}` is not `key=value`"),
+        ));
+    };
+    let v_at = at + key.len() + 1;
+    let err = |msg: String| SpecParseError::new(whole, v_at, msg);
+    let positive = |v: &str, what: &str| -> Result<f64, SpecParseError> {
+        match v.parse::<f64>() {
+            Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+            _ => Err(err(format!("`{v}` is not a positive number ({what})"))),
+        }
+    };
+    let node = |v: &str| -> Result<u8, SpecParseError> {
+        match v.parse::<u8>() {
+            Ok(n) if (1..=127).contains(&n) => Ok(n),
+            _ => Err(err(format!("node id `{v}` is not in 1..127"))),
+        }
+    };
+    let dup = |set: bool| {
+        if set {
+            Err(SpecParseError::new(
+                whole,
+                at,
+                format!("option `{key}` given twice"),
+            ))
+        } else {
+            Ok(())
+        }
+    };
+    match key {
+        "left" => {
+            dup(o.left.is_some())?;
+            o.left = Some(node(value)?);
+        }
+        "right" => {
+            dup(o.right.is_some())?;
+            o.right = Some(node(value)?);
+        }
+        "cpr" => {
+            dup(o.counts_per_rev.is_some())?;
+            o.counts_per_rev = Some(match value.parse::<u32>() {
+                Ok(n) if n > 0 => n,
+                _ => {
+                    return Err(err(format!(
+                        "`{value}` is not a positive whole number (encoder counts per revolution)"
+                    )));
+                }
+            });
+        }
+        "gear" => {
+            dup(o.gear_ratio.is_some())?;
+            o.gear_ratio = Some(positive(value, "gear ratio")?);
+        }
+        "wheel" => {
+            dup(o.wheel_diameter.is_some())?;
+            o.wheel_diameter = Some(positive(value, "wheel diameter in m")?);
+        }
+        "base" => {
+            dup(o.wheel_base.is_some())?;
+            o.wheel_base = Some(positive(value, "wheel base in m")?);
+        }
+        "max_speed" => {
+            dup(o.max_wheel_speed.is_some())?;
+            o.max_wheel_speed = Some(positive(value, "wheel speed limit in m/s")?);
+        }
+        "bitrate" => {
+            dup(o.bitrate.is_some())?;
+            let b = value
+                .parse::<u32>()
+                .ok()
+                .filter(|b| crate::can::slcan::Bitrate::from_bps(*b).is_some());
+            o.bitrate = Some(b.ok_or_else(|| {
+                err(format!(
+                    "`{value}` is not a CAN bitrate (10000, 20000, 50000, 100000, 125000, \
+                     250000, 500000, 800000, 1000000)"
+                ))
+            })?);
+        }
+        "invert" => {
+            dup(o.invert.is_some())?;
+            o.invert = Some(match value {
+                "none" => Invert::None,
+                "left" => Invert::Left,
+                "right" => Invert::Right,
+                "both" => Invert::Both,
+                _ => {
+                    return Err(err(format!(
+                        "`{value}` is not `left`, `right`, `both` or `none`"
+                    )));
+                }
+            });
+        }
+        other => {
+            return Err(SpecParseError::new(
+                whole,
+                at,
+                format!(
+                    "unknown option `{other}` (expected left, right, cpr, gear, wheel, base, \
+                     max_speed, bitrate, invert)"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Which driver a device string names, and over which link.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub enum DeviceSpec {
@@ -235,8 +565,8 @@ pub enum DeviceSpec {
     Sim,
     /// An iRobot Create 2 over a serial link.
     Create2(Link),
-    /// A CiA 402 drive pair over CAN. Parsed; no driver yet.
-    Cia402(Link),
+    /// A pair of CiA 402 drives (left and right wheel) over a CAN link.
+    Cia402(Cia402Spec),
     /// An ODrive over CAN. Parsed; no driver yet.
     ODrive(Link),
 }
@@ -266,6 +596,9 @@ impl DeviceSpec {
             ));
         };
         let rest_at = lead + kind.len() + 1;
+        if kind == "cia402" {
+            return parse_cia402(s, rest, rest_at).map(DeviceSpec::Cia402);
+        }
         let link = if rest.starts_with('/') {
             let (path, baud) = parse_path_baud(s, rest, rest_at)?;
             Link::Serial { path, baud }
@@ -281,7 +614,6 @@ impl DeviceSpec {
                     format!("the Create 2 needs a serial link, not `{other}`"),
                 )),
             },
-            "cia402" => Ok(DeviceSpec::Cia402(link)),
             "odrive" => Ok(DeviceSpec::ODrive(link)),
             other => Err(SpecParseError::new(
                 s,
@@ -297,7 +629,8 @@ impl DeviceSpec {
     pub fn link(&self) -> &Link {
         match self {
             DeviceSpec::Sim => &Link::Sim,
-            DeviceSpec::Create2(l) | DeviceSpec::Cia402(l) | DeviceSpec::ODrive(l) => l,
+            DeviceSpec::Create2(l) | DeviceSpec::ODrive(l) => l,
+            DeviceSpec::Cia402(c) => &c.link,
         }
     }
 }
@@ -315,7 +648,7 @@ impl fmt::Display for DeviceSpec {
         match self {
             DeviceSpec::Sim => f.write_str("sim"),
             DeviceSpec::Create2(l) => write!(f, "create2:{l}"),
-            DeviceSpec::Cia402(l) => write!(f, "cia402:{l}"),
+            DeviceSpec::Cia402(c) => write!(f, "cia402:{c}"),
             DeviceSpec::ODrive(l) => write!(f, "odrive:{l}"),
         }
     }
@@ -357,7 +690,8 @@ mod tests {
                 interface: "can0".into()
             }
         );
-        assert!(!Link::parse("socketcan:vcan0").unwrap().is_supported());
+        assert!(Link::parse("socketcan:vcan0").unwrap().is_supported());
+        assert!(Link::parse("socketcan:vcan0").unwrap().is_can());
         assert!(Link::parse("serial:/dev/x").unwrap().is_supported());
     }
 
@@ -403,7 +737,10 @@ mod tests {
         );
         assert!(matches!(
             DeviceSpec::parse("cia402:socketcan:can0").unwrap(),
-            DeviceSpec::Cia402(Link::SocketCan { .. })
+            DeviceSpec::Cia402(Cia402Spec {
+                link: Link::SocketCan { .. },
+                ..
+            })
         ));
         let e = DeviceSpec::parse("create2:socketcan:can0").unwrap_err();
         assert_eq!(e.column, 9);
@@ -414,5 +751,85 @@ mod tests {
         assert_eq!(e.column, 23, "{e}");
         let e = DeviceSpec::parse("create2").unwrap_err();
         assert!(e.message.contains("unknown device `create2`"), "{e}");
+    }
+
+    #[test]
+    fn cia402_device_strings_with_options() {
+        let d = DeviceSpec::parse("cia402:slcan:/dev/ttyACM0@1000000#left=2,right=3").unwrap();
+        let DeviceSpec::Cia402(c) = &d else {
+            panic!("{d:?}")
+        };
+        assert_eq!(
+            c.link,
+            Link::Slcan {
+                path: "/dev/ttyACM0".into(),
+                baud: 1_000_000
+            }
+        );
+        assert_eq!((c.options.left, c.options.right), (Some(2), Some(3)));
+        assert_eq!(
+            d.to_string(),
+            "cia402:slcan:/dev/ttyACM0@1000000#left=2,right=3"
+        );
+        let d = DeviceSpec::parse("cia402:socketcan:can0#left=2,right=3").unwrap();
+        assert_eq!(
+            d.link(),
+            &Link::SocketCan {
+                interface: "can0".into()
+            }
+        );
+        assert_eq!(d.to_string(), "cia402:socketcan:can0#left=2,right=3");
+        let all = "cia402:socketcan:vcan0#left=5,right=6,cpr=4096,gear=20,wheel=0.15,base=0.42,\
+                   max_speed=1.2,bitrate=500000,invert=right";
+        let d = DeviceSpec::parse(all).unwrap();
+        let DeviceSpec::Cia402(c) = &d else { panic!() };
+        assert_eq!(c.options.counts_per_rev, Some(4096));
+        assert_eq!(c.options.gear_ratio, Some(20.0));
+        assert_eq!(c.options.wheel_diameter, Some(0.15));
+        assert_eq!(c.options.wheel_base, Some(0.42));
+        assert_eq!(c.options.max_wheel_speed, Some(1.2));
+        assert_eq!(c.options.bitrate, Some(500_000));
+        assert_eq!(c.options.invert, Some(Invert::Right));
+        assert_eq!(d.to_string(), all, "round trip");
+        assert_eq!(DeviceSpec::parse(&d.to_string()).unwrap(), d);
+        // No options; the path shorthand is an slcan adapter.
+        let d = DeviceSpec::parse("cia402:/dev/ttyACM1").unwrap();
+        assert_eq!(
+            d.link(),
+            &Link::Slcan {
+                path: "/dev/ttyACM1".into(),
+                baud: DEFAULT_BAUD
+            }
+        );
+        assert_eq!(d.to_string(), "cia402:slcan:/dev/ttyACM1@115200");
+    }
+
+    #[test]
+    fn cia402_option_errors_point_at_the_column() {
+        let e = DeviceSpec::parse("cia402:socketcan:can0#left=0,right=3").unwrap_err();
+        assert_eq!(e.column, 28, "{e}");
+        assert!(e.message.contains("node id `0` is not in 1..127"), "{e}");
+        let e = DeviceSpec::parse("cia402:socketcan:can0#left=2,rigth=3").unwrap_err();
+        assert_eq!(e.column, 30, "{e}");
+        assert!(e.message.contains("unknown option `rigth`"), "{e}");
+        let e = DeviceSpec::parse("cia402:socketcan:can0#left=2,right=2").unwrap_err();
+        assert!(e.message.contains("same node (2)"), "{e}");
+        let e = DeviceSpec::parse("cia402:socketcan:can0#left=2,left=3").unwrap_err();
+        assert!(e.message.contains("`left` given twice"), "{e}");
+        let e = DeviceSpec::parse("cia402:socketcan:can0#wheel=-1").unwrap_err();
+        assert!(e.message.contains("not a positive number"), "{e}");
+        let e = DeviceSpec::parse("cia402:socketcan:can0#bitrate=12345").unwrap_err();
+        assert!(e.message.contains("not a CAN bitrate"), "{e}");
+        let e = DeviceSpec::parse("cia402:socketcan:can0#invert=up").unwrap_err();
+        assert!(e.message.contains("not `left`, `right`"), "{e}");
+        let e = DeviceSpec::parse("cia402:socketcan:can0#").unwrap_err();
+        assert!(e.message.contains("no options after `#`"), "{e}");
+        let e = DeviceSpec::parse("cia402:socketcan:can0#left").unwrap_err();
+        assert!(e.message.contains("not `key=value`"), "{e}");
+        let e = DeviceSpec::parse("cia402:serial:/dev/ttyUSB0").unwrap_err();
+        assert_eq!(e.column, 8);
+        assert!(e.message.contains("need a CAN link"), "{e}");
+        let e = DeviceSpec::parse("cia402:socketcan:can#0").unwrap_err();
+        assert!(e.message.contains("not `key=value`"), "{e}");
     }
 }

@@ -1,5 +1,6 @@
 //! Opening a robot from a device string.
 
+use crate::cia402::{Cia402Base, Cia402Config};
 use crate::create2::{Create2, Create2Config};
 use crate::error::DeviceError;
 use crate::link::DeviceSpec;
@@ -14,10 +15,14 @@ pub struct RobotConfig {
     pub sim: SimConfig,
     /// For `create2:...`.
     pub create2: Create2Config,
+    /// For `cia402:...` (the device string's options override it).
+    pub cia402: Cia402Config,
 }
 
 /// Opens the robot named by a device string (the profile's `cris_device`: `sim`,
-/// `create2:serial:/dev/ttyUSB0@115200`, `create2:/dev/ttyUSB0`). Cold path.
+/// `create2:serial:/dev/ttyUSB0@115200`, `create2:/dev/ttyUSB0`,
+/// `cia402:slcan:/dev/ttyACM0@1000000#left=2,right=3`, `cia402:socketcan:can0#left=2,right=3`).
+/// Cold path.
 pub fn open_device(
     device: &str,
     cfg: &RobotConfig,
@@ -35,10 +40,7 @@ pub fn open_robot(
     match spec {
         DeviceSpec::Sim => Ok(Box::new(SimBase::open(cfg.sim.clone(), now)?)),
         DeviceSpec::Create2(link) => Ok(Box::new(Create2::open(link, cfg.create2.clone(), now)?)),
-        DeviceSpec::Cia402(_) => Err(DeviceError::Unsupported {
-            device: spec.to_string(),
-            what: "the CiA 402 drive driver",
-        }),
+        DeviceSpec::Cia402(c) => Ok(Box::new(Cia402Base::open(c, cfg.cia402.clone(), now)?)),
         DeviceSpec::ODrive(_) => Err(DeviceError::Unsupported {
             device: spec.to_string(),
             what: "the ODrive driver",
@@ -59,13 +61,31 @@ mod tests {
         r.set_twist(Twist::new(0.1, 0.0), now).unwrap();
         r.update(Timestamp::from_millis(100)).unwrap();
         assert!(r.odometry().pose.x > 0.0);
-        let e = open_device("cia402:socketcan:can0", &RobotConfig::default(), now)
+        // This host has no CAN interface of that name: the error names the link.
+        let e = open_device("cia402:socketcan:nosuchcan7", &RobotConfig::default(), now)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.starts_with("socketcan:nosuchcan7: cannot open:"), "{e}");
+        let e = open_device(
+            "cia402:slcan:/dev/no-such-adapter#left=2,right=3",
+            &RobotConfig::default(),
+            now,
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(
+            e.starts_with("slcan:/dev/no-such-adapter@115200: cannot open: No such file"),
+            "{e}"
+        );
+        let e = open_device("odrive:socketcan:can0", &RobotConfig::default(), now)
             .err()
             .unwrap()
             .to_string();
         assert_eq!(
             e,
-            "cia402:socketcan:can0: the CiA 402 drive driver is not supported yet"
+            "odrive:socketcan:can0: the ODrive driver is not supported yet"
         );
         let e = open_device(
             "create2:serial:/dev/nonexistent-tty",

@@ -118,9 +118,9 @@ impl SerialPort {
                 device: link.to_string(),
                 reason: "`sim` is not a serial link".into(),
             }),
-            Link::Slcan { .. } | Link::SocketCan { .. } => Err(DeviceError::Unsupported {
+            Link::Slcan { .. } | Link::SocketCan { .. } => Err(DeviceError::Config {
                 device: link.to_string(),
-                what: "CAN (slcan, socketcan) transport",
+                reason: "a CAN link is not a byte link (open it with `cris::can::open_bus`)".into(),
             }),
         }
     }
@@ -231,7 +231,8 @@ mod tests {
             .to_string();
         assert_eq!(
             e,
-            "socketcan:can0: CAN (slcan, socketcan) transport is not supported yet"
+            "socketcan:can0: invalid configuration: a CAN link is not a byte link (open it with \
+             `cris::can::open_bus`)"
         );
         let e = SerialPort::open(&Link::Sim).unwrap_err().to_string();
         assert!(e.contains("not a serial link"), "{e}");
