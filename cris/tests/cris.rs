@@ -14,6 +14,8 @@ use cris::{
     Timestamp, Twist, open_device,
 };
 
+mod can;
+
 // ---------------------------------------------------------------------------------------------
 // A counting global allocator. It counts only on a thread that switched counting on, so tests
 // running in parallel (and the emulator threads) do not disturb the measurement.
