@@ -1,6 +1,7 @@
-//! Data, event and service ports between components in separate processes, over iceoryx2 shared
-//! memory (same host). A Zenoh backend for other hosts will implement the same
-//! [`rt_executor::port::PortProvider`] from the same [`table::ConnectionTable`].
+//! Data, event and service ports between components in separate processes: over iceoryx2
+//! shared memory on one host ([`ShmTransport`]) and over Zenoh between hosts
+//! ([`ZenohTransport`]), both implementing [`rt_executor::port::PortProvider`] from the same
+//! [`table::ConnectionTable`]; [`RoutedTransport`] sends each connection to its backend.
 //!
 //! ```no_run
 //! use std::sync::Arc;
@@ -25,10 +26,16 @@
 pub mod iox;
 pub mod table;
 pub mod transport;
+pub mod zenoh;
 
+pub use self::zenoh::{
+    Mesh, MeshEndpoints, MeshNode, PeerNode, RoutedTransport, RoutedTransportBuilder,
+    RoutedTransportError, ZenohStats, ZenohThreadStats, ZenohTransport, ZenohTransportBuilder,
+    ZenohTransportError,
+};
 pub use iox::client::CallWait;
 pub use iox::thread::{ServiceThreadConfig, ServiceThreadStats};
-pub use table::{Connection, ConnectionTable, Endpoint, MAX_QUEUE_SIZE, TableError};
+pub use table::{Connection, ConnectionTable, Endpoint, MAX_QUEUE_SIZE, TableError, Transport};
 pub use transport::{
     ShmTransport, ShmTransportBuilder, TransportError, remove_namespace, root_dir, shm_prefix,
     shm_usage,

@@ -33,6 +33,25 @@ impl std::fmt::Display for Endpoint {
     }
 }
 
+/// Which backend carries a connection.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Transport {
+    /// iceoryx2 shared memory: both ends on one host (the default).
+    #[default]
+    Shm,
+    /// Zenoh: the ends may be on different hosts.
+    Zenoh,
+}
+
+impl std::fmt::Display for Transport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Transport::Shm => "shm",
+            Transport::Zenoh => "zenoh",
+        })
+    }
+}
+
 /// One connection of the application (an OPRoS `port_connection`).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Connection {
@@ -44,6 +63,9 @@ pub struct Connection {
     pub to: Endpoint,
     /// Replaces the input's declared policy (data/event only).
     pub queue: Option<InputPolicy>,
+    /// The backend that carries it (read by `RoutedTransport`; a single backend carries every
+    /// connection it is given).
+    pub transport: Transport,
 }
 
 impl Connection {
@@ -54,6 +76,7 @@ impl Connection {
             from: Endpoint::new(from.0, from.1),
             to: Endpoint::new(to.0, to.1),
             queue: None,
+            transport: Transport::Shm,
         }
     }
 
@@ -76,6 +99,12 @@ impl Connection {
     /// With a queue override for the input.
     pub fn with_queue(mut self, policy: InputPolicy) -> Self {
         self.queue = Some(policy);
+        self
+    }
+
+    /// Carried by `transport` (default: shared memory).
+    pub fn over(mut self, transport: Transport) -> Self {
+        self.transport = transport;
         self
     }
 }

@@ -21,10 +21,11 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use rt_executor::port::{
-    InputPolicy, PayloadType, PortDecl, PortDirection, PortKind, PortOpenError, PortPayload,
-    PortProvider, RawPublisher, RawSubscriber, ServiceDecl, ServiceMethod, Wake, WakeTarget,
+    InputPolicy, PayloadType, PortCountersSnapshot, PortDecl, PortDirection, PortKind,
+    PortOpenError, PortPayload, PortProvider, RawPublisher, RawSubscriber, ServiceDecl,
+    ServiceMethod, Wake, WakeTarget,
 };
-use shm_ports::{Connection, ShmTransport, remove_namespace, shm_usage};
+use shm_ports::{Connection, ShmTransport, Transport, ZenohTransport, remove_namespace, shm_usage};
 
 // ------------------------------------------------------------------------------------------
 // Counting allocator (per thread, only while armed)
@@ -109,7 +110,12 @@ struct Peer {
 
 impl Peer {
     fn try_spawn(ns: &Ns, args: &[String]) -> Result<Peer, String> {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_port-peer"))
+        Peer::try_spawn_with(Command::new(env!("CARGO_BIN_EXE_port-peer")), ns, args)
+    }
+
+    /// Spawns `cmd` (`port-peer`, or a command that runs it, such as `ip netns exec`).
+    fn try_spawn_with(mut cmd: Command, ns: &Ns, args: &[String]) -> Result<Peer, String> {
+        let mut child = cmd
             .arg("--ns")
             .arg(&ns.0)
             .args(args)
@@ -221,13 +227,28 @@ fn seq(a: u64, b: u64) -> Vec<u64> {
 
 /// A port backend under test: makes a provider (one per simulated process) for a namespace.
 trait Backend {
-    fn provider(ns: &str, connections: &[Connection]) -> Arc<dyn PortProvider>;
+    type P: PortProvider + 'static;
+
+    fn provider(ns: &str, connections: &[Connection]) -> Arc<Self::P>;
+
+    /// Waits until `component.port` of `p` sees `n` connected ports (Zenoh learns of them over
+    /// the network; iceoryx2 connects when the port opens).
+    fn wait_ports(_p: &Self::P, _component: &str, _port: &str, _n: usize) {}
+
+    /// Waits until `p` sees the port `component.port` of another process.
+    fn wait_remote(_p: &Self::P, _component: &str, _port: &str) {}
+
+    /// Waits until the input's counters satisfy `done` (Zenoh delivers after `send` returns;
+    /// iceoryx2 delivers before, so there is nothing to wait for).
+    fn settle(_input: &dyn RawSubscriber, _done: &dyn Fn(&PortCountersSnapshot) -> bool) {}
 }
 
 struct Iceoryx;
 
 impl Backend for Iceoryx {
-    fn provider(ns: &str, connections: &[Connection]) -> Arc<dyn PortProvider> {
+    type P = ShmTransport;
+
+    fn provider(ns: &str, connections: &[Connection]) -> Arc<ShmTransport> {
         Arc::new(
             ShmTransport::builder()
                 .namespace(ns)
@@ -339,9 +360,14 @@ fn conformance_fifo_lifo_last<B: Backend>() {
     let mut last = pb
         .open_subscriber("s", &in_u64("in", InputPolicy::Last), None)
         .unwrap();
+    B::wait_ports(&pa, "a", "out", 3);
     for v in 0..10 {
         send_u64(out.as_mut(), v);
     }
+    // Everything has arrived when each input has counted what its policy drops.
+    B::settle(fifo.as_ref(), &|c| c.dropped == 6);
+    B::settle(lifo.as_ref(), &|c| c.dropped == 7);
+    B::settle(last.as_ref(), &|c| c.overwritten == 9);
     assert_eq!(recv_all(fifo.as_mut()), vec![6, 7, 8, 9]);
     assert_eq!(fifo.counters().snapshot().dropped, 6);
     assert_eq!(recv_all(lifo.as_mut()), vec![9, 8, 7]);
@@ -350,7 +376,14 @@ fn conformance_fifo_lifo_last<B: Backend>() {
     let s = last.counters().snapshot();
     assert_eq!((s.overwritten, s.dropped, s.received), (9, 0, 1));
     send_u64(out.as_mut(), 10);
-    assert_eq!(recv_all(last.as_mut()), vec![10]);
+    B::settle(last.as_ref(), &|c| c.received == 1 && c.overwritten == 9);
+    let until = Instant::now() + REPLY_WAIT;
+    let mut got = recv_all(last.as_mut());
+    while got.is_empty() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(2));
+        got = recv_all(last.as_mut());
+    }
+    assert_eq!(got, vec![10]);
     assert_eq!(out.counters().snapshot().sent, 11);
 }
 
@@ -386,9 +419,12 @@ fn conformance_event_wakes<B: Backend>() {
             Some(Wake(flag.clone())),
         )
         .unwrap();
+    B::wait_ports(&pa, "a", "ev", 1);
+    // A woken input is woken once when it is attached, and again when something arrives.
+    let attached = flag.wait_for(1);
     send_u64(out.as_mut(), 42);
     assert!(
-        flag.wait_for(1) >= 1,
+        flag.wait_for(attached + 1) > attached,
         "the port service thread woke the input"
     );
     assert_eq!(recv_all(input.as_mut()), vec![42]);
@@ -400,6 +436,7 @@ fn conformance_type_mismatch<B: Backend>() {
     let pa = B::provider(&ns.0, &conns);
     let pb = B::provider(&ns.0, &conns);
     let _out = pa.open_publisher("cam", &out_u64("img")).unwrap();
+    B::wait_remote(&pb, "cam", "img");
     let wrong = decl(
         "img",
         PortKind::Data,
@@ -469,6 +506,10 @@ fn conformance_service_round_trip<B: Backend>() {
     let mut client = pb
         .open_client("cli", &calc("calc", PortDirection::Required))
         .unwrap();
+    let until = Instant::now() + REPLY_WAIT;
+    while !client.is_connected() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(2));
+    }
     assert!(client.is_connected());
     let loan = client.loan_request(0, 1).unwrap();
     // SAFETY: at least 16 writable bytes, aligned for AddReq.
@@ -482,7 +523,14 @@ fn conformance_service_round_trip<B: Backend>() {
     let mut out = [0u8; 8];
     assert_eq!(client.poll_response(call, &mut out).unwrap(), None);
     assert!(flag.wait_for(1) >= 1, "the request woke the provider");
-    let req = server.receive().unwrap().expect("a request");
+    let until = Instant::now() + REPLY_WAIT;
+    let req = loop {
+        if let Some(r) = server.receive().unwrap() {
+            break r;
+        }
+        assert!(Instant::now() < until, "no request arrived");
+        std::thread::sleep(Duration::from_millis(1));
+    };
     assert_eq!(req.method, 0);
     // SAFETY: the request holds an AddReq.
     let r = unsafe { req.ptr.cast::<AddReq>().as_ptr().read() };
@@ -505,6 +553,101 @@ fn conformance_service_round_trip<B: Backend>() {
         client.wait_response(call, &mut out, REPLY_WAIT),
         Err(rt_executor::port::PortCallError::Failed)
     );
+}
+
+/// Zenoh in one process: the first transport of a namespace listens on a free loopback port,
+/// the later ones connect to it (and wait until they are connected).
+struct Zenoh;
+
+impl Backend for Zenoh {
+    type P = ZenohTransport;
+
+    fn provider(ns: &str, connections: &[Connection]) -> Arc<ZenohTransport> {
+        static PORTS: Mutex<Vec<(String, u16)>> = Mutex::new(Vec::new());
+        let conns: Vec<Connection> = connections
+            .iter()
+            .cloned()
+            .map(|c| c.over(Transport::Zenoh))
+            .collect();
+        let b = ZenohTransport::builder().application(ns).connections(conns);
+        let known = PORTS
+            .lock()
+            .unwrap()
+            .iter()
+            .find(|(n, _)| n == ns)
+            .map(|(_, p)| *p);
+        match known {
+            None => {
+                let port = free_port();
+                PORTS.lock().unwrap().push((ns.to_string(), port));
+                Arc::new(
+                    b.listen([format!("tcp/127.0.0.1:{port}")])
+                        .create()
+                        .expect("zenoh transport"),
+                )
+            }
+            Some(port) => {
+                let t = b
+                    .connect([format!("tcp/127.0.0.1:{port}")])
+                    .create()
+                    .expect("zenoh transport");
+                assert!(
+                    t.wait_for_peers(1, REPLY_WAIT),
+                    "the transports never connected"
+                );
+                Arc::new(t)
+            }
+        }
+    }
+
+    fn wait_ports(p: &ZenohTransport, component: &str, port: &str, n: usize) {
+        assert!(
+            p.wait_for_ports(component, port, n, REPLY_WAIT),
+            "{component}.{port} never saw its {n} peers"
+        );
+    }
+
+    fn wait_remote(p: &ZenohTransport, component: &str, port: &str) {
+        assert!(
+            p.wait_for_remote_port(component, port, REPLY_WAIT),
+            "{component}.{port} never became visible"
+        );
+    }
+
+    fn settle(input: &dyn RawSubscriber, done: &dyn Fn(&PortCountersSnapshot) -> bool) {
+        let until = Instant::now() + REPLY_WAIT;
+        while !done(&input.counters().snapshot()) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+}
+
+/// A TCP port of the loopback that nobody uses right now.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+#[test]
+fn conformance_zenoh_policies() {
+    conformance_fifo_lifo_last::<Zenoh>();
+}
+
+#[test]
+fn conformance_zenoh_events() {
+    conformance_event_wakes::<Zenoh>();
+}
+
+#[test]
+fn conformance_zenoh_type_mismatch() {
+    conformance_type_mismatch::<Zenoh>();
+}
+
+#[test]
+fn conformance_zenoh_services() {
+    conformance_service_round_trip::<Zenoh>();
 }
 
 #[test]
@@ -1229,4 +1372,403 @@ fn the_port_service_thread_stops_and_woken_inputs_then_refuse_to_open() {
         .unwrap();
     send_u64(out.as_mut(), 7);
     assert_eq!(recv_all(input.as_mut()), vec![7]);
+}
+
+// ------------------------------------------------------------------------------------------
+// Zenoh between network namespaces: two network stacks joined by a veth pair
+// ------------------------------------------------------------------------------------------
+
+mod remote {
+    use super::*;
+
+    /// Two network namespaces (`10.77.0.1/24` and `10.77.0.2/24` on a veth pair, loopback up),
+    /// with names unique to this test; deleted when dropped (also when the test fails).
+    pub(crate) struct NetPair {
+        pub(crate) a: String,
+        pub(crate) b: String,
+    }
+
+    fn ip(args: &[&str]) -> Result<(), String> {
+        let out = Command::new("ip")
+            .args(args)
+            .output()
+            .map_err(|e| format!("ip {}: {e}", args.join(" ")))?;
+        if out.status.success() {
+            Ok(())
+        } else {
+            Err(format!(
+                "ip {}: {}",
+                args.join(" "),
+                String::from_utf8_lossy(&out.stderr).trim()
+            ))
+        }
+    }
+
+    impl NetPair {
+        /// The pair, or why it cannot be made (not root, no iproute2...).
+        pub(crate) fn create() -> Result<NetPair, String> {
+            static N: AtomicU64 = AtomicU64::new(0);
+            let n = N.fetch_add(1, Ordering::Relaxed);
+            let tag = format!("{}{n}", std::process::id() % 100_000);
+            let pair = NetPair {
+                a: format!("opz{tag}a"),
+                b: format!("opz{tag}b"),
+            };
+            let (va, vb) = (format!("opz{tag}va"), format!("opz{tag}vb"));
+            ip(&["netns", "add", &pair.a])?;
+            // From here on, dropping `pair` removes what was made (the veth ends go with their
+            // namespaces).
+            ip(&["netns", "add", &pair.b])?;
+            ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb])?;
+            let set = |name: &str, ns: &str, addr: &str| -> Result<(), String> {
+                ip(&["link", "set", name, "netns", ns])?;
+                ip(&["-n", ns, "addr", "add", addr, "dev", name])?;
+                ip(&["-n", ns, "link", "set", name, "up"])?;
+                ip(&["-n", ns, "link", "set", "lo", "up"])
+            };
+            if let Err(e) = set(&va, &pair.a, "10.77.0.1/24") {
+                let _ = ip(&["link", "del", &va]);
+                return Err(e);
+            }
+            set(&vb, &pair.b, "10.77.0.2/24")?;
+            Ok(pair)
+        }
+
+        /// `ip netns exec NS port-peer`.
+        pub(crate) fn peer(&self, in_a: bool, ns: &Ns, args: &[String]) -> Peer {
+            let mut cmd = Command::new("ip");
+            cmd.args(["netns", "exec", if in_a { &self.a } else { &self.b }])
+                .arg(env!("CARGO_BIN_EXE_port-peer"));
+            match Peer::try_spawn_with(cmd, ns, args) {
+                Ok(p) => p,
+                Err(e) => panic!("peer {args:?} failed to start: {e}"),
+            }
+        }
+    }
+
+    impl Drop for NetPair {
+        fn drop(&mut self) {
+            let _ = ip(&["netns", "del", &self.a]);
+            let _ = ip(&["netns", "del", &self.b]);
+        }
+    }
+
+    /// The pair, or `None` after printing why the test is skipped.
+    pub(crate) fn net_or_skip(test: &str) -> Option<NetPair> {
+        match NetPair::create() {
+            Ok(p) => Some(p),
+            Err(e) => {
+                println!("SKIPPED: {test}: network namespaces are not available here ({e})");
+                None
+            }
+        }
+    }
+
+    const LISTEN: &str = "tcp/10.77.0.1:7447";
+
+    /// Options of a peer in namespace A (listens) or B (connects).
+    fn zargs(ns: &Ns, in_a: bool, rest: &[&str]) -> Vec<String> {
+        let mut v = vec!["--zenoh".to_string(), ns.0.clone()];
+        if in_a {
+            v.extend(["--listen".to_string(), LISTEN.to_string()]);
+        } else {
+            v.extend([
+                "--connect".to_string(),
+                LISTEN.to_string(),
+                "--wait-peers".to_string(),
+                "1".to_string(),
+            ]);
+        }
+        v.extend(rest.iter().map(|s| s.to_string()));
+        v
+    }
+
+    /// Sends `rounds` × `per_round` values from `out` and reads each round at every input:
+    /// returns what each input received.
+    fn rounds(
+        sender: &mut Peer,
+        port: &str,
+        inputs: &mut [(&mut Peer, &str)],
+        rounds: u64,
+        per_round: u64,
+    ) -> Vec<Vec<u64>> {
+        let mut got = vec![Vec::new(); inputs.len()];
+        for _ in 0..rounds {
+            let r = sender.cmd(&format!("send {port} {per_round}"));
+            assert_eq!(field(&r, "failures"), 0, "{r}");
+            for (k, (p, name)) in inputs.iter_mut().enumerate() {
+                let r = p.cmd(&format!("recv {name} {per_round} 30000"));
+                assert_eq!(field(&r, "bad"), 0, "{r}");
+                if field(&r, "n") != per_round {
+                    let c = p.cmd(&format!("counters {name}"));
+                    panic!(
+                        "{name}: {r}; {c}; sender: {}",
+                        sender.cmd(&format!("counters {port}"))
+                    );
+                }
+                got[k].extend(values(&r));
+            }
+        }
+        got
+    }
+
+    #[test]
+    fn zenoh_netns_data_1_to_1_loses_nothing_at_steady_state() {
+        let Some(net) = net_or_skip("zenoh_netns_data_1_to_1") else {
+            return;
+        };
+        let ns = Ns::new("z11");
+        let conn = ["--conn", "d:cam.img=view.img@fifo64"];
+        let mut a = net.peer(
+            true,
+            &ns,
+            &zargs(&ns, true, &[&conn[..], &["--out", "cam.img:u64"]].concat()),
+        );
+        let mut b = net.peer(
+            false,
+            &ns,
+            &zargs(
+                &ns,
+                false,
+                &[&conn[..], &["--in", "view.img:u64:fifo64"]].concat(),
+            ),
+        );
+        let r = a.cmd("peers cam.img 1 60000");
+        assert!(r.contains("reached=true"), "{r}");
+        let got = rounds(&mut a, "cam.img", &mut [(&mut b, "view.img")], 20, 50);
+        assert_eq!(got[0], seq(0, 1000), "every sample, in order");
+        let c = b.cmd("counters view.img");
+        assert_eq!(
+            (field(&c, "received"), field(&c, "dropped")),
+            (1000, 0),
+            "{c}"
+        );
+        assert_eq!(field(&a.cmd("counters cam.img"), "sent"), 1000);
+        a.quit();
+        b.quit();
+    }
+
+    #[test]
+    fn zenoh_netns_data_1_to_m_every_input_gets_every_sample() {
+        let Some(net) = net_or_skip("zenoh_netns_data_1_to_m") else {
+            return;
+        };
+        let ns = Ns::new("z1m");
+        let conns = [
+            "--conn",
+            "d:cam.img=v1.img@fifo64",
+            "--conn",
+            "d:cam.img=v2.img@fifo64",
+            "--conn",
+            "d:cam.img=v3.img@fifo64",
+        ];
+        let mut a = net.peer(
+            true,
+            &ns,
+            &zargs(&ns, true, &[&conns[..], &["--out", "cam.img:u64"]].concat()),
+        );
+        // Two inputs in one process of B, one in another process of B.
+        let mut b1 = net.peer(
+            false,
+            &ns,
+            &zargs(
+                &ns,
+                false,
+                &[
+                    &conns[..],
+                    &["--in", "v1.img:u64:fifo64", "--in", "v2.img:u64:fifo64"],
+                ]
+                .concat(),
+            ),
+        );
+        let mut b2 = net.peer(
+            false,
+            &ns,
+            &zargs(
+                &ns,
+                false,
+                &[&conns[..], &["--in", "v3.img:u64:fifo64"]].concat(),
+            ),
+        );
+        let r = a.cmd("peers cam.img 3 60000");
+        assert!(r.contains("reached=true"), "{r}");
+        // b1 reads v1 then v2 each round: its own two inputs share its process.
+        let mut got = Vec::new();
+        for _ in 0..10 {
+            let r = a.cmd("send cam.img 40");
+            assert_eq!(field(&r, "failures"), 0, "{r}");
+            for (which, name) in [(1, "v1.img"), (1, "v2.img"), (2, "v3.img")] {
+                let p = if which == 1 { &mut b1 } else { &mut b2 };
+                let r = p.cmd(&format!("recv {name} 40 30000"));
+                assert_eq!(field(&r, "bad"), 0, "{r}");
+                if field(&r, "n") != 40 {
+                    let c = p.cmd(&format!("counters {name}"));
+                    panic!("{name}: {r}; {c}; sender: {}", a.cmd("counters cam.img"));
+                }
+                got.push((name, values(&r)));
+            }
+        }
+        for name in ["v1.img", "v2.img", "v3.img"] {
+            let all: Vec<u64> = got
+                .iter()
+                .filter(|(n, _)| *n == name)
+                .flat_map(|(_, v)| v.iter().copied())
+                .collect();
+            assert_eq!(all, seq(0, 400), "{name} got every sample in order");
+        }
+        for (which, name) in [(1, "v1.img"), (1, "v2.img"), (2, "v3.img")] {
+            let p = if which == 1 { &mut b1 } else { &mut b2 };
+            let c = p.cmd(&format!("counters {name}"));
+            assert_eq!(field(&c, "dropped"), 0, "{name}: {c}");
+        }
+    }
+
+    #[test]
+    fn zenoh_netns_a_million_i32_arrive_intact() {
+        let Some(net) = net_or_skip("zenoh_netns_a_million_i32") else {
+            return;
+        };
+        let ns = Ns::new("z1m32");
+        let conn = ["--conn", "d:cam.big=view.big@fifo4"];
+        let mut a = net.peer(
+            true,
+            &ns,
+            &zargs(
+                &ns,
+                true,
+                &[&conn[..], &["--out", "cam.big:[i32]:1000000"]].concat(),
+            ),
+        );
+        let mut b = net.peer(
+            false,
+            &ns,
+            &zargs(
+                &ns,
+                false,
+                &[&conn[..], &["--in", "view.big:[i32]:fifo4"]].concat(),
+            ),
+        );
+        let r = a.cmd("peers cam.big 1 60000");
+        assert!(r.contains("reached=true"), "{r}");
+        for k in 0..5u64 {
+            // One at a time: each of the million elements holds the sample's number.
+            let r = a.cmd(&format!("send cam.big 1 1000000 {k}"));
+            assert_eq!(field(&r, "failures"), 0, "{r}");
+            let r = b.cmd("recv view.big 1 60000");
+            assert_eq!(field(&r, "bad"), 0, "every element intact: {r}");
+            assert_eq!(values(&r), vec![k + k]);
+        }
+        let c = b.cmd("counters view.big");
+        assert_eq!((field(&c, "received"), field(&c, "dropped")), (5, 0), "{c}");
+        // More than the output's maximum is refused at the sender.
+        let r = a.cmd("send cam.big 1 1000001");
+        assert_eq!(field(&r, "failures"), 1, "{r}");
+    }
+
+    #[test]
+    fn zenoh_netns_event_wakes_the_input() {
+        let Some(net) = net_or_skip("zenoh_netns_event") else {
+            return;
+        };
+        let ns = Ns::new("zev");
+        let conn = ["--conn", "e:bump.hit=plan.hit@fifo16"];
+        let mut a = net.peer(
+            true,
+            &ns,
+            &zargs(
+                &ns,
+                true,
+                &[&conn[..], &["--eout", "bump.hit:u64"]].concat(),
+            ),
+        );
+        let mut b = net.peer(
+            false,
+            &ns,
+            &zargs(
+                &ns,
+                false,
+                &[&conn[..], &["--ein", "plan.hit:u64:fifo16"]].concat(),
+            ),
+        );
+        assert!(a.cmd("peers bump.hit 1 60000").contains("reached=true"));
+        a.cmd("send bump.hit 5");
+        // A woken input reads only after the port service thread woke it.
+        let r = b.cmd("recv plan.hit 5 60000");
+        assert_eq!(values(&r), seq(0, 5), "{r}");
+        assert!(field(&r, "wakes") >= 1, "{r}");
+        assert_eq!(field(&r, "dropped"), 0, "{r}");
+    }
+
+    #[test]
+    fn zenoh_netns_service_calls_and_a_dead_provider_errs_within_the_timeout() {
+        let Some(net) = net_or_skip("zenoh_netns_service") else {
+            return;
+        };
+        let ns = Ns::new("zsvc");
+        let conn = ["--conn", "s:u.calc=srv.calc"];
+        let mut a = net.peer(
+            true,
+            &ns,
+            &zargs(&ns, true, &[&conn[..], &["--provide", "srv.calc"]].concat()),
+        );
+        let mut b = net.peer(
+            false,
+            &ns,
+            &zargs(&ns, false, &[&conn[..], &["--require", "u.calc"]].concat()),
+        );
+        assert!(b.cmd("peers u.calc 1 60000").contains("reached=true"));
+        for i in 0..20u64 {
+            let r = b.cmd(&format!("call u.calc add {i} 40 30000"));
+            assert_eq!(r, format!("ok value={}", i + 40));
+        }
+        // A rejected call fails at the caller.
+        assert_eq!(b.cmd("call u.calc fail 0 0 30000"), "err Failed");
+        // The provider is killed: the next call ends with an error, not a hang (the call's
+        // timeout bounds the wait; the link closes with the process, so Zenoh ends the query).
+        a.kill();
+        let r = b.cmd("call u.calc add 1 1 20000");
+        assert!(r == "err NoProvider" || r == "err Timeout", "{r}");
+        println!("a call to the killed provider: {r}");
+        // And when the provider never runs at all.
+        let r = b.cmd("call u.calc add 1 1 20000");
+        assert!(r == "err NoProvider" || r == "err Timeout", "{r}");
+    }
+
+    #[test]
+    fn zenoh_netns_type_mismatch_names_both_ports_and_types() {
+        let Some(net) = net_or_skip("zenoh_netns_type_mismatch") else {
+            return;
+        };
+        let ns = Ns::new("ztype");
+        let conn = ["--conn", "d:cam.img=view.img"];
+        let mut a = net.peer(
+            true,
+            &ns,
+            &zargs(&ns, true, &[&conn[..], &["--out", "cam.img:u64"]].concat()),
+        );
+        let mut cmd = Command::new("ip");
+        cmd.args(["netns", "exec", &net.b])
+            .arg(env!("CARGO_BIN_EXE_port-peer"));
+        let err = match Peer::try_spawn_with(
+            cmd,
+            &ns,
+            &zargs(
+                &ns,
+                false,
+                &[
+                    &conn[..],
+                    &["--wait-port", "cam.img", "--in", "view.img:u32:fifo4"],
+                ]
+                .concat(),
+            ),
+        ) {
+            Err(e) => e,
+            Ok(_) => panic!("a u64 output connected to a u32 input on another host"),
+        };
+        for part in ["cam.img", "u64", "view.img", "u32", "types differ"] {
+            assert!(err.contains(part), "'{err}' lacks {part}");
+        }
+        // The output's process keeps running.
+        assert!(a.cmd("counters cam.img").starts_with("ok"));
+    }
 }

@@ -9,11 +9,23 @@
 //!             recv view.img 5 2000
 //! ```
 //!
+//! Over Zenoh instead of iceoryx2 (between hosts, or network namespaces):
+//!
+//! ```text
+//! host A: port-peer --ns demo --zenoh demo --listen tcp/10.77.0.1:7447 --conn d:cam.img=view.img --out cam.img:u64
+//! host B: port-peer --ns demo --zenoh demo --connect tcp/10.77.0.1:7447 --wait-peers 1 --conn d:cam.img=view.img --in view.img:u64:fifo16
+//! ```
+//!
+//! (`--zenoh APP` names the application that scopes the keys; `--wait-peers N` waits until N
+//! Zenoh sessions are connected, and `--wait-port C.P` until that port of another process is
+//! visible, before opening the ports; the command `peers PORT N TIMEOUT_MS` waits until PORT
+//! sees N connected ports.)
+//!
 //! Options: `--ns NS`, `--conn KIND:FROM=TO[@POLICY]` (KIND `d`, `e`, `s`; POLICY `fifoN`,
 //! `lifoN`, `last`), ports `--out|--eout C.P:TYPE[:MAXLEN]`, `--in|--ein|--win C.P:TYPE:POLICY`
 //! (`--ein`: event input, `--win`: data input that is woken), `--provide C.P[:SERVICE_TYPE]`,
 //! `--require C.P[:SERVICE_TYPE]`, `--mode component-server` (a container with one passive
-//! component, see below). TYPE is `u64`, `u32`, `f64`, `[u8]` or `[u64]`.
+//! component, see below). TYPE is `u64`, `u32`, `f64`, `[u8]`, `[u64]` or `[i32]`.
 //!
 //! Commands: `send PORT N [LEN] [BASE]` (values BASE+0, BASE+1, ...), `recv PORT N TIMEOUT_MS`, `drain PORT`, `counters PORT`,
 //! `until PORT VALUE TIMEOUT_MS`, `call PORT METHOD A B TIMEOUT_MS`, `stop-thread`, `quit`.
@@ -32,7 +44,29 @@ use rt_executor::{
     Component, ComponentResult, ComponentSpec, Container, ContainerConfig, Context, Event,
     ExecutionMode, ServiceRequest,
 };
-use shm_ports::{Connection, ShmTransport};
+use shm_ports::{Connection, ShmTransport, Transport, ZenohTransport};
+
+/// The transport this process uses.
+enum Backend {
+    Shm(Arc<ShmTransport>),
+    Zenoh(Arc<ZenohTransport>),
+}
+
+impl Backend {
+    fn provider(&self) -> Arc<dyn PortProvider> {
+        match self {
+            Backend::Shm(t) => t.clone(),
+            Backend::Zenoh(t) => t.clone(),
+        }
+    }
+
+    fn stop(&self) {
+        match self {
+            Backend::Shm(t) => t.stop(),
+            Backend::Zenoh(t) => t.stop(),
+        }
+    }
+}
 
 /// Request of `Calc.add`.
 #[repr(C)]
@@ -121,6 +155,7 @@ fn payload(ty: &str) -> PayloadType {
         "f64" => ("f64", 8, false),
         "[u8]" => ("[u8]", 1, true),
         "[u64]" => ("[u64]", 8, true),
+        "[i32]" => ("[i32]", 4, true),
         other => fail(&format!("unknown type {other}")),
     };
     PayloadType {
@@ -202,6 +237,11 @@ fn write_value(ty: &PayloadType, dst: &mut [u8], v: u64) {
                 c.copy_from_slice(&v.to_ne_bytes());
             }
         }
+        "[i32]" => {
+            for c in dst.chunks_exact_mut(4) {
+                c.copy_from_slice(&(v as i32).to_ne_bytes());
+            }
+        }
         _ => {
             let n = dst.len();
             if n >= 8 {
@@ -229,6 +269,11 @@ fn read_value(ty: &PayloadType, src: &[u8]) -> Option<u64> {
                 .all(|c| word(c) == first)
                 .then_some(first)
         }
+        "[i32]" => {
+            let first = src.get(..4)?;
+            (src.len().is_multiple_of(4) && src.chunks_exact(4).all(|c| c == first))
+                .then(|| i32::from_ne_bytes(first.try_into().unwrap_or([0; 4])) as u64)
+        }
         _ if src.len() >= 8 => {
             let first = word(&src[..8]);
             (word(&src[src.len() - 8..]) == first).then_some(first)
@@ -238,7 +283,7 @@ fn read_value(ty: &PayloadType, src: &[u8]) -> Option<u64> {
 }
 
 struct Peer {
-    transport: Arc<ShmTransport>,
+    transport: Backend,
     outputs: HashMap<String, Output>,
     inputs: HashMap<String, Input>,
     clients: HashMap<String, Box<dyn RawClient>>,
@@ -400,6 +445,15 @@ impl Peer {
                 let timeout = Duration::from_millis(arg(5));
                 call(cl.as_mut(), method, &req, bytes, timeout)
             }
+            Some("peers") => match &self.transport {
+                Backend::Zenoh(t) => {
+                    let (c, p) = split_port(w.get(1).copied().unwrap_or(""));
+                    let ok =
+                        t.wait_for_ports(&c, &p, arg(2) as usize, Duration::from_millis(arg(3)));
+                    format!("ok seen={} reached={ok}", t.peers_of(&c, &p))
+                }
+                Backend::Shm(_) => "ok seen=0 reached=true".into(),
+            },
             Some("stop-thread") => {
                 self.transport.stop();
                 "ok".into()
@@ -481,6 +535,9 @@ fn main() {
     let mut conns = Vec::new();
     let mut ports: Vec<(String, String)> = Vec::new();
     let mut mode = "ports".to_string();
+    let mut zenoh: Option<String> = None;
+    let (mut listen, mut connect, mut wait_peers) = (Vec::new(), Vec::new(), 0usize);
+    let mut wait_ports: Vec<String> = Vec::new();
     let mut i = 0;
     while i < args.len() {
         let v = args
@@ -491,19 +548,48 @@ fn main() {
             "--ns" => ns = Some(v),
             "--conn" => conns.push(conn(&v)),
             "--mode" => mode = v,
+            "--zenoh" => zenoh = Some(v),
+            "--listen" => listen.push(v),
+            "--connect" => connect.push(v),
+            "--wait-peers" => wait_peers = v.parse().unwrap_or_else(|_| fail("bad --wait-peers")),
+            "--wait-port" => wait_ports.push(v),
             opt => ports.push((opt.to_string(), v)),
         }
         i += 2;
     }
     let ns = ns.unwrap_or_else(|| fail("--ns is required"));
-    let transport = match ShmTransport::builder()
-        .namespace(&ns)
-        .connections(conns)
-        .create()
-    {
-        Ok(t) => Arc::new(t),
-        Err(e) => fail(&e.to_string()),
+    let backend = match &zenoh {
+        None => match ShmTransport::builder()
+            .namespace(&ns)
+            .connections(conns)
+            .create()
+        {
+            Ok(t) => Backend::Shm(Arc::new(t)),
+            Err(e) => fail(&e.to_string()),
+        },
+        Some(app) => match ZenohTransport::builder()
+            .application(app)
+            .connections(conns.into_iter().map(|c| c.over(Transport::Zenoh)))
+            .listen(listen)
+            .connect(connect)
+            .create()
+        {
+            Ok(t) => {
+                if !t.wait_for_peers(wait_peers, Duration::from_secs(60)) {
+                    fail(&format!("fewer than {wait_peers} Zenoh peers after 60 s"));
+                }
+                for w in &wait_ports {
+                    let (c, p) = split_port(w);
+                    if !t.wait_for_remote_port(&c, &p, Duration::from_secs(60)) {
+                        fail(&format!("port {w} not visible after 60 s"));
+                    }
+                }
+                Backend::Zenoh(Arc::new(t))
+            }
+            Err(e) => fail(&e.to_string()),
+        },
     };
+    let transport = backend.provider();
     let stdin = std::io::stdin();
     let mut stdout = std::io::stdout();
     if mode == "component-server" {
@@ -545,7 +631,7 @@ fn main() {
         return;
     }
     let mut peer = Peer {
-        transport: transport.clone(),
+        transport: backend,
         outputs: HashMap::new(),
         inputs: HashMap::new(),
         clients: HashMap::new(),
