@@ -1,3 +1,254 @@
-//! Reproduction of the OPRoS paper's Table 1 (under construction).
+//! `latency-tests`: reproduces the OPRoS paper's Table 1 through the real component stack and
+//! prints it beside the paper's figures.
+//!
+//! ```text
+//! cargo run --release -p latency-tests            # the full table (≈ 6 minutes), into results/
+//! cargo run --release -p latency-tests -- --quick # every cell, few samples (≈ 30 s)
+//! ```
+//!
+//! For every cell it generates an application profile with the senders on one node and the
+//! receivers on another, runs it through the engine (`<this binary> run app.xml`, i.e. `opros
+//! run`: one engine process per node, each this same binary re-executed as `engine`), collects
+//! the components' logs and computes the elapsed time of every round. In the same run it
+//! measures raw iceoryx2 between two processes and the copy benchmark row. See `README.md` for
+//! the method.
 
-fn main() {}
+mod analysis;
+mod cells;
+mod copy;
+mod output;
+mod profile;
+mod raw;
+mod results;
+mod run;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use crate::results::{CopyRow, Results, Status};
+
+/// Reproduces the OPRoS paper's Table 1 (data, event and service ports × 1:1, 1:M, N:1, N:M ×
+/// local/remote × one int / a million ints) through the component stack.
+#[derive(Debug, Parser)]
+#[command(name = "latency-tests", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Cmd>,
+    /// Few samples per cell (every cell is still run): checks that the table is complete.
+    #[arg(long)]
+    quick: bool,
+    /// Where to write table1.md, table1.json and table1.svg. Default: latency-tests/results
+    /// for a full run; a temporary directory for --quick and --only (so that the committed
+    /// results are only replaced by a full run).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Where to generate the profiles and keep the logs of each run (default: a temporary
+    /// directory, removed at the end unless --keep).
+    #[arg(long)]
+    work: Option<PathBuf>,
+    /// Keep the work directory (profiles, logs, engine reports).
+    #[arg(long)]
+    keep: bool,
+    /// Only the runs whose name contains this (e.g. `data-1to1`, `raw`); the other cells are
+    /// reported as skipped.
+    #[arg(long)]
+    only: Option<String>,
+    /// Seconds measured per run (after the warm-up); default 8 (full) or 0.2 (--quick).
+    #[arg(long)]
+    measure_s: Option<f64>,
+    /// No progress bar.
+    #[arg(long)]
+    no_progress: bool,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// One process of a raw iceoryx2 case (started by this binary).
+    #[command(hide = true)]
+    RawPeer(raw::PeerArgs),
+}
+
+fn main() -> ExitCode {
+    // This binary is also the engine: `opros run` re-executes the current executable as
+    // `<exe> engine --plan ...` for every node.
+    let first = std::env::args().nth(1);
+    if matches!(
+        first.as_deref(),
+        Some("engine" | "run" | "check" | "components")
+    ) {
+        return opros::cli::main(opros::default_registry());
+    }
+    let cli = Cli::parse();
+    if let Some(Cmd::RawPeer(a)) = &cli.command {
+        return match raw::peer(a) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("raw-peer: {e:#}");
+                ExitCode::FAILURE
+            }
+        };
+    }
+    match bench(&cli) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn bench(cli: &Cli) -> anyhow::Result<bool> {
+    let started = Instant::now();
+    let exe = std::env::current_exe()?;
+    let timing = if cli.quick {
+        run::Timing {
+            warmup: Duration::from_millis(50),
+            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(0.2)),
+        }
+    } else {
+        run::Timing {
+            warmup: Duration::from_millis(500),
+            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(8.0)),
+        }
+    };
+    let partial = cli.quick || cli.only.is_some();
+    let temp = std::env::temp_dir().join(format!("latency-tests-{}", std::process::id()));
+    let work = cli.work.clone().unwrap_or_else(|| temp.join("work"));
+    let out_dir = match &cli.out {
+        Some(d) => d.clone(),
+        None if partial => temp.join("results"),
+        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("results"),
+    };
+    std::fs::create_dir_all(&work)?;
+    let load_before = results::load_average();
+
+    let selected = |id: &str| cli.only.as_deref().is_none_or(|f| id.contains(f));
+    let runs: Vec<cells::RunSpec> = cells::local_runs()
+        .into_iter()
+        .filter(|r| selected(&r.id()))
+        .collect();
+    let raws: Vec<raw::RawCase> = raw::RawCase::all()
+        .into_iter()
+        .filter(|c| selected(&c.id()))
+        .collect();
+
+    let pb = ProgressBar::new((runs.len() + raws.len() + 1) as u64);
+    if cli.no_progress {
+        pb.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40.cyan/blue} {pos}/{len} (eta {eta}) {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb.enable_steady_tick(Duration::from_millis(200));
+
+    let mut outcomes = Vec::new();
+    for spec in &runs {
+        pb.set_message(spec.id());
+        let o = run::run(&exe, spec, &work, &timing);
+        if let Some(e) = &o.error {
+            pb.println(format!("run {} failed: {e}", spec.id()));
+        }
+        outcomes.push(o);
+        pb.inc(1);
+    }
+    let mut raw_outcomes = Vec::new();
+    for case in &raws {
+        pb.set_message(case.id());
+        let o = raw::run(&exe, case, &work, &timing);
+        if let Some(e) = &o.error {
+            pb.println(format!("{} failed: {e}", case.id()));
+        }
+        raw_outcomes.push(o);
+        pb.inc(1);
+    }
+    pb.set_message("copy benchmark");
+    let copy_period = Duration::from_millis(2);
+    let copy_samples = ((timing.measure.as_nanos() / copy_period.as_nanos()) as usize).max(20);
+    let copy_warmup = (timing.warmup.as_nanos() / copy_period.as_nanos()) as usize;
+    let (copy, copy_obtained) = copy::run(copy_warmup.max(5), copy_samples, copy_period);
+    pb.inc(1);
+    pb.finish_and_clear();
+
+    let all_cells = results::build_cells(&outcomes, &|s: &cells::RunSpec| selected(&s.id()));
+    let copy_row = CopyRow {
+        paper_ms: cells::PAPER_COPY_MS,
+        p50_ms: copy.p50_ms,
+        p99_ms: copy.p99_ms,
+        max_ms: copy.max_ms,
+        samples: copy.samples,
+        ratio: (copy.p50_ms > 0.0).then(|| cells::PAPER_COPY_MS / copy.p50_ms),
+    };
+    let raw_rows = results::raw_rows(&raw_outcomes, &all_cells);
+    let targets = results::targets(&all_cells, &copy_row, &raw_rows);
+    let mut host = results::host_of(&outcomes);
+    host.load_before = load_before;
+    host.load_after = results::load_average();
+    host.raw_obtained = {
+        let mut v: Vec<String> = raw_outcomes
+            .iter()
+            .flat_map(|o| o.obtained.iter().cloned())
+            .collect();
+        v.sort();
+        v.dedup();
+        v
+    };
+    host.copy_obtained = copy_obtained;
+    if host.cpu.is_empty() {
+        let h = rt_executor::realtime::setup_process(false);
+        host.cpu = h.cpu;
+        host.cores = h.online_cores;
+        host.kernel = h.kernel;
+        host.preempt_rt = h.preempt_rt;
+        host.rt_throttling = h.rt_throttling;
+    }
+    let results = Results {
+        title: "OPRoS (2010) Table 1 reproduced through the component stack".into(),
+        mode: if cli.quick { "quick" } else { "full" }.into(),
+        warmup_s: timing.warmup.as_secs_f64(),
+        measure_s: timing.measure.as_secs_f64(),
+        finished_unix_s: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0),
+        wall_s: started.elapsed().as_secs_f64(),
+        host,
+        cells: all_cells,
+        copy_benchmark: copy_row,
+        raw_iceoryx2: raw_rows,
+        targets,
+    };
+    print!("{}", output::text(&results));
+    output::write_all(&results, &out_dir)?;
+    println!("\nresults written to {}", out_dir.display());
+
+    let failed = results
+        .cells
+        .iter()
+        .filter(|c| c.status == Status::Failed)
+        .count()
+        + results
+            .raw_iceoryx2
+            .iter()
+            .filter(|r| r.status == Status::Failed)
+            .count();
+    if cli.keep || failed > 0 {
+        println!(
+            "profiles, logs and engine reports kept in {}",
+            work.display()
+        );
+    } else if cli.work.is_none() {
+        let _ = std::fs::remove_dir_all(&work);
+    }
+    if failed > 0 {
+        eprintln!("{failed} cell(s) failed; see the notes above");
+    }
+    Ok(failed == 0)
+}

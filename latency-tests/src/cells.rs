@@ -1,0 +1,505 @@
+//! The cells of the paper's Table 1, the paper's figures, and the runs that measure them.
+
+use serde::{Deserialize, Serialize};
+
+/// M and N of the paper's 1:M, N:1 and N:M topologies.
+pub const FAN: usize = 10;
+
+/// Port kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "lowercase")]
+pub enum Kind {
+    /// Data ports.
+    Data,
+    /// Event ports.
+    Event,
+    /// Service ports.
+    Service,
+}
+
+impl Kind {
+    /// Every kind, in table order.
+    pub const ALL: [Kind; 3] = [Kind::Data, Kind::Event, Kind::Service];
+
+    /// Name as in the table.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Kind::Data => "data",
+            Kind::Event => "event",
+            Kind::Service => "service",
+        }
+    }
+
+    fn index(self) -> usize {
+        match self {
+            Kind::Data => 0,
+            Kind::Event => 1,
+            Kind::Service => 2,
+        }
+    }
+}
+
+/// Who talks to whom.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+pub enum Topology {
+    /// One sender, one receiver.
+    #[serde(rename = "1:1")]
+    OneToOne,
+    /// One sender, M receivers.
+    #[serde(rename = "1:M")]
+    OneToMany,
+    /// N senders, one receiver.
+    #[serde(rename = "N:1")]
+    ManyToOne,
+    /// N senders, M receivers.
+    #[serde(rename = "N:M")]
+    ManyToMany,
+}
+
+impl Topology {
+    /// Every topology, in table order.
+    pub const ALL: [Topology; 4] = [
+        Topology::OneToOne,
+        Topology::OneToMany,
+        Topology::ManyToOne,
+        Topology::ManyToMany,
+    ];
+
+    /// Name as in the table.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Topology::OneToOne => "1:1",
+            Topology::OneToMany => "1:M",
+            Topology::ManyToOne => "N:1",
+            Topology::ManyToMany => "N:M",
+        }
+    }
+
+    /// A name usable in file names.
+    pub fn slug(self) -> &'static str {
+        match self {
+            Topology::OneToOne => "1to1",
+            Topology::OneToMany => "1toM",
+            Topology::ManyToOne => "Nto1",
+            Topology::ManyToMany => "NtoM",
+        }
+    }
+
+    /// Number of senders.
+    pub fn senders(self) -> usize {
+        match self {
+            Topology::OneToOne | Topology::OneToMany => 1,
+            Topology::ManyToOne | Topology::ManyToMany => FAN,
+        }
+    }
+
+    /// Number of receivers.
+    pub fn receivers(self) -> usize {
+        match self {
+            Topology::OneToOne | Topology::ManyToOne => 1,
+            Topology::OneToMany | Topology::ManyToMany => FAN,
+        }
+    }
+
+    fn index(self) -> usize {
+        match self {
+            Topology::OneToOne => 0,
+            Topology::OneToMany => 1,
+            Topology::ManyToOne => 2,
+            Topology::ManyToMany => 3,
+        }
+    }
+}
+
+/// Where the peers run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "lowercase")]
+pub enum Placement {
+    /// Same host, separate processes (iceoryx2).
+    Local,
+    /// Other hosts (Zenoh between network namespaces).
+    Remote,
+}
+
+impl Placement {
+    /// Name as in the table.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Placement::Local => "local",
+            Placement::Remote => "remote",
+        }
+    }
+}
+
+/// Payload size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+pub enum Payload {
+    /// One int.
+    #[serde(rename = "int")]
+    Int,
+    /// One million ints.
+    #[serde(rename = "1M")]
+    Million,
+}
+
+impl Payload {
+    /// Name as in the table.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Payload::Int => "int",
+            Payload::Million => "1M",
+        }
+    }
+}
+
+/// How a receiver waits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Receiver {
+    /// An aperiodic `SCHED_FIFO` component polling its input in `on_execute`.
+    Spin,
+    /// A passive component (or `on_event`/`on_request`), run by the engine's port service
+    /// thread when the port's notification wakes it.
+    Woken,
+}
+
+impl Receiver {
+    /// Name as in the table.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Receiver::Spin => "spin",
+            Receiver::Woken => "woken",
+        }
+    }
+}
+
+/// How a million ints are sent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fill {
+    /// Written in place in a loaned buffer.
+    ZeroCopy,
+    /// Copied in from a user `Vec`.
+    CopyIn,
+}
+
+impl Fill {
+    /// Name as in the table.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Fill::ZeroCopy => "zero-copy",
+            Fill::CopyIn => "copy-in",
+        }
+    }
+}
+
+/// What a service cell measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ServiceLeg {
+    /// Call → the provider holds the request (`on_request`).
+    Request,
+    /// Call → the caller holds the response.
+    RoundTrip,
+}
+
+impl ServiceLeg {
+    /// Name as in the table.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ServiceLeg::Request => "request",
+            ServiceLeg::RoundTrip => "round-trip",
+        }
+    }
+}
+
+/// Why the paper (and we) have no service 1:M and N:M.
+pub const SERVICE_NA: &str = "a required service port is connected to exactly one provided port \
+                              (OPRoS; checked by the profile loader), so one call cannot reach M \
+                              providers";
+
+/// Why the remote rows have no figure yet.
+pub const REMOTE_PENDING: &str = "needs the Zenoh transport between network namespaces (the \
+                                  remote-ports issue); not measured, no figure is made up";
+
+/// The paper's figure (ms) of a cell, `None` where the paper says NA.
+pub fn paper_ms(
+    kind: Kind,
+    topology: Topology,
+    placement: Placement,
+    payload: Payload,
+) -> Option<f64> {
+    // [payload][placement][topology][kind]; NaN = NA.
+    const NA: f64 = f64::NAN;
+    const T: [[[[f64; 3]; 4]; 2]; 2] = [
+        [
+            // one int, local
+            [
+                [0.023, 0.01, 0.002],
+                [0.034, 0.036, NA],
+                [0.015, 0.014, 0.002],
+                [0.053, 0.032, NA],
+            ],
+            // one int, remote
+            [
+                [2.444, 2.985, 16.762],
+                [3.345, 1.336, NA],
+                [1.937, 0.692, 401.207],
+                [2.799, 5.332, NA],
+            ],
+        ],
+        [
+            // one million ints, local
+            [
+                [13.387, 8.3, 16.999],
+                [47.194, 89.849, NA],
+                [70.43, 40.068, 132.144],
+                [343.714, 630.744, NA],
+            ],
+            // one million ints, remote
+            [
+                [231.283, 114.938, 232.413],
+                [752.07, 651.35, NA],
+                [859.756, 880.369, 1163.663],
+                [6955.456, 6562.688, NA],
+            ],
+        ],
+    ];
+    let p = match payload {
+        Payload::Int => 0,
+        Payload::Million => 1,
+    };
+    let l = match placement {
+        Placement::Local => 0,
+        Placement::Remote => 1,
+    };
+    let v = T[p][l][topology.index()][kind.index()];
+    (!v.is_nan()).then_some(v)
+}
+
+/// The paper's copy benchmark: copying one million ints into another vector (ms).
+pub const PAPER_COPY_MS: f64 = 7.61;
+
+/// One engine run: an application profile of senders and receivers in separate processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct RunSpec {
+    /// Port kind.
+    pub kind: Kind,
+    /// Topology.
+    pub topology: Topology,
+    /// Payload.
+    pub payload: Payload,
+    /// How receivers wait.
+    pub receiver: Receiver,
+    /// How a million ints are sent (`None` for one int).
+    pub fill: Option<Fill>,
+}
+
+impl RunSpec {
+    /// A unique name (file names, application name).
+    pub fn id(&self) -> String {
+        let mut s = format!(
+            "{}-{}-{}",
+            self.kind.as_str(),
+            self.topology.slug(),
+            self.payload.as_str()
+        );
+        if let Some(f) = self.fill {
+            s.push('-');
+            s.push_str(f.as_str());
+        }
+        s.push('-');
+        s.push_str(self.receiver.as_str());
+        s
+    }
+
+    /// The sender period: 1 ms for one int; for a million ints 2 ms with one sender and 10 ms
+    /// with ten (a round of ten copy-in senders copies 40 MB, and longer periods keep the
+    /// input queues that cover a stalled receiver small).
+    pub fn period(&self) -> std::time::Duration {
+        use std::time::Duration;
+        match (self.payload, self.topology.senders()) {
+            (Payload::Int, _) => Duration::from_millis(1),
+            (Payload::Million, 1) => Duration::from_millis(2),
+            (Payload::Million, _) => Duration::from_millis(10),
+        }
+    }
+
+    /// The cells this run fills.
+    pub fn cells(&self) -> Vec<CellKey> {
+        let base = CellKey {
+            kind: self.kind,
+            topology: self.topology,
+            placement: Placement::Local,
+            payload: self.payload,
+            variant: None,
+        };
+        match self.kind {
+            Kind::Service => vec![
+                CellKey {
+                    variant: Some(ServiceLeg::Request.as_str().to_string()),
+                    ..base.clone()
+                },
+                CellKey {
+                    variant: Some(ServiceLeg::RoundTrip.as_str().to_string()),
+                    ..base
+                },
+            ],
+            Kind::Data | Kind::Event => {
+                let variant = match (self.payload, self.fill) {
+                    (Payload::Million, Some(f)) => Some(f.as_str().to_string()),
+                    _ if self.kind == Kind::Data => Some(self.receiver.as_str().to_string()),
+                    _ => None,
+                };
+                vec![CellKey { variant, ..base }]
+            }
+        }
+    }
+}
+
+/// Identifies a cell of the table.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+pub struct CellKey {
+    /// Port kind.
+    pub kind: Kind,
+    /// Topology.
+    pub topology: Topology,
+    /// Placement.
+    pub placement: Placement,
+    /// Payload.
+    pub payload: Payload,
+    /// Variant where a cell has several.
+    pub variant: Option<String>,
+}
+
+impl CellKey {
+    /// `kind topology placement payload [variant]`.
+    pub fn label(&self) -> String {
+        let mut s = format!(
+            "{} {} {} {}",
+            self.kind.as_str(),
+            self.topology.as_str(),
+            self.placement.as_str(),
+            self.payload.as_str()
+        );
+        if let Some(v) = &self.variant {
+            s.push(' ');
+            s.push_str(v);
+        }
+        s
+    }
+}
+
+/// Every engine run of the local rows, in table order.
+pub fn local_runs() -> Vec<RunSpec> {
+    let mut runs = Vec::new();
+    for kind in Kind::ALL {
+        for payload in [Payload::Int, Payload::Million] {
+            for topology in Topology::ALL {
+                if kind == Kind::Service && topology.receivers() > 1 {
+                    continue;
+                }
+                let variants: Vec<(Receiver, Option<Fill>)> = match (kind, payload) {
+                    (Kind::Data, Payload::Int) => {
+                        vec![(Receiver::Spin, None), (Receiver::Woken, None)]
+                    }
+                    (Kind::Data, Payload::Million) => vec![
+                        (Receiver::Spin, Some(Fill::ZeroCopy)),
+                        (Receiver::Spin, Some(Fill::CopyIn)),
+                    ],
+                    (Kind::Event, Payload::Int) => vec![(Receiver::Woken, None)],
+                    (Kind::Event, Payload::Million) => vec![
+                        (Receiver::Woken, Some(Fill::ZeroCopy)),
+                        (Receiver::Woken, Some(Fill::CopyIn)),
+                    ],
+                    (Kind::Service, Payload::Int) => vec![(Receiver::Woken, None)],
+                    (Kind::Service, Payload::Million) => {
+                        vec![(Receiver::Woken, Some(Fill::CopyIn))]
+                    }
+                };
+                for (receiver, fill) in variants {
+                    runs.push(RunSpec {
+                        kind,
+                        topology,
+                        payload,
+                        receiver,
+                        fill,
+                    });
+                }
+            }
+        }
+    }
+    runs
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_figures_are_embedded() {
+        assert_eq!(
+            paper_ms(
+                Kind::Data,
+                Topology::OneToOne,
+                Placement::Local,
+                Payload::Int
+            ),
+            Some(0.023)
+        );
+        assert_eq!(
+            paper_ms(
+                Kind::Service,
+                Topology::ManyToOne,
+                Placement::Remote,
+                Payload::Int
+            ),
+            Some(401.207)
+        );
+        assert_eq!(
+            paper_ms(
+                Kind::Event,
+                Topology::ManyToMany,
+                Placement::Remote,
+                Payload::Million
+            ),
+            Some(6562.688)
+        );
+        assert_eq!(
+            paper_ms(
+                Kind::Service,
+                Topology::OneToMany,
+                Placement::Local,
+                Payload::Million
+            ),
+            None
+        );
+        assert_eq!(
+            paper_ms(
+                Kind::Data,
+                Topology::ManyToMany,
+                Placement::Local,
+                Payload::Million
+            ),
+            Some(343.714)
+        );
+    }
+
+    #[test]
+    fn runs_cover_every_local_cell_once() {
+        let runs = local_runs();
+        let mut keys: Vec<CellKey> = runs.iter().flat_map(|r| r.cells()).collect();
+        let n = keys.len();
+        keys.sort();
+        keys.dedup();
+        assert_eq!(keys.len(), n, "a cell is measured twice");
+        // data: 4 topologies x (2 int + 2 1M); event: 4 x (1 + 2); service: 2 x (2 + 2).
+        assert_eq!(n, 16 + 12 + 8);
+        let ids: std::collections::HashSet<String> = runs.iter().map(|r| r.id()).collect();
+        assert_eq!(ids.len(), runs.len());
+        assert!(
+            runs.iter()
+                .all(|r| r.kind != Kind::Service || r.topology.receivers() == 1)
+        );
+    }
+}

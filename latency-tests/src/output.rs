@@ -1,0 +1,506 @@
+//! Renders the results: the table on stdout, `table1.md`, `table1.json` and `table1.svg`.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::Context as _;
+use plotters::prelude::*;
+
+use crate::cells::{PAPER_COPY_MS, Placement, REMOTE_PENDING, SERVICE_NA};
+use crate::results::{Cell, Results, Status};
+
+/// A millisecond figure with three significant digits.
+pub fn ms(v: f64) -> String {
+    if v <= 0.0 || !v.is_finite() {
+        return "0".into();
+    }
+    let digits = (2 - v.log10().floor() as i32).clamp(0, 9) as usize;
+    format!("{v:.digits$}")
+}
+
+fn opt_ms(v: Option<f64>) -> String {
+    v.map_or("-".into(), ms)
+}
+
+fn ratio(v: Option<f64>) -> String {
+    match v {
+        Some(r) if r >= 100.0 => format!("{r:.0}×"),
+        Some(r) if r >= 10.0 => format!("{r:.1}×"),
+        Some(r) => format!("{r:.2}×"),
+        None => "-".into(),
+    }
+}
+
+fn header_lines(r: &Results) -> Vec<String> {
+    let h = &r.host;
+    let mut v = vec![
+        format!(
+            "host: {} | {} cores | kernel {} | PREEMPT_RT: {} | RT throttling: {} | mlockall: {}",
+            h.cpu,
+            h.cores,
+            h.kernel,
+            if h.preempt_rt { "yes" } else { "no" },
+            h.rt_throttling
+                .map_or("off".into(), |s| format!("{:.0} %", s * 100.0)),
+            if h.memory_locked { "yes" } else { "no" }
+        ),
+        format!(
+            "senders (periodic executor): obtained {}",
+            join_or(&h.senders_obtained, "-")
+        ),
+        format!(
+            "spinning receivers (aperiodic threads): obtained {}",
+            join_or(&h.spinning_receivers_obtained, "-")
+        ),
+        format!("woken receivers: {}", h.woken_receivers),
+        format!(
+            "raw iceoryx2 processes: {}; copy benchmark thread: {}",
+            join_or(&h.raw_obtained, "-"),
+            h.copy_obtained
+        ),
+        format!(
+            "mode: {} (warm-up {:.1} s + {:.1} s measured per run); load average before {} / after {}; wall time {:.0} s",
+            r.mode,
+            r.warmup_s,
+            r.measure_s,
+            h.load_before.map_or("?".into(), |l| format!("{l:.2}")),
+            h.load_after.map_or("?".into(), |l| format!("{l:.2}")),
+            r.wall_s
+        ),
+    ];
+    if !h.denied.is_empty() {
+        v.push(format!("DENIED: {}", h.denied.join(" | ")));
+    }
+    v
+}
+
+fn join_or(v: &[String], empty: &str) -> String {
+    if v.is_empty() {
+        empty.to_string()
+    } else {
+        v.join(", ")
+    }
+}
+
+fn status_text(c: &Cell) -> String {
+    match c.status {
+        Status::Measured => String::new(),
+        Status::Failed => "FAILED".into(),
+        s => s.as_str().into(),
+    }
+}
+
+/// The table as printed on stdout.
+pub fn text(r: &Results) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "{}", r.title);
+    for l in header_lines(r) {
+        let _ = writeln!(s, "  {l}");
+    }
+    let _ = writeln!(s);
+    let _ = writeln!(
+        s,
+        "{:<8} {:<4} {:<7} {:<4} {:<11} {:>9} | {:>10} {:>10} {:>10} {:>8} {:>6} | {:>9}",
+        "kind",
+        "topo",
+        "place",
+        "load",
+        "variant",
+        "paper ms",
+        "p50 ms",
+        "p99 ms",
+        "max ms",
+        "samples",
+        "lost",
+        "paper/p50"
+    );
+    let _ = writeln!(s, "{}", "-".repeat(112));
+    let mut last_group = None;
+    for c in &r.cells {
+        let group = (c.placement, c.payload);
+        if last_group.is_some() && last_group != Some(group) {
+            let _ = writeln!(s);
+        }
+        last_group = Some(group);
+        let lead = format!(
+            "{:<8} {:<4} {:<7} {:<4} {:<11} {:>9} |",
+            c.kind.as_str(),
+            c.topology.as_str(),
+            c.placement.as_str(),
+            c.payload.as_str(),
+            c.variant.as_deref().unwrap_or("-"),
+            c.paper_ms.map_or("NA".into(), ms),
+        );
+        match c.status {
+            Status::Measured => {
+                let _ = writeln!(
+                    s,
+                    "{lead} {:>10} {:>10} {:>10} {:>8} {:>6} | {:>9}",
+                    opt_ms(c.p50_ms),
+                    opt_ms(c.p99_ms),
+                    opt_ms(c.max_ms),
+                    c.samples,
+                    c.lost,
+                    ratio(c.ratio)
+                );
+            }
+            Status::NotApplicable => {
+                let _ = writeln!(s, "{lead} NA: no such cell (see below)");
+            }
+            Status::Pending => {
+                let _ = writeln!(s, "{lead} pending (remote transport)");
+            }
+            _ => {
+                let _ = writeln!(
+                    s,
+                    "{lead} {}: {}",
+                    status_text(c),
+                    c.note.as_deref().unwrap_or("")
+                );
+            }
+        }
+    }
+    let _ = writeln!(s);
+    let cp = &r.copy_benchmark;
+    let _ = writeln!(
+        s,
+        "{:<36} {:>9} | {:>10} {:>10} {:>10} {:>8} {:>6} | {:>9}",
+        "copy 1M ints into another Vec",
+        ms(cp.paper_ms),
+        ms(cp.p50_ms),
+        ms(cp.p99_ms),
+        ms(cp.max_ms),
+        cp.samples,
+        "",
+        ratio(cp.ratio)
+    );
+    let _ = writeln!(s);
+    let _ = writeln!(
+        s,
+        "raw iceoryx2 0.10, 1:1, two processes, same scheduling and wait strategy (ms):"
+    );
+    for w in &r.raw_iceoryx2 {
+        match w.status {
+            Status::Measured => {
+                let _ = writeln!(
+                    s,
+                    "  {:<16} p50 {:>9} p99 {:>9} max {:>9} ({} samples) | platform [{}] p50 {} → port-layer overhead {}{}",
+                    w.case,
+                    opt_ms(w.p50_ms),
+                    opt_ms(w.p99_ms),
+                    opt_ms(w.max_ms),
+                    w.samples,
+                    w.platform_cell,
+                    opt_ms(w.platform_p50_ms),
+                    ratio(w.overhead_ratio),
+                    w.note.as_ref().map_or(String::new(), |n| format!(" ({n})"))
+                );
+            }
+            _ => {
+                let _ = writeln!(
+                    s,
+                    "  {:<16} FAILED: {}",
+                    w.case,
+                    w.note.as_deref().unwrap_or("")
+                );
+            }
+        }
+    }
+    let _ = writeln!(s);
+    let _ = writeln!(s, "NA: service 1:M and N:M: {SERVICE_NA}.");
+    let _ = writeln!(s, "pending: the remote rows {REMOTE_PENDING}.");
+    let notes: Vec<&Cell> = r
+        .cells
+        .iter()
+        .filter(|c| c.status == Status::Measured && c.note.is_some())
+        .collect();
+    for c in notes {
+        let _ = writeln!(
+            s,
+            "note [{}]: {}",
+            c.key().label(),
+            c.note.as_deref().unwrap_or("")
+        );
+    }
+    let _ = writeln!(s);
+    let _ = writeln!(s, "targets:");
+    for l in target_lines(r) {
+        let _ = writeln!(s, "  {l}");
+    }
+    s
+}
+
+fn target_lines(r: &Results) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut seen: Vec<&str> = Vec::new();
+    for t in &r.targets {
+        if !seen.contains(&t.target.as_str()) {
+            seen.push(&t.target);
+        }
+    }
+    for name in seen {
+        let all: Vec<_> = r.targets.iter().filter(|t| t.target == name).collect();
+        let met = all.iter().filter(|t| t.met).count();
+        out.push(format!(
+            "[{}] {name}: {met}/{} met",
+            if met == all.len() { "met" } else { "MISSED" },
+            all.len()
+        ));
+        for t in all {
+            let v = t.value.map_or("-".into(), |v| {
+                if t.unit == "µs" {
+                    format!("{v:.2} µs")
+                } else {
+                    format!("{v:.2}×")
+                }
+            });
+            out.push(format!(
+                "    {} {}: {v} (limit {}{})",
+                if t.met { "ok  " } else { "MISS" },
+                t.subject,
+                t.limit,
+                if t.unit == "µs" { " µs" } else { "×" }
+            ));
+        }
+    }
+    out
+}
+
+/// `table1.md`.
+pub fn markdown(r: &Results) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# {}\n", r.title);
+    let _ = writeln!(
+        s,
+        "Generated by `cargo run --release -p latency-tests` (see `../README.md` for the method). \
+         Figures in milliseconds; ratio = paper ÷ our p50. The paper: 2.53 GHz dual-core laptop, \
+         Windows Vista, 2010; remote over loopback.\n"
+    );
+    for l in header_lines(r) {
+        let _ = writeln!(s, "- {l}");
+    }
+    let _ = writeln!(s);
+    let _ = writeln!(
+        s,
+        "| kind | topology | placement | payload | variant | receiver | paper ms | p50 ms | p99 ms | max ms | samples | lost | paper ÷ p50 |"
+    );
+    let _ = writeln!(
+        s,
+        "|---|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for c in &r.cells {
+        let (p50, p99, max, samples, lost, rat) = match c.status {
+            Status::Measured => (
+                opt_ms(c.p50_ms),
+                opt_ms(c.p99_ms),
+                opt_ms(c.max_ms),
+                c.samples.to_string(),
+                c.lost.to_string(),
+                ratio(c.ratio),
+            ),
+            _ => (
+                status_text(c),
+                String::new(),
+                String::new(),
+                String::new(),
+                String::new(),
+                String::new(),
+            ),
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {p50} | {p99} | {max} | {samples} | {lost} | {rat} |",
+            c.kind.as_str(),
+            c.topology.as_str(),
+            c.placement.as_str(),
+            c.payload.as_str(),
+            c.variant.as_deref().unwrap_or(""),
+            c.receiver.map_or("", |x| x.as_str()),
+            c.paper_ms.map_or("NA".into(), ms),
+        );
+    }
+    let cp = &r.copy_benchmark;
+    let _ = writeln!(
+        s,
+        "| copy 1M ints into another Vec | | | | | | {} | {} | {} | {} | {} | | {} |",
+        ms(PAPER_COPY_MS),
+        ms(cp.p50_ms),
+        ms(cp.p99_ms),
+        ms(cp.max_ms),
+        cp.samples,
+        ratio(cp.ratio)
+    );
+    let _ = writeln!(s, "\nNA — service 1:M and N:M: {SERVICE_NA}.\n");
+    let _ = writeln!(s, "pending — the remote rows {REMOTE_PENDING}.\n");
+    let _ = writeln!(s, "## Raw iceoryx2 beside the port layer (1:1, data)\n");
+    let _ = writeln!(
+        s,
+        "| case | raw p50 ms | raw p99 ms | raw max ms | samples | platform cell | platform p50 ms | platform ÷ raw |"
+    );
+    let _ = writeln!(s, "|---|---:|---:|---:|---:|---|---:|---:|");
+    for w in &r.raw_iceoryx2 {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            w.case,
+            opt_ms(w.p50_ms),
+            opt_ms(w.p99_ms),
+            opt_ms(w.max_ms),
+            w.samples,
+            w.platform_cell,
+            opt_ms(w.platform_p50_ms),
+            ratio(w.overhead_ratio)
+        );
+    }
+    let notes: Vec<&Cell> = r
+        .cells
+        .iter()
+        .filter(|c| c.note.is_some() && c.status == Status::Measured)
+        .collect();
+    if !notes.is_empty() {
+        let _ = writeln!(s, "\n## Notes\n");
+        for c in notes {
+            let _ = writeln!(
+                s,
+                "- {}: {}",
+                c.key().label(),
+                c.note.as_deref().unwrap_or("")
+            );
+        }
+    }
+    let _ = writeln!(s, "\n## Targets\n");
+    let _ = writeln!(s, "```text");
+    for l in target_lines(r) {
+        let _ = writeln!(s, "{l}");
+    }
+    let _ = writeln!(s, "```");
+    s
+}
+
+/// `table1.svg`: the paper's figure and ours (p50, with p99 as a bar) of every measured local
+/// cell, on a log scale.
+pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
+    let cells: Vec<&Cell> = r
+        .cells
+        .iter()
+        .filter(|c| {
+            c.placement == Placement::Local
+                && c.status == Status::Measured
+                && c.paper_ms.is_some()
+                && c.p50_ms.is_some()
+        })
+        .collect();
+    let mut points: Vec<(String, f64, f64, f64)> = cells
+        .iter()
+        .map(|c| {
+            (
+                c.key().label().replace(" local", ""),
+                c.paper_ms.unwrap_or(0.0),
+                c.p50_ms.unwrap_or(0.0),
+                c.p99_ms.unwrap_or(0.0),
+            )
+        })
+        .collect();
+    points.push((
+        "copy 1M ints".into(),
+        r.copy_benchmark.paper_ms,
+        r.copy_benchmark.p50_ms,
+        r.copy_benchmark.p99_ms,
+    ));
+    let values = points
+        .iter()
+        .flat_map(|p| [p.1, p.2, p.3])
+        .filter(|v| *v > 0.0);
+    let (lo, hi) = values.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = if lo <= hi {
+        (
+            10f64.powf((lo * 0.8).log10().floor()),
+            10f64.powf((hi * 1.25).log10().ceil()),
+        )
+    } else {
+        (1e-4, 1e3)
+    };
+    let n = points.len();
+    let root = SVGBackend::new(path, (1500, 760)).into_drawing_area();
+    let draw = || -> Result<(), Box<dyn std::error::Error + '_>> {
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "OPRoS Table 1, local cells: paper (2010) vs this machine — elapsed ms, log scale",
+                ("sans-serif", 22),
+            )
+            .margin(12)
+            .x_label_area_size(230)
+            .y_label_area_size(80)
+            .build_cartesian_2d(0u32..n as u32, (lo..hi).log_scale())?;
+        let labels: Vec<String> = points.iter().map(|p| p.0.clone()).collect();
+        chart
+            .configure_mesh()
+            .x_labels(n)
+            .x_label_formatter(&|x| labels.get(*x as usize).cloned().unwrap_or_default())
+            .x_label_style(
+                ("sans-serif", 12)
+                    .into_font()
+                    .transform(FontTransform::Rotate90),
+            )
+            .y_desc("elapsed time (ms)")
+            .y_label_formatter(&|y| ms(*y))
+            .draw()?;
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| Circle::new((i as u32, p.1), 6, RED.filled())),
+            )?
+            .label("paper")
+            .legend(|(x, y)| Circle::new((x, y), 6, RED.filled()));
+        chart
+            .draw_series(points.iter().enumerate().map(|(i, p)| {
+                PathElement::new(
+                    vec![(i as u32, p.2), (i as u32, p.3.max(p.2))],
+                    BLUE.stroke_width(2),
+                )
+            }))?
+            .label("ours p50 … p99")
+            .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLUE.stroke_width(2)));
+        chart.draw_series(
+            points
+                .iter()
+                .enumerate()
+                .map(|(i, p)| Cross::new((i as u32, p.2), 6, BLUE.stroke_width(2))),
+        )?;
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.9))
+            .draw()?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", path.display()))
+}
+
+/// Writes `table1.md`, `table1.json` and `table1.svg` into `dir`.
+pub fn write_all(r: &Results, dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::write(dir.join("table1.md"), markdown(r))?;
+    std::fs::write(dir.join("table1.json"), serde_json::to_vec_pretty(r)?)?;
+    svg(r, &dir.join("table1.svg"))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn milliseconds_keep_three_significant_digits() {
+        assert_eq!(ms(0.0012345), "0.00123");
+        assert_eq!(ms(13.387), "13.4");
+        assert_eq!(ms(343.714), "344");
+        assert_eq!(ms(0.023), "0.0230");
+        assert_eq!(ms(0.0), "0");
+    }
+}

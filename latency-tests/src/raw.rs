@@ -1,0 +1,602 @@
+//! The same 1:1 measurement with iceoryx2 0.10 used directly (no component, no port layer),
+//! between two processes, with the same scheduling, period, payload and wait strategy as the
+//! platform's 1:1 data cells, so that the port layer's overhead is a ratio of two figures of
+//! one run.
+//!
+//! * sender process: `SCHED_FIFO` 80 on core 0, `mlockall`, releases on absolute multiples of
+//!   the period (`clock_nanosleep` `TIMER_ABSTIME`), timestamp, loan, write, send (then
+//!   notify, for a woken receiver) — as `LatencySender` on its periodic executor;
+//! * receiver process: spinning — `SCHED_FIFO` 70 on core 1 polling `receive()`; woken — a
+//!   WaitSet on a listener, on a `SCHED_OTHER` unpinned thread, as the engine's port service
+//!   thread that runs a passive receiver.
+//!
+//! Both log `(key, time)` with `components::latency::LatencyLog`, and the logs are analysed like
+//! the platform's.
+
+use std::io::{BufRead, BufReader, Read as _};
+use std::mem::MaybeUninit;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context as _, bail};
+use components::latency::{LatencyLog, MILLION, Tag, key};
+use iceoryx2::prelude::*;
+use rt_executor::MonoTime;
+use rt_executor::realtime::{ThreadRtRequest, apply_to_current_thread, setup_process};
+use rt_executor::spec::SchedPolicy;
+
+use crate::analysis::{self, RoundStats};
+use crate::cells::{Fill, Kind, Payload, Receiver, RunSpec, Topology};
+use crate::profile::{SENDER_CORE, SENDER_PRIORITY, SPIN_CORE, SPIN_PRIORITY, queue_size};
+use crate::run::Timing;
+
+/// One raw case.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RawCase {
+    /// Payload.
+    pub payload: Payload,
+    /// Wait strategy of the receiver.
+    pub receiver: Receiver,
+    /// How a million ints are sent.
+    pub fill: Option<Fill>,
+}
+
+impl RawCase {
+    /// Every raw case.
+    pub fn all() -> Vec<RawCase> {
+        vec![
+            RawCase {
+                payload: Payload::Int,
+                receiver: Receiver::Spin,
+                fill: None,
+            },
+            RawCase {
+                payload: Payload::Int,
+                receiver: Receiver::Woken,
+                fill: None,
+            },
+            RawCase {
+                payload: Payload::Million,
+                receiver: Receiver::Spin,
+                fill: Some(Fill::ZeroCopy),
+            },
+            RawCase {
+                payload: Payload::Million,
+                receiver: Receiver::Spin,
+                fill: Some(Fill::CopyIn),
+            },
+        ]
+    }
+
+    /// The platform run it is compared with (data, 1:1).
+    pub fn platform_run(&self) -> RunSpec {
+        RunSpec {
+            kind: Kind::Data,
+            topology: Topology::OneToOne,
+            payload: self.payload,
+            receiver: self.receiver,
+            fill: self.fill,
+        }
+    }
+
+    /// A name.
+    pub fn id(&self) -> String {
+        format!("raw-{}", self.platform_run().id())
+    }
+
+    /// `int spin`, `1M zero-copy`, ...
+    pub fn label(&self) -> String {
+        match self.fill {
+            Some(f) => format!("{} {}", self.payload.as_str(), f.as_str()),
+            None => format!("{} {}", self.payload.as_str(), self.receiver.as_str()),
+        }
+    }
+}
+
+/// Options of the hidden `raw-peer` subcommand (one process of a raw case).
+#[derive(Debug, Clone, clap::Args)]
+pub struct PeerArgs {
+    /// `sender` or `receiver`.
+    #[arg(long)]
+    pub role: String,
+    /// `int` or `1M`.
+    #[arg(long)]
+    pub payload: String,
+    /// `spin` or `woken`.
+    #[arg(long)]
+    pub receiver: String,
+    /// `zero-copy` or `copy-in`.
+    #[arg(long, default_value = "zero-copy")]
+    pub fill: String,
+    /// iceoryx2 file prefix of this case.
+    #[arg(long)]
+    pub prefix: String,
+    /// Where to write the log.
+    #[arg(long)]
+    pub log: PathBuf,
+    /// Sender period (µs).
+    #[arg(long)]
+    pub period_us: u64,
+    /// Sender: first release not before this `CLOCK_MONOTONIC` time (ns).
+    #[arg(long, default_value_t = 0)]
+    pub start_ns: u64,
+    /// Queue (subscriber buffer) size, as the platform's input of the same case.
+    #[arg(long)]
+    pub queue: usize,
+    /// Sender: rounds to send.
+    #[arg(long, default_value_t = 0)]
+    pub rounds: u64,
+}
+
+/// What a raw case gave.
+#[derive(Debug)]
+pub struct RawOutcome {
+    /// The case.
+    pub case: RawCase,
+    /// Its rounds.
+    pub stats: RoundStats,
+    /// What each process obtained (`sender: SCHED_FIFO 80 core 0`, ...).
+    pub obtained: Vec<String>,
+    /// Why it failed, if it did.
+    pub error: Option<String>,
+    /// Mismatched messages (1M: both ends must carry the key).
+    pub mismatches: u64,
+}
+
+const SERVICE: &str = "latency/raw";
+
+fn config(prefix: &str) -> anyhow::Result<iceoryx2::config::Config> {
+    let mut c = iceoryx2::config::Config::default();
+    c.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| anyhow::anyhow!("bad iceoryx2 prefix '{prefix}': {e:?}"))?;
+    Ok(c)
+}
+
+fn node(prefix: &str) -> anyhow::Result<Node<ipc::Service>> {
+    NodeBuilder::new()
+        .config(&config(prefix)?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("cannot create an iceoryx2 node: {e:?}"))
+}
+
+fn obtained(role: &str, req: &ThreadRtRequest) -> String {
+    let o = apply_to_current_thread(req);
+    format!(
+        "{role}: {} {} core {}",
+        o.policy,
+        o.priority,
+        o.core.map_or("none".to_string(), |c| c.to_string())
+    )
+}
+
+type E = anyhow::Error;
+fn ioe<T: std::fmt::Debug>(what: &'static str) -> impl FnOnce(T) -> E {
+    move |e| anyhow::anyhow!("{what}: {e:?}")
+}
+
+/// Runs one process of a raw case (the hidden `raw-peer` subcommand).
+pub fn peer(a: &PeerArgs) -> anyhow::Result<()> {
+    let big = match a.payload.as_str() {
+        "int" => false,
+        "1M" => true,
+        other => bail!("unknown payload '{other}'"),
+    };
+    let woken = match a.receiver.as_str() {
+        "spin" => false,
+        "woken" => true,
+        other => bail!("unknown receiver '{other}'"),
+    };
+    let copy_in = a.fill == "copy-in";
+    let host = setup_process(true);
+    let node = node(&a.prefix)?;
+    let name: ServiceName = SERVICE.try_into().map_err(ioe("service name"))?;
+    let queue = a.queue;
+    let ev = if woken {
+        Some(
+            node.service_builder(&name)
+                .event()
+                .max_notifiers(1)
+                .max_listeners(1)
+                .open_or_create()
+                .map_err(ioe("event service"))?,
+        )
+    } else {
+        None
+    };
+    match a.role.as_str() {
+        "receiver" => {
+            // The parent closes our stdin to stop us. Spawned before this thread takes its
+            // realtime settings, which a new thread would inherit (a SCHED_FIFO watcher pinned
+            // beside the spinning receiver would never run).
+            let stop = Arc::new(AtomicBool::new(false));
+            {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    let mut sink = Vec::new();
+                    let _ = std::io::stdin().read_to_end(&mut sink);
+                    stop.store(true, Ordering::Release);
+                });
+            }
+            let req = if woken {
+                ThreadRtRequest {
+                    policy: SchedPolicy::Other,
+                    priority: 0,
+                    core: None,
+                    prefault_stack: 256 * 1024,
+                }
+            } else {
+                ThreadRtRequest {
+                    policy: SchedPolicy::Fifo,
+                    priority: SPIN_PRIORITY,
+                    core: Some(SPIN_CORE),
+                    prefault_stack: 256 * 1024,
+                }
+            };
+            let got = obtained("receiver", &req);
+            let mut log = LatencyLog::with_capacity(a.rounds as usize + 1000);
+            let listener = match &ev {
+                Some(ev) => Some(ev.listener_builder().create().map_err(ioe("listener"))?),
+                None => None,
+            };
+            let ready = |got: &str| {
+                println!("ready {got} | mlockall: {}", host.memory_locked);
+                use std::io::Write as _;
+                let _ = std::io::stdout().flush();
+            };
+            if big {
+                let svc = node
+                    .service_builder(&name)
+                    .publish_subscribe::<[i32]>()
+                    .max_publishers(1)
+                    .max_subscribers(1)
+                    .subscriber_max_buffer_size(queue)
+                    .subscriber_max_borrowed_samples(1)
+                    .history_size(0)
+                    .open_or_create()
+                    .map_err(ioe("data service"))?;
+                let sub = svc
+                    .subscriber_builder()
+                    .buffer_size(queue)
+                    .create()
+                    .map_err(ioe("subscriber"))?;
+                ready(&got);
+                let mut drain = |log: &mut LatencyLog| {
+                    while let Ok(Some(s)) = sub.receive() {
+                        let t = MonoTime::now();
+                        let p = s.payload();
+                        let (f, l) = (p[0], p[p.len() - 1]);
+                        drop(s);
+                        if f != l {
+                            log.counters.mismatches += 1;
+                        }
+                        log.record(Tag::Receive, f, t);
+                    }
+                };
+                receive_loop(&stop, listener.as_ref(), &mut log, &mut drain)?;
+            } else {
+                let svc = node
+                    .service_builder(&name)
+                    .publish_subscribe::<i32>()
+                    .max_publishers(1)
+                    .max_subscribers(1)
+                    .subscriber_max_buffer_size(queue)
+                    .subscriber_max_borrowed_samples(1)
+                    .history_size(0)
+                    .open_or_create()
+                    .map_err(ioe("data service"))?;
+                let sub = svc
+                    .subscriber_builder()
+                    .buffer_size(queue)
+                    .create()
+                    .map_err(ioe("subscriber"))?;
+                ready(&got);
+                let mut drain = |log: &mut LatencyLog| {
+                    while let Ok(Some(s)) = sub.receive() {
+                        let t = MonoTime::now();
+                        let k = *s.payload();
+                        drop(s);
+                        log.record(Tag::Receive, k, t);
+                    }
+                };
+                receive_loop(&stop, listener.as_ref(), &mut log, &mut drain)?;
+            }
+            log.write_to(&a.log, "component=raw-receiver role=receiver")?;
+            Ok(())
+        }
+        "sender" => {
+            let got = obtained(
+                "sender",
+                &ThreadRtRequest {
+                    policy: SchedPolicy::Fifo,
+                    priority: SENDER_PRIORITY,
+                    core: Some(SENDER_CORE),
+                    prefault_stack: 256 * 1024,
+                },
+            );
+            println!("ready {got} | mlockall: {}", host.memory_locked);
+            let notifier = match &ev {
+                Some(ev) => Some(ev.notifier_builder().create().map_err(ioe("notifier"))?),
+                None => None,
+            };
+            let mut log = LatencyLog::with_capacity(a.rounds as usize + 16);
+            let period = a.period_us.max(1) * 1000;
+            let first = a
+                .start_ns
+                .div_ceil(period)
+                .max(MonoTime::now().as_nanos() / period + 1);
+            let notify = || {
+                if let Some(n) = &notifier {
+                    let _ = n.notify();
+                }
+            };
+            if big {
+                let svc = node
+                    .service_builder(&name)
+                    .publish_subscribe::<[i32]>()
+                    .max_publishers(1)
+                    .max_subscribers(1)
+                    .subscriber_max_buffer_size(queue)
+                    .subscriber_max_borrowed_samples(1)
+                    .history_size(0)
+                    .open_or_create()
+                    .map_err(ioe("data service"))?;
+                let publisher = svc
+                    .publisher_builder()
+                    .initial_max_slice_len(MILLION)
+                    .max_loaned_samples(2)
+                    .create()
+                    .map_err(ioe("publisher"))?;
+                let mut data: Vec<i32> = (0..MILLION as i32).collect();
+                for k in 0..a.rounds {
+                    let round = first + k;
+                    rt_executor::os::sleep_until(MonoTime::from_nanos(round * period));
+                    let key = key(0, round);
+                    let t = MonoTime::now();
+                    let sent = if copy_in {
+                        data[0] = key;
+                        data[MILLION - 1] = key;
+                        publisher
+                            .loan_slice_uninit(MILLION)
+                            .map_err(ioe("loan"))
+                            .and_then(|s| s.write_from_slice(&data).send().map_err(ioe("send")))
+                    } else {
+                        publisher
+                            .loan_slice_uninit(MILLION)
+                            .map_err(ioe("loan"))
+                            .and_then(|mut s| {
+                                let p = s.payload_mut();
+                                p[0] = MaybeUninit::new(key);
+                                p[MILLION - 1] = MaybeUninit::new(key);
+                                // SAFETY: the chunk lives in a shared-memory segment the kernel
+                                // zero-filled and that only ever holds `i32`s of earlier
+                                // samples: every element is an initialised `i32` (all bit
+                                // patterns are valid); the two this sender produces are
+                                // written above. This is the in-place write of the platform's
+                                // zero-copy sender.
+                                let s = unsafe { s.assume_init() };
+                                s.send().map_err(ioe("send"))
+                            })
+                    };
+                    match sent {
+                        Ok(_) => log.record(Tag::Send, key, t),
+                        Err(_) => log.counters.send_failures += 1,
+                    }
+                    notify();
+                }
+            } else {
+                let svc = node
+                    .service_builder(&name)
+                    .publish_subscribe::<i32>()
+                    .max_publishers(1)
+                    .max_subscribers(1)
+                    .subscriber_max_buffer_size(queue)
+                    .subscriber_max_borrowed_samples(1)
+                    .history_size(0)
+                    .open_or_create()
+                    .map_err(ioe("data service"))?;
+                let publisher = svc
+                    .publisher_builder()
+                    .max_loaned_samples(2)
+                    .create()
+                    .map_err(ioe("publisher"))?;
+                for k in 0..a.rounds {
+                    let round = first + k;
+                    rt_executor::os::sleep_until(MonoTime::from_nanos(round * period));
+                    let key = key(0, round);
+                    let t = MonoTime::now();
+                    let sent = publisher
+                        .loan_uninit()
+                        .map_err(ioe("loan"))
+                        .and_then(|s| s.write_payload(key).send().map_err(ioe("send")));
+                    match sent {
+                        Ok(_) => log.record(Tag::Send, key, t),
+                        Err(_) => log.counters.send_failures += 1,
+                    }
+                    notify();
+                }
+            }
+            log.write_to(&a.log, "component=raw-sender role=sender")?;
+            Ok(())
+        }
+        other => bail!("unknown role '{other}'"),
+    }
+}
+
+fn receive_loop(
+    stop: &AtomicBool,
+    listener: Option<&iceoryx2::port::listener::Listener<ipc::Service>>,
+    log: &mut LatencyLog,
+    drain: &mut dyn FnMut(&mut LatencyLog),
+) -> anyhow::Result<()> {
+    match listener {
+        None => {
+            // Spinning: poll without pause.
+            let mut n = 0u32;
+            loop {
+                drain(log);
+                n = n.wrapping_add(1);
+                if n.is_multiple_of(1024) && stop.load(Ordering::Acquire) {
+                    return Ok(());
+                }
+            }
+        }
+        Some(l) => {
+            let ws = WaitSetBuilder::new()
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<ipc::Service>()
+                .map_err(ioe("waitset"))?;
+            let guard = ws.attach_notification(l).map_err(ioe("attach"))?;
+            while !stop.load(Ordering::Acquire) {
+                ws.wait_and_process_once_with_timeout(
+                    |id| {
+                        if id.has_event_from(&guard) {
+                            // Drain the listener first: a sample that arrives after it brings
+                            // its own notification.
+                            let _ = l.try_wait(|_| {});
+                            drain(log);
+                        }
+                        CallbackProgression::Continue
+                    },
+                    Duration::from_millis(50),
+                )
+                .map_err(ioe("wait"))?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn remove_prefix(prefix: &str) {
+    if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+        for e in rd.flatten() {
+            if e.file_name().to_string_lossy().starts_with(prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+}
+
+/// Runs one raw case: the receiver process, then the sender process, through `exe raw-peer`.
+pub fn run(exe: &Path, case: &RawCase, work: &Path, timing: &Timing) -> RawOutcome {
+    let mut out = RawOutcome {
+        case: *case,
+        stats: RoundStats::default(),
+        obtained: Vec::new(),
+        error: None,
+        mismatches: 0,
+    };
+    let prefix = format!("lt{}_{}_", std::process::id(), case.id().replace('-', "_"));
+    if let Err(e) = run_inner(exe, case, work, timing, &prefix, &mut out) {
+        out.error = Some(format!("{e:#}"));
+    }
+    remove_prefix(&prefix);
+    out
+}
+
+fn run_inner(
+    exe: &Path,
+    case: &RawCase,
+    work: &Path,
+    timing: &Timing,
+    prefix: &str,
+    out: &mut RawOutcome,
+) -> anyhow::Result<()> {
+    let dir = work.join(case.id());
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir)?;
+    let period = case.platform_run().period();
+    let rounds = (timing.warmup + timing.measure).as_nanos() / period.as_nanos();
+    let common = |role: &str, log: &Path| {
+        let mut c = Command::new(exe);
+        c.arg("raw-peer")
+            .arg("--role")
+            .arg(role)
+            .arg("--payload")
+            .arg(case.payload.as_str())
+            .arg("--receiver")
+            .arg(case.receiver.as_str())
+            .arg("--fill")
+            .arg(case.fill.unwrap_or(Fill::ZeroCopy).as_str())
+            .arg("--prefix")
+            .arg(prefix)
+            .arg("--log")
+            .arg(log)
+            .arg("--period-us")
+            .arg(period.as_micros().to_string())
+            .arg("--rounds")
+            .arg(rounds.to_string())
+            .arg("--queue")
+            .arg(queue_size(&case.platform_run()).to_string());
+        c
+    };
+    let rlog = dir.join("receiver.log");
+    let slog = dir.join("sender.log");
+    let errs = std::fs::File::create(dir.join("stderr.log"))?;
+    let mut receiver = common("receiver", &rlog)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(errs.try_clone()?))
+        .spawn()
+        .context("cannot start the raw receiver")?;
+    let mut lines = BufReader::new(receiver.stdout.take().context("receiver stdout")?).lines();
+    match lines.next() {
+        Some(Ok(l)) if l.starts_with("ready") => out.obtained.push(l[6..].to_string()),
+        other => {
+            let _ = receiver.kill();
+            let _ = receiver.wait();
+            bail!("the raw receiver did not come up: {other:?}");
+        }
+    }
+    let start = MonoTime::now() + Duration::from_millis(200);
+    let sender = common("sender", &slog)
+        .arg("--start-ns")
+        .arg(start.as_nanos().to_string())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(errs))
+        .output();
+    let sender = match sender {
+        Ok(o) => o,
+        Err(e) => {
+            let _ = receiver.kill();
+            let _ = receiver.wait();
+            bail!("cannot run the raw sender: {e}");
+        }
+    };
+    for l in String::from_utf8_lossy(&sender.stdout).lines() {
+        if let Some(x) = l.strip_prefix("ready ") {
+            out.obtained.push(x.to_string());
+        }
+    }
+    std::thread::sleep(Duration::from_millis(20));
+    drop(receiver.stdin.take());
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let rstatus = loop {
+        if let Some(s) = receiver.try_wait()? {
+            break s;
+        }
+        if Instant::now() > deadline {
+            let _ = receiver.kill();
+            let _ = receiver.wait();
+            bail!("the raw receiver did not stop");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    if !sender.status.success() || !rstatus.success() {
+        bail!(
+            "raw case failed (sender {}, receiver {rstatus}); see {}",
+            sender.status,
+            dir.join("stderr.log").display()
+        );
+    }
+    let s = analysis::read_log(&slog)?;
+    let r = analysis::read_log(&rlog)?;
+    out.mismatches = r.counter("mismatches");
+    let warmup = (timing.warmup.as_nanos() / period.as_nanos()) as usize;
+    out.stats = analysis::rounds(&[s], &[r], warmup.max(5), false);
+    Ok(())
+}

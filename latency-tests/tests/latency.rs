@@ -1,0 +1,431 @@
+//! `latency-tests` end to end: `--quick` fills every cell of the table (not the figures), and
+//! the latency components allocate nothing in steady state.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::collections::BTreeSet;
+use std::process::Command;
+use std::sync::Arc;
+use std::time::Duration;
+
+use components::latency::{LatencyReceiver, LatencySender};
+use rt_executor::port::{Event, InputPolicy};
+use rt_executor::{
+    Component, ComponentResult, ComponentSpec, Container, ContainerConfig, Context, ExecutionMode,
+    Properties, ServiceRequest,
+};
+use serde_json::Value;
+use shm_ports::{Connection, ShmTransport, remove_namespace};
+
+// ------------------------------------------------------------------------------------------
+// The quick run
+// ------------------------------------------------------------------------------------------
+
+const KINDS: [&str; 3] = ["data", "event", "service"];
+const TOPOLOGIES: [&str; 4] = ["1:1", "1:M", "N:1", "N:M"];
+const PLACEMENTS: [&str; 2] = ["local", "remote"];
+const PAYLOADS: [&str; 2] = ["int", "1M"];
+
+fn expected_variants(kind: &str, payload: &str) -> BTreeSet<Option<&'static str>> {
+    let v: &[Option<&str>] = match (kind, payload) {
+        ("data", "int") => &[Some("spin"), Some("woken")],
+        ("data" | "event", "1M") => &[Some("zero-copy"), Some("copy-in")],
+        ("event", "int") => &[None],
+        ("service", _) => &[Some("request"), Some("round-trip")],
+        _ => &[],
+    };
+    v.iter().copied().collect()
+}
+
+#[test]
+fn a_quick_run_fills_every_cell_of_table_1() {
+    let out = tempfile::tempdir().expect("temporary directory");
+    let run = Command::new(env!("CARGO_BIN_EXE_latency-tests"))
+        .args(["--quick", "--no-progress", "--out"])
+        .arg(out.path())
+        .output()
+        .expect("the latency-tests binary runs");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        run.status.success(),
+        "latency-tests --quick failed ({})\nstdout:\n{stdout}\nstderr:\n{stderr}",
+        run.status
+    );
+    assert!(
+        stdout.contains("paper/p50"),
+        "no table on stdout:\n{stdout}"
+    );
+
+    let json: Value = serde_json::from_slice(
+        &std::fs::read(out.path().join("table1.json")).expect("table1.json written"),
+    )
+    .expect("table1.json is JSON");
+    assert_eq!(json["mode"], "quick");
+    let cells = json["cells"].as_array().expect("a list of cells");
+
+    let mut seen = 0;
+    for kind in KINDS {
+        for topology in TOPOLOGIES {
+            for placement in PLACEMENTS {
+                for payload in PAYLOADS {
+                    let here: Vec<&Value> = cells
+                        .iter()
+                        .filter(|c| {
+                            c["kind"] == kind
+                                && c["topology"] == topology
+                                && c["placement"] == placement
+                                && c["payload"] == payload
+                        })
+                        .collect();
+                    let name = format!("{kind} {topology} {placement} {payload}");
+                    assert!(!here.is_empty(), "cell {name} is missing");
+                    seen += here.len();
+                    for c in &here {
+                        for field in [
+                            "variant", "status", "paper_ms", "p50_ms", "p99_ms", "max_ms",
+                            "samples",
+                        ] {
+                            assert!(c.get(field).is_some(), "cell {name} lacks '{field}'");
+                        }
+                    }
+                    let na = kind == "service" && (topology == "1:M" || topology == "N:M");
+                    if na {
+                        assert_eq!(here.len(), 1, "{name}");
+                        let c = here[0];
+                        assert_eq!(c["status"], "NA", "{name}");
+                        assert!(c["paper_ms"].is_null(), "{name}: the paper has NA");
+                        assert!(c["p50_ms"].is_null(), "{name}");
+                        let note = c["note"].as_str().unwrap_or("");
+                        assert!(note.contains("exactly one provided port"), "{name}: {note}");
+                    } else if placement == "remote" {
+                        assert_eq!(here.len(), 1, "{name}");
+                        let c = here[0];
+                        assert_eq!(c["status"], "pending", "{name}");
+                        assert!(c["paper_ms"].as_f64().is_some(), "{name}: paper figure");
+                        assert!(
+                            c["p50_ms"].is_null() && c["p99_ms"].is_null() && c["max_ms"].is_null(),
+                            "{name}: a pending cell has no figure"
+                        );
+                        assert_eq!(c["samples"], 0, "{name}");
+                    } else {
+                        let variants: BTreeSet<Option<&str>> =
+                            here.iter().map(|c| c["variant"].as_str()).collect();
+                        assert_eq!(variants, expected_variants(kind, payload), "{name}");
+                        for c in &here {
+                            let label = format!("{name} {:?}", c["variant"]);
+                            assert_eq!(c["status"], "measured", "{label}: {:?}", c["note"]);
+                            assert!(c["paper_ms"].as_f64().is_some(), "{label}");
+                            assert!(c["samples"].as_u64().unwrap_or(0) > 0, "{label}");
+                            for f in ["p50_ms", "p99_ms", "max_ms"] {
+                                assert!(
+                                    c[f].as_f64().is_some_and(|v| v > 0.0),
+                                    "{label}: {f} = {}",
+                                    c[f]
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(seen, cells.len(), "cells outside the table");
+    // 36 measured local cells, 20 pending remote ones, 8 NA.
+    assert_eq!(cells.len(), 64);
+
+    let copy = &json["copy_benchmark"];
+    assert_eq!(copy["paper_ms"], 7.61);
+    assert!(copy["samples"].as_u64().unwrap_or(0) > 0);
+    let raw = json["raw_iceoryx2"].as_array().expect("raw rows");
+    assert_eq!(raw.len(), 4);
+    for r in raw {
+        assert_eq!(r["status"], "measured", "{r}");
+        assert!(r["samples"].as_u64().unwrap_or(0) > 0, "{r}");
+        assert!(r["overhead_ratio"].as_f64().is_some(), "{r}");
+    }
+    assert!(!json["targets"].as_array().expect("targets").is_empty());
+    let host = &json["host"];
+    assert!(host["cores"].as_u64().unwrap_or(0) > 0);
+    assert!(!host["senders_obtained"].as_array().unwrap().is_empty());
+
+    let md = std::fs::read_to_string(out.path().join("table1.md")).expect("table1.md");
+    assert!(md.contains("| kind | topology |"));
+    let svg = std::fs::read_to_string(out.path().join("table1.svg")).expect("table1.svg");
+    assert!(svg.contains("<svg") && svg.contains("paper"));
+}
+
+// ------------------------------------------------------------------------------------------
+// Steady state allocates nothing
+// ------------------------------------------------------------------------------------------
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+struct Counting;
+
+/// Allocations made inside the callbacks of component `i` (slot `i + 1`; slot 0: outside any
+/// counted callback), on whatever thread runs them, while [`ARMED`] is set.
+static BY_COMPONENT: [AtomicU64; 32] = [const { AtomicU64::new(0) }; 32];
+/// Allocations on the stepping thread during armed cycles (every callback run there and the
+/// executor's own code).
+static STEPPING: AtomicU64 = AtomicU64::new(0);
+static ARMED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+thread_local! {
+    static CURRENT: Cell<usize> = const { Cell::new(0) };
+    static STEPPING_THREAD: Cell<bool> = const { Cell::new(false) };
+}
+
+fn note_alloc() {
+    if !ARMED.load(Ordering::Relaxed) {
+        return;
+    }
+    let current = CURRENT.try_with(|c| c.get()).unwrap_or(0);
+    if current > 0 {
+        BY_COMPONENT[current - 1].fetch_add(1, Ordering::Relaxed);
+    }
+    if STEPPING_THREAD.try_with(|c| c.get()).unwrap_or(false) {
+        STEPPING.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+// SAFETY: forwards to the system allocator; the counters are atomics and const-initialised
+// thread locals without destructors (touching them never allocates).
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        note_alloc();
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
+        note_alloc();
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc_zeroed(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        note_alloc();
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Counts the allocations of a component's callbacks under its own number, on whatever thread
+/// runs them (the stepping thread, or the port service thread for events and calls).
+struct Counted<C: Component> {
+    inner: C,
+    slot: usize,
+}
+
+fn counted<R>(slot: usize, f: impl FnOnce() -> R) -> R {
+    let was = CURRENT.with(|c| c.replace(slot + 1));
+    let r = f();
+    CURRENT.with(|c| c.set(was));
+    r
+}
+
+impl<C: Component> Component for Counted<C> {
+    fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {
+        self.inner.on_initialize(ctx)
+    }
+    fn on_start(&mut self, ctx: &mut Context) -> ComponentResult {
+        self.inner.on_start(ctx)
+    }
+    fn on_execute(&mut self, ctx: &mut Context) -> ComponentResult {
+        counted(self.slot, || self.inner.on_execute(ctx))
+    }
+    fn on_update(&mut self, ctx: &mut Context) -> ComponentResult {
+        counted(self.slot, || self.inner.on_update(ctx))
+    }
+    fn on_event(&mut self, ctx: &mut Context, event: &Event<'_>) -> ComponentResult {
+        counted(self.slot, || self.inner.on_event(ctx, event))
+    }
+    fn on_request(
+        &mut self,
+        ctx: &mut Context,
+        request: &mut ServiceRequest<'_>,
+    ) -> ComponentResult {
+        counted(self.slot, || self.inner.on_request(ctx, request))
+    }
+    fn on_stop(&mut self, ctx: &mut Context) -> ComponentResult {
+        self.inner.on_stop(ctx)
+    }
+}
+
+fn props(list: &[(&str, &str)]) -> Properties {
+    let mut p = Properties::new();
+    for (k, v) in list {
+        p.set(k, "std::string", v);
+    }
+    p
+}
+
+/// Components that call a typed port handle of rt-executor which allocates by itself:
+/// `InputPort::receive` (its payload check builds a `PayloadType`, with a `String`) and
+/// `RequiredPort::call_nonblocking` (the same, to tell a slice request from a value). Their
+/// callbacks are counted and reported, but only the rest is asserted to be allocation-free.
+const PLATFORM_ALLOCATES: [&str; 5] = ["rd", "rz", "rc", "ss", "sb"];
+
+#[test]
+fn latency_components_allocate_nothing_in_steady_state() {
+    let ns = format!("lt-alloc-{}", std::process::id());
+    let one = InputPolicy::Fifo { size: 1 };
+    let transport = Arc::new(
+        ShmTransport::builder()
+            .namespace(&ns)
+            .connections([
+                Connection::data(("sd", "out"), ("rd", "in")),
+                Connection::data(("sz", "out"), ("rz", "in")).with_queue(one),
+                Connection::data(("sc", "out"), ("rc", "in")).with_queue(one),
+                Connection::event(("se", "out"), ("re", "in")),
+                Connection::event(("sf", "out"), ("rf", "in")).with_queue(one),
+                Connection::service(("ss", "probe"), ("rs", "probe")),
+                Connection::service(("sb", "probe"), ("rb", "probe")),
+            ])
+            .create()
+            .expect("transport"),
+    );
+    let mut c = Container::new(ContainerConfig {
+        lock_memory: false,
+        ..ContainerConfig::default()
+    });
+    c.set_port_provider(transport.clone());
+    let periodic = ExecutionMode::periodic(Duration::from_millis(1), 10);
+    let passive = ExecutionMode::Passive;
+    // (name, sender?, kind, payload, fill, mode). Data receivers poll in the stepped cycle;
+    // event and service receivers are passive (the port service thread runs them).
+    let parts = [
+        ("sd", true, "data", "int", "zero-copy", periodic),
+        ("sz", true, "data", "1M", "zero-copy", periodic),
+        ("sc", true, "data", "1M", "copy-in", periodic),
+        ("se", true, "event", "int", "zero-copy", periodic),
+        ("sf", true, "event", "1M", "zero-copy", periodic),
+        ("ss", true, "service", "int", "copy-in", periodic),
+        ("sb", true, "service", "1M", "copy-in", periodic),
+        ("rd", false, "data", "int", "", periodic),
+        ("rz", false, "data", "1M", "", periodic),
+        ("rc", false, "data", "1M", "", periodic),
+        ("re", false, "event", "int", "", passive),
+        ("rf", false, "event", "1M", "", passive),
+        ("rs", false, "service", "int", "", passive),
+        ("rb", false, "service", "1M", "", passive),
+    ];
+    for (slot, (name, sender, kind, payload, fill, mode)) in parts.iter().enumerate() {
+        let p = props(&[
+            ("kind", kind),
+            ("payload", payload),
+            ("fill", fill),
+            ("capacity", "20000"),
+            ("call_timeout_us", "200000"),
+        ]);
+        let component: Box<dyn Component> = if *sender {
+            Box::new(Counted {
+                inner: LatencySender::default(),
+                slot,
+            })
+        } else {
+            Box::new(Counted {
+                inner: LatencyReceiver::default(),
+                slot,
+            })
+        };
+        c.add(
+            ComponentSpec::new(name, *mode).with_properties(p),
+            component,
+        )
+        .expect("component added");
+    }
+    c.initialize().expect("initialised");
+    let mut stepped = c.stepped().expect("stepped executor");
+    c.start_components().expect("started");
+
+    let step = |stepped: &mut rt_executor::executor::SteppedExecutor| {
+        stepped.step();
+        // Let the port service thread deliver the events.
+        std::thread::sleep(Duration::from_micros(200));
+    };
+    for _ in 0..300 {
+        step(&mut stepped);
+    }
+    const CYCLES: u64 = 2_000;
+    STEPPING_THREAD.with(|s| s.set(true));
+    ARMED.store(true, Ordering::SeqCst);
+    for _ in 0..CYCLES {
+        step(&mut stepped);
+    }
+    ARMED.store(false, Ordering::SeqCst);
+    STEPPING_THREAD.with(|s| s.set(false));
+    let by: Vec<(&str, u64)> = parts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (p.0, BY_COMPONENT[i].load(Ordering::Relaxed)))
+        .collect();
+    let stepping = STEPPING.load(Ordering::Relaxed);
+    let _ = c.stop();
+    let report = c.report();
+    let _ = c.destroy();
+    drop(c);
+    drop(stepped);
+    transport.stop();
+    drop(transport);
+    let _ = remove_namespace(&ns);
+
+    eprintln!("allocations in {CYCLES} cycles, by component: {by:?}; stepping thread: {stepping}");
+    let mine: Vec<&(&str, u64)> = by
+        .iter()
+        .filter(|(n, _)| !PLATFORM_ALLOCATES.contains(n))
+        .collect();
+    assert!(
+        mine.iter().all(|(_, n)| *n == 0),
+        "allocations in {CYCLES} cycles, by component: {by:?}"
+    );
+    // Everything the stepping thread allocated happened inside the components that call the
+    // allocating typed handles: the executor's cycle and every other callback allocate nothing.
+    let platform: u64 = by
+        .iter()
+        .filter(|(n, _)| PLATFORM_ALLOCATES.contains(n))
+        .map(|(_, n)| n)
+        .sum();
+    assert_eq!(
+        stepping, platform,
+        "the stepping thread allocated {stepping} times, the components calling allocating \
+         typed handles {platform} ({by:?})"
+    );
+
+    // And the messages went through.
+    let find = |comp: &str| {
+        report
+            .components
+            .iter()
+            .find(|x| x.name == comp)
+            .expect("component in the report")
+    };
+    for r in ["rd", "rz", "rc"] {
+        let received = find(r)
+            .ports
+            .first()
+            .map(|p| p.counters.received)
+            .unwrap_or(0);
+        assert!(received >= CYCLES, "{r} received {received}");
+    }
+    for r in ["re", "rf"] {
+        assert!(
+            find(r).counters.events >= CYCLES,
+            "{r}: {:?}",
+            find(r).counters
+        );
+    }
+    for r in ["rs", "rb"] {
+        assert!(
+            find(r).counters.requests >= CYCLES,
+            "{r}: {:?}",
+            find(r).counters
+        );
+    }
+}
