@@ -2,17 +2,19 @@
 //!
 //! `opros cris drive` drives a base with a constant twist and prints odometry, bumpers and
 //! battery at about 10 Hz; at the end (or on Ctrl-C) it commands zero velocity, stops the
-//! Create's Open Interface (Stop, 173) and exits 0. `opros cris probe` says what answers on a
-//! link, or exactly why nothing does.
+//! Create's Open Interface (Stop, 173) or releases the CiA 402 drives (Shutdown, NMT
+//! pre-operational) and exits 0. `opros cris probe` says what answers on a link (the Create's
+//! OI, or the CANopen nodes of a CAN link), or exactly why nothing does.
 
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow, bail};
 use clap::{Subcommand, ValueEnum};
 use cris::bringup::{install_interrupt_flag, interrupted, status_line};
+use cris::cia402::{Cia402Base, Cia402Config, Side};
 use cris::create2::{Create2, Create2Config};
 use cris::sim::{SimBase, SimConfig, World};
-use cris::{Driver, Link, Robot, Timestamp, Twist};
+use cris::{DeviceSpec, Driver, Link, Robot, Timestamp, Twist};
 
 /// The kind of base to drive.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -21,6 +23,8 @@ pub enum BaseKind {
     Sim,
     /// An iRobot Create 2 on a serial link.
     Create2,
+    /// Two CiA 402 drives (left and right wheel) on a CAN link.
+    Cia402,
 }
 
 /// `opros cris ...`
@@ -31,7 +35,9 @@ pub enum CrisCommand {
         /// Which driver.
         #[arg(long, value_enum, default_value_t = BaseKind::Sim)]
         base: BaseKind,
-        /// The link: `sim`, or `serial:/dev/ttyUSB0@115200` for the Create 2.
+        /// The link: `sim`, `serial:/dev/ttyUSB0@115200` for the Create 2, or for CiA 402 drives
+        /// a device string `cia402:slcan:/dev/ttyACM0@1000000#left=2,right=3` (or
+        /// `cia402:socketcan:can0#left=2,right=3`; the `cia402:` prefix may be left out).
         #[arg(long, default_value = "sim")]
         link: String,
         /// Forward velocity (m/s).
@@ -47,14 +53,19 @@ pub enum CrisCommand {
         #[arg(long)]
         world: Option<String>,
     },
-    /// Say what answers on a link (OI mode, battery), or exactly why nothing does.
+    /// Say what answers on a link (OI mode, battery; or the CANopen nodes), or exactly why
+    /// nothing does.
     Probe {
-        /// The link: `serial:/dev/ttyUSB0@115200` (or `sim`).
+        /// The link: `serial:/dev/ttyUSB0@115200`, `slcan:/dev/ttyACM0`, `socketcan:can0` (or
+        /// `sim`).
         #[arg(long)]
         link: String,
         /// How long to wait for an answer.
         #[arg(long, default_value = "1s", value_parser = humantime::parse_duration)]
         timeout: Duration,
+        /// CAN bitrate of an slcan adapter (bit/s).
+        #[arg(long, default_value_t = cris::can::DEFAULT_BITRATE)]
+        bitrate: u32,
     },
 }
 
@@ -75,7 +86,11 @@ pub fn run(cmd: CrisCommand) -> anyhow::Result<()> {
             for_,
             world.as_deref(),
         ),
-        CrisCommand::Probe { link, timeout } => probe(&link, timeout),
+        CrisCommand::Probe {
+            link,
+            timeout,
+            bitrate,
+        } => probe(&link, timeout, bitrate),
     }
 }
 
@@ -91,6 +106,13 @@ fn drive(
 ) -> anyhow::Result<()> {
     if !twist.is_finite() {
         bail!("--linear and --angular must be finite numbers");
+    }
+    if base == BaseKind::Cia402 {
+        if world.is_some() {
+            bail!("--world applies to --base sim only");
+        }
+        install_interrupt_flag().context("cannot install the SIGINT handler")?;
+        return drive_cia402(link, twist, duration);
     }
     let link = Link::parse(link)?;
     install_interrupt_flag().context("cannot install the SIGINT handler")?;
@@ -129,6 +151,55 @@ fn drive(
             device: other.to_string(),
             what: "the Create 2 over a CAN link",
         })),
+        (BaseKind::Cia402, _) => unreachable!("handled above"),
+    }
+}
+
+/// `--base cia402`: `link` is a `cia402:` device string, with or without the prefix.
+fn drive_cia402(link: &str, twist: Twist, duration: Option<Duration>) -> anyhow::Result<()> {
+    let device = if link.trim_start().starts_with("cia402:") {
+        link.to_owned()
+    } else {
+        format!("cia402:{}", link.trim())
+    };
+    let DeviceSpec::Cia402(spec) = DeviceSpec::parse(&device)? else {
+        bail!("--base cia402 needs a CAN link such as `cia402:slcan:/dev/ttyACM0#left=2,right=3`");
+    };
+    let mut robot = Cia402Base::open(&spec, Cia402Config::default(), Timestamp::now())?;
+    enable(&mut robot)?;
+    let name = |side| {
+        let d = robot.drive(side);
+        format!("{side} node {} ({})", d.node, d.name().unwrap_or("no name"))
+    };
+    println!(
+        "{}: CiA 402 drives enabled: {}, {}",
+        robot.device(),
+        name(Side::Left),
+        name(Side::Right)
+    );
+    let result = drive_loop(&mut robot, twist, duration);
+    println!("{}: CANopen: {}", robot.device(), robot.can_stats());
+    result
+}
+
+/// Updates the CiA 402 base until both drives are in Operation enabled (or it faults).
+fn enable(robot: &mut Cia402Base) -> anyhow::Result<()> {
+    loop {
+        if interrupted() {
+            let _ = robot.shutdown();
+            bail!("interrupted while enabling {}", robot.device());
+        }
+        if let Err(e) = robot.update(Timestamp::now()) {
+            let report = robot
+                .fault_report()
+                .map_or_else(|| e.to_string(), |r| r.to_string());
+            let _ = robot.shutdown();
+            bail!("cannot enable the drives: {report}");
+        }
+        if robot.is_enabled() {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 
@@ -208,7 +279,7 @@ fn drive_loop<R: Robot>(
     Ok(())
 }
 
-fn probe(link: &str, timeout: Duration) -> anyhow::Result<()> {
+fn probe(link: &str, timeout: Duration, bitrate: u32) -> anyhow::Result<()> {
     match Link::parse(link)? {
         Link::Sim => {
             println!("sim: the simulated base answers (it always does)");
@@ -219,9 +290,10 @@ fn probe(link: &str, timeout: Duration) -> anyhow::Result<()> {
             println!("{report}");
             Ok(())
         }
-        other => Err(anyhow!(cris::DeviceError::Unsupported {
-            device: other.to_string(),
-            what: "probing a CAN link",
-        })),
+        l @ (Link::Slcan { .. } | Link::SocketCan { .. }) => {
+            let report = cris::canopen::probe(&l, bitrate, timeout)?;
+            println!("{report}");
+            Ok(())
+        }
     }
 }

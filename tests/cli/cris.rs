@@ -191,3 +191,125 @@ fn cris_probe_reports_the_emulator_and_names_a_missing_device() {
         "{stderr}"
     );
 }
+
+fn cia402_sim() -> ::cris::cia402::sim::SimServer {
+    use ::cris::cia402::sim::{DriveSim, DriveSimConfig, SimServer};
+    let drives = [2u8, 3]
+        .into_iter()
+        .map(|node| {
+            DriveSim::new(&DriveSimConfig {
+                node,
+                ..DriveSimConfig::default()
+            })
+            .unwrap()
+        })
+        .collect();
+    SimServer::spawn_pty(drives, None).unwrap()
+}
+
+#[test]
+fn cris_drive_cia402_moves_the_simulated_drives_and_releases_them() {
+    use ::cris::canopen::NmtState;
+    use ::cris::cia402::State;
+    let sim = cia402_sim();
+    let link = format!(
+        "cia402:slcan:{}#left=2,right=3",
+        sim.path().unwrap().display()
+    );
+    let out = opros()
+        .args(["cris", "drive", "--base", "cia402", "--link", &link])
+        .args(["--linear", "0.2", "--angular", "0", "--for", "1s"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "exit {}:\n{stdout}\n{stderr}",
+        out.status
+    );
+    assert!(
+        stdout.contains(
+            "CiA 402 drives enabled: left node 2 (opros simulated CiA 402 drive), right node 3 \
+             (opros simulated CiA 402 drive)"
+        ),
+        "{stdout}"
+    );
+    let x = xs(&stdout);
+    assert!(x.len() >= 5, "about 10 status lines a second:\n{stdout}");
+    let last = *x.last().unwrap();
+    assert!(
+        last > 0.1 && last < 0.3,
+        "0.2 m/s for 1 s: x = {last}\n{stdout}"
+    );
+    assert!(
+        x.windows(2).all(|w| w[1] >= w[0]),
+        "x never decreases: {x:?}"
+    );
+    assert!(stdout.contains("CANopen: SDO"), "{stdout}");
+    // Released: Shutdown (Ready to switch on) and NMT pre-operational, at rest.
+    for node in [2, 3] {
+        let s = sim.snapshot(node).unwrap();
+        assert_eq!(s.state, State::ReadyToSwitchOn, "{s:?}");
+        assert_eq!(s.nmt, NmtState::PreOperational);
+        assert_eq!((s.target_velocity, s.velocity), (0, 0));
+        assert!(s.position > 0, "the wheel turned forward: {s:?}");
+    }
+    // The prefix may be left out; a wrong link is named.
+    let out = opros()
+        .args(["cris", "drive", "--base", "cia402", "--link", "socketcan:"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("missing interface name"), "{stderr}");
+}
+
+#[test]
+fn cris_probe_lists_the_canopen_nodes_or_says_why_none_answers() {
+    let sim = cia402_sim();
+    let link = format!("slcan:{}", sim.path().unwrap().display());
+    let out = opros()
+        .args(["cris", "probe", "--link", &link])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains(": 2 CANopen nodes answer"), "{stdout}");
+    for node in [2, 3] {
+        assert!(
+            stdout.contains(&format!(
+                "node {node}: no heartbeat, device type 0x00020192 (CiA 402 drive), name \"opros simulated CiA 402 drive\""
+            )),
+            "{stdout}"
+        );
+    }
+
+    // A tty where nothing answers.
+    let pty = nix::pty::openpty(None, None).unwrap();
+    let path = nix::unistd::ttyname(&pty.slave).unwrap();
+    let out = opros()
+        .args(["cris", "probe", "--timeout", "600ms", "--link"])
+        .arg(format!("slcan:{}", path.display()))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("nothing arrived within"), "{stderr}");
+
+    let out = opros()
+        .args(["cris", "probe", "--link", "slcan:/dev/ttyNoSuchAdapter"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr
+            .contains("slcan:/dev/ttyNoSuchAdapter@115200: cannot open: No such file or directory"),
+        "{stderr}"
+    );
+}

@@ -22,6 +22,9 @@ use cris::{BaseIoError, DeviceSpec, Driver, Fault, MobileBase, Timestamp, Twist}
 
 type Check = Result<String, String>;
 
+/// A named check.
+type NamedCheck = (&'static str, fn() -> Check);
+
 fn sh(cmd: &str, args: &[&str]) -> Result<String, String> {
     let out = Command::new(cmd)
         .args(args)
@@ -261,7 +264,7 @@ fn cyclictest() -> Check {
 
 fn main() -> ExitCode {
     let mut failed = 0;
-    let checks: [(&str, fn() -> Check); 4] = [
+    let checks: [NamedCheck; 4] = [
         ("kernel", kernel),
         ("vcan", vcan),
         ("cia402-socketcan", cia402_over_socketcan),
