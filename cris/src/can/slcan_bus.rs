@@ -19,7 +19,7 @@ const MAX_READS_PER_RECV: usize = 4;
 /// Opening sends `C\r` (close, in case the adapter was left open), `Sn\r` (the bitrate) and
 /// `O\r` (open); the adapter's answers (`\r`, or BEL when it refuses, e.g. `C` on a closed
 /// channel) are counted, not waited for. Frames go out as `t`/`T`/`r`/`R` lines through a
-/// fixed transmit queue of [`TX_QUEUE`] bytes; what does not fit is dropped and counted.
+/// fixed transmit queue of 1 KiB; what does not fit is dropped and counted.
 /// Received lines go through an [`SlcanParser`]; non-frame messages (answers, and the commands
 /// of a second host on a null-modem cable) are counted as `other_messages`.
 #[derive(Debug)]

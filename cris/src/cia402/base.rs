@@ -1114,6 +1114,36 @@ impl<B: CanBus> Cia402Base<B> {
         Ok(())
     }
 
+    /// Quick stop (controlword 0x02) to both drives now: they brake on their quick stop ramp
+    /// (0x6085) and, with quick stop option code 2, end in Switch on disabled. The base is
+    /// released like after [`Driver::shutdown`] (the drives stay NMT Operational);
+    /// [`Driver::reconnect`] brings it back. Cold path.
+    pub fn quick_stop(&mut self) -> Result<(), DeviceError> {
+        for i in 0..2 {
+            let d = &self.drives[i];
+            if matches!(d.stage, Stage::Enabling { .. } | Stage::Enabled) {
+                let f = self
+                    .rpdo1
+                    .pack(rpdo_cob_id(1, d.id), &[u32::from(command::QUICK_STOP), 0]);
+                self.bus.send(&f).map_err(|error| DeviceError::Write {
+                    device: self.device.clone(),
+                    error,
+                })?;
+                self.can.rpdos_sent += 1;
+            }
+            let d = &mut self.drives[i];
+            d.stage = Stage::Released;
+            d.cw = command::QUICK_STOP;
+            d.target = 0;
+        }
+        self.enabled = false;
+        self.command = WheelSpeeds::default();
+        self.bus.flush().map_err(|error| DeviceError::Write {
+            device: self.device.clone(),
+            error,
+        })
+    }
+
     /// Best effort: target velocity 0 to both drives now (keeps the controlword).
     fn send_zero(&mut self) {
         for i in 0..2 {

@@ -469,6 +469,34 @@ fn shutdown_releases_the_drives() {
 }
 
 #[test]
+fn quick_stop_brakes_both_drives_and_reconnect_re_enables() {
+    let mut r = Rig::enabled();
+    r.run(200, Some(Twist::new(0.2, 0.0))).unwrap();
+    assert_ne!(r.snap(LEFT).velocity, 0);
+    r.drv.quick_stop().unwrap();
+    assert!(!r.drv.is_enabled());
+    let t = r.t;
+    r.bus().advance(t);
+    for node in [LEFT, RIGHT] {
+        let s = r.snap(node);
+        assert_eq!(s.controlword, 0x0002);
+        assert_eq!(s.velocity, 0);
+        assert_eq!(s.state, State::SwitchOnDisabled, "option code 2: {s:?}");
+        assert_eq!(s.nmt, NmtState::Operational);
+    }
+    r.run(300, Some(Twist::new(0.2, 0.0))).unwrap();
+    assert_eq!(
+        r.snap(LEFT).target_velocity,
+        0,
+        "released: commands do not go out"
+    );
+    r.drv.reconnect(r.t).unwrap();
+    r.run_until(2000, None, |d| d.is_enabled()).unwrap();
+    r.run(100, Some(Twist::new(0.2, 0.0))).unwrap();
+    assert_ne!(r.snap(LEFT).velocity, 0);
+}
+
+#[test]
 fn the_drive_faults_itself_when_the_host_stops_refreshing() {
     let mut r = Rig::enabled();
     r.run(100, Some(Twist::new(0.1, 0.0))).unwrap();
