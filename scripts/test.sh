@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
 # Runs every test of the workspace, after installing what the tests need:
 #   - Debian packages: python3-venv (the robot peers' virtualenv), rt-tests (cyclictest, for the
-#     latency comparison), strace (the no-syscall checks of the port hot path);
+#     latency comparison), strace (the no-syscall checks of the port hot path), iproute2 (network
+#     namespaces for the remote-port tests), and what the PREEMPT_RT guest needs (qemu-system-x86,
+#     busybox-static, can-utils, cpio, xz-utils: SocketCAN is tested in a qemu guest booting
+#     Debian's RT kernel, see scripts/rt-guest.sh);
 #   - a Python virtualenv in .venv with the robot peers the tests talk to (python-can,
 #     python-canopen, pyserial, pycreate2; see scripts/requirements.txt).
 # Safe to run again: it installs only what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(python3-venv python3-pip rt-tests strace)
+APT_PACKAGES=(python3-venv python3-pip rt-tests strace iproute2
+              qemu-system-x86 busybox-static can-utils cpio xz-utils)
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
@@ -30,6 +34,8 @@ if ! .venv/bin/python -c "import can, canopen, serial, pycreate2" 2>/dev/null; t
     .venv/bin/pip install -q -r scripts/requirements.txt
 fi
 export OPROS_PY="$PWD/.venv/bin/python"
+# Boot the PREEMPT_RT guest for the SocketCAN test (about 20 s once its kernel is cached).
+export OPROS_RT_GUEST="${OPROS_RT_GUEST:-1}"
 
 cargo test --workspace --locked "$@"
 
