@@ -3,7 +3,10 @@
 //! * [`LatencySender`] (registered as `LatencySender`): every cycle of its periodic executor it
 //!   takes a `CLOCK_MONOTONIC` timestamp and sends one message — over a data output, an event
 //!   output, or as a non-blocking call of a required service port, whose answer it then
-//!   awaits in `on_update` (busy-polling, bounded by `call_timeout_us`) and logs.
+//!   awaits in `on_update` and logs: busy-polling for `call_spin_us`, then polling every
+//!   20 µs while sleeping in between, bounded by `call_timeout_us`. (A realtime caller that
+//!   only spun could starve the provider's thread when the kernel woke it on the caller's core;
+//!   the transport's own blocking wait spins, then sleeps, for the same reason.)
 //! * [`LatencyReceiver`] (registered as `LatencyReceiver`): receives on a data input (in
 //!   `on_execute`: a spinning receiver when the component is aperiodic, a woken one when it is
 //!   passive), an event input (`on_event`) or a provided service port (`on_request`), and takes
@@ -32,7 +35,8 @@
 //! Logs are pre-sized in `on_initialize` (`capacity` records); a full log counts overflow and
 //! drops the record, it never grows. Sending, receiving and logging allocate nothing, lock
 //! nothing and print nothing. The log is written to the file named by property `log` when the
-//! component stops (`on_stop`), off the realtime path.
+//! component stops (`on_stop`; or when it is destroyed without having stopped, after an
+//! error), off the realtime path.
 //!
 //! # Properties
 //!
@@ -46,6 +50,7 @@
 //! | `log` | file written on stop | none (not written) |
 //! | `spin_yield` (receiver) | `true`: `sched_yield` after an empty poll, so that several spinning receivers can share a core | `false` |
 //! | `call_timeout_us` (sender, service) | how long after the cycle's release `on_update` waits for the answer | 100000 |
+//! | `call_spin_us` (sender, service) | how long `on_update` busy-polls before it sleeps between polls | 20 |
 //!
 //! Ports: data/event senders output `out`, receivers input `in`; service senders require and
 //! receivers provide `probe`, of service type `LatencyProbe` (`void probe(int)`, non-blocking)
@@ -408,6 +413,7 @@ pub struct LatencySender {
     fill: Fill,
     index: u32,
     call_timeout: Duration,
+    call_spin: Duration,
     port: Option<SendPort>,
     /// The sender's own million ints (copy-in and service requests).
     data: Vec<i32>,
@@ -415,6 +421,7 @@ pub struct LatencySender {
     pending_key: i32,
     log: LatencyLog,
     own_round: u64,
+    saved: bool,
 }
 
 impl Default for LatencySender {
@@ -424,12 +431,14 @@ impl Default for LatencySender {
             fill: Fill::ZeroCopy,
             index: 0,
             call_timeout: Duration::from_millis(100),
+            call_spin: Duration::from_micros(20),
             port: None,
             data: Vec::new(),
             pending: Pending::None,
             pending_key: 0,
             log: LatencyLog::with_capacity(0),
             own_round: 0,
+            saved: false,
         }
     }
 }
@@ -451,7 +460,6 @@ impl LatencySender {
             }
         }
     }
-
 }
 
 impl rt_executor::Component for LatencySender {
@@ -470,6 +478,7 @@ impl rt_executor::Component for LatencySender {
             ));
         }
         self.call_timeout = Duration::from_micros(p.parse_or::<u64>("call_timeout_us", 100_000)?);
+        self.call_spin = Duration::from_micros(p.parse_or::<u64>("call_spin_us", 20)?);
         let o = opts(common.payload, InputPolicy::default());
         self.port = Some(match (common.kind, common.payload) {
             (Kind::Data, Payload::Int) => SendPort::Int(ctx.data_output_with::<i32>("out", o)?),
@@ -580,9 +589,9 @@ impl rt_executor::Component for LatencySender {
     }
 
     fn on_update(&mut self, ctx: &mut Context) -> ComponentResult {
-        // Service senders: wait (busy-polling) for the answer of this cycle's call, so that
-        // every caller of a shared executor has its answer before the cycle ends. The timeout
-        // counts from the release, so that callers sharing an executor share one deadline.
+        // Service senders: wait for the answer of this cycle's call, so that every caller of a
+        // shared executor has its answer before the cycle ends. The timeout counts from the
+        // release, so that callers sharing an executor share one deadline.
         let c = ctx.cycle();
         let from = if c.period.is_zero() {
             MonoTime::now()
@@ -590,6 +599,7 @@ impl rt_executor::Component for LatencySender {
             c.release
         };
         let deadline = from + self.call_timeout;
+        let spin_until = MonoTime::now() + self.call_spin;
         let key = self.pending_key;
         let Some(port) = self.port.as_mut() else {
             return Ok(());
@@ -608,7 +618,8 @@ impl rt_executor::Component for LatencySender {
                     return Ok(());
                 }
                 Ok(None) => {
-                    if MonoTime::now() >= deadline {
+                    let now = MonoTime::now();
+                    if now >= deadline {
                         self.log.counters.timeouts += 1;
                         match (
                             &mut *port,
@@ -620,7 +631,12 @@ impl rt_executor::Component for LatencySender {
                         }
                         return Ok(());
                     }
-                    std::hint::spin_loop();
+                    if now < spin_until {
+                        std::hint::spin_loop();
+                    } else {
+                        // Give the core away: the provider's thread may be waiting for it.
+                        std::thread::sleep(Duration::from_micros(20));
+                    }
                 }
                 Err(_) => {
                     self.log.counters.call_failures += 1;
@@ -631,22 +647,50 @@ impl rt_executor::Component for LatencySender {
         }
     }
 
+    fn on_start(&mut self, _ctx: &mut Context) -> ComponentResult {
+        self.saved = false;
+        Ok(())
+    }
+
     fn on_stop(&mut self, ctx: &mut Context) -> ComponentResult {
-        let Some(common) = &self.common else {
-            return Ok(());
-        };
-        if let Some(path) = &common.log {
+        let extra = format!(" fill={} index={}", self.fill.as_str(), self.index);
+        save(&self.common, &self.log, ctx, "sender", &extra)?;
+        self.saved = true;
+        Ok(())
+    }
+
+    fn on_destroy(&mut self, ctx: &mut Context) -> ComponentResult {
+        // Destroyed without a stop (after an error): the log is written all the same.
+        if !self.saved {
             let extra = format!(" fill={} index={}", self.fill.as_str(), self.index);
-            let meta = common.meta(ctx, "sender", &extra);
-            self.log.write_to(path, &meta).map_err(|e| {
-                ComponentError::from(format!(
-                    "cannot write the latency log {}: {e}",
-                    path.display()
-                ))
-            })?;
+            save(&self.common, &self.log, ctx, "sender", &extra)?;
+            self.saved = true;
         }
         Ok(())
     }
+}
+
+/// Writes `log` to the file named by property `log`, if any.
+fn save(
+    common: &Option<Common>,
+    log: &LatencyLog,
+    ctx: &Context,
+    role: &str,
+    extra: &str,
+) -> ComponentResult {
+    let Some(common) = common else {
+        return Ok(());
+    };
+    if let Some(path) = &common.log {
+        let meta = common.meta(ctx, role, extra);
+        log.write_to(path, &meta).map_err(|e| {
+            ComponentError::from(format!(
+                "cannot write the latency log {}: {e}",
+                path.display()
+            ))
+        })?;
+    }
+    Ok(())
 }
 
 /// Logs a held million-int message from its first and last element and its length.
@@ -685,6 +729,7 @@ pub struct LatencyReceiver {
     spin_yield: bool,
     port: Option<RecvPort>,
     log: LatencyLog,
+    saved: bool,
 }
 
 impl LatencyReceiver {
@@ -826,19 +871,24 @@ impl rt_executor::Component for LatencyReceiver {
         Ok(())
     }
 
+    fn on_start(&mut self, _ctx: &mut Context) -> ComponentResult {
+        self.saved = false;
+        Ok(())
+    }
+
     fn on_stop(&mut self, ctx: &mut Context) -> ComponentResult {
-        let Some(common) = &self.common else {
-            return Ok(());
-        };
-        if let Some(path) = &common.log {
+        let extra = format!(" spin_yield={}", self.spin_yield);
+        save(&self.common, &self.log, ctx, "receiver", &extra)?;
+        self.saved = true;
+        Ok(())
+    }
+
+    fn on_destroy(&mut self, ctx: &mut Context) -> ComponentResult {
+        // Destroyed without a stop (after an error): the log is written all the same.
+        if !self.saved {
             let extra = format!(" spin_yield={}", self.spin_yield);
-            let meta = common.meta(ctx, "receiver", &extra);
-            self.log.write_to(path, &meta).map_err(|e| {
-                ComponentError::from(format!(
-                    "cannot write the latency log {}: {e}",
-                    path.display()
-                ))
-            })?;
+            save(&self.common, &self.log, ctx, "receiver", &extra)?;
+            self.saved = true;
         }
         Ok(())
     }

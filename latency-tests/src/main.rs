@@ -63,6 +63,10 @@ struct Cli {
     /// No progress bar.
     #[arg(long)]
     no_progress: bool,
+    /// Measure nothing: print and write (to --out, default: beside FILE) the table of an
+    /// earlier run's table1.json.
+    #[arg(long, value_name = "FILE")]
+    render: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -92,6 +96,15 @@ fn main() -> ExitCode {
             }
         };
     }
+    if let Some(file) = &cli.render {
+        return match render(file, cli.out.as_deref()) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     match bench(&cli) {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::FAILURE,
@@ -100,6 +113,24 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn render(file: &std::path::Path, out: Option<&std::path::Path>) -> anyhow::Result<()> {
+    use anyhow::Context as _;
+    let bytes = std::fs::read(file).with_context(|| format!("cannot read {}", file.display()))?;
+    let results: Results = serde_json::from_slice(&bytes)
+        .with_context(|| format!("{} is not a table1.json", file.display()))?;
+    let dir = match out {
+        Some(d) => d.to_path_buf(),
+        None => file
+            .parent()
+            .map(std::path::Path::to_path_buf)
+            .unwrap_or_default(),
+    };
+    print!("{}", output::text(&results));
+    output::write_all(&results, &dir)?;
+    println!("\nresults written to {}", dir.display());
+    Ok(())
 }
 
 fn bench(cli: &Cli) -> anyhow::Result<bool> {

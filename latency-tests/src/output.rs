@@ -5,6 +5,7 @@ use std::path::Path;
 
 use anyhow::Context as _;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::cells::{PAPER_COPY_MS, Placement, REMOTE_PENDING, SERVICE_NA};
 use crate::results::{Cell, Results, Status};
@@ -59,7 +60,7 @@ fn header_lines(r: &Results) -> Vec<String> {
             h.copy_obtained
         ),
         format!(
-            "mode: {} (warm-up {:.1} s + {:.1} s measured per run); load average before {} / after {}; wall time {:.0} s",
+            "mode: {} (warm-up {:.2} s + {:.2} s measured per run); load average before {} / after {}; wall time {:.0} s",
             r.mode,
             r.warmup_s,
             r.measure_s,
@@ -421,7 +422,7 @@ pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
         (1e-4, 1e3)
     };
     let n = points.len();
-    let root = SVGBackend::new(path, (1500, 760)).into_drawing_area();
+    let root = SVGBackend::new(path, (1500, 680)).into_drawing_area();
     let draw = || -> Result<(), Box<dyn std::error::Error + '_>> {
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
@@ -430,19 +431,15 @@ pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
                 ("sans-serif", 22),
             )
             .margin(12)
-            .x_label_area_size(230)
+            .x_label_area_size(150)
             .y_label_area_size(80)
             .build_cartesian_2d(0u32..n as u32, (lo..hi).log_scale())?;
-        let labels: Vec<String> = points.iter().map(|p| p.0.clone()).collect();
         chart
             .configure_mesh()
             .x_labels(n)
-            .x_label_formatter(&|x| labels.get(*x as usize).cloned().unwrap_or_default())
-            .x_label_style(
-                ("sans-serif", 12)
-                    .into_font()
-                    .transform(FontTransform::Rotate90),
-            )
+            // The mesh centres its labels on the ticks; they are drawn below, rotated and
+            // starting at the tick.
+            .x_label_formatter(&|_| String::new())
             .y_desc("elapsed time (ms)")
             .y_label_formatter(&|y| ms(*y))
             .draw()?;
@@ -470,6 +467,16 @@ pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
                 .enumerate()
                 .map(|(i, p)| Cross::new((i as u32, p.2), 6, BLUE.stroke_width(2))),
         )?;
+        let style = TextStyle::from(
+            ("sans-serif", 12)
+                .into_font()
+                .transform(FontTransform::Rotate90),
+        )
+        .pos(Pos::new(HPos::Left, VPos::Center));
+        for (i, p) in points.iter().enumerate() {
+            let (x, y) = chart.backend_coord(&(i as u32, lo));
+            root.draw(&Text::new(p.0.clone(), (x, y + 8), style.clone()))?;
+        }
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperLeft)

@@ -415,8 +415,10 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
     h.spinning_receivers_obtained = spin.into_iter().collect();
     h.denied = denied.into_iter().collect();
     h.woken_receivers = "passive components, on_event and on_request run on the engine's port \
-                         service thread (the engine's default ServiceThreadConfig: SCHED_OTHER, \
-                         not pinned; the engine's report does not list that thread)"
+                         service thread, which the engine schedules at the highest realtime \
+                         priority of the node's executors, not pinned; the receivers node of a \
+                         woken cell holds only passive components, so it runs SCHED_OTHER (the \
+                         engine's report does not list that thread)"
         .to_string();
     h
 }
