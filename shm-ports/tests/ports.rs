@@ -38,12 +38,19 @@ thread_local! {
     static ALLOCS: Cell<u64> = const { Cell::new(0) };
 }
 
+/// Counting on every thread (for the Zenoh measurements): armed, and the count.
+static EVERY_THREAD: (std::sync::atomic::AtomicBool, AtomicU64) =
+    (std::sync::atomic::AtomicBool::new(false), AtomicU64::new(0));
+
 // SAFETY: forwards to the system allocator; the counters are const-initialised thread locals
-// without destructors (touching them never allocates).
+// without destructors (touching them never allocates) and plain atomics.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
         if ARMED.with(|a| a.get()) {
             ALLOCS.with(|c| c.set(c.get() + 1));
+        }
+        if EVERY_THREAD.0.load(Ordering::Relaxed) {
+            EVERY_THREAD.1.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: same contract as ours.
         unsafe { System.alloc(l) }
@@ -55,6 +62,9 @@ unsafe impl GlobalAlloc for Counting {
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
         if ARMED.with(|a| a.get()) {
             ALLOCS.with(|c| c.set(c.get() + 1));
+        }
+        if EVERY_THREAD.0.load(Ordering::Relaxed) {
+            EVERY_THREAD.1.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: same contract as ours.
         unsafe { System.realloc(p, l, n) }
@@ -71,6 +81,16 @@ fn count_allocs(f: impl FnOnce()) -> u64 {
     f();
     ARMED.with(|a| a.set(false));
     ALLOCS.with(|c| c.get())
+}
+
+/// Allocations made by every thread of the process while running `f` (other tests running at
+/// the same time add theirs: the figure is an upper bound).
+fn count_allocs_everywhere(f: impl FnOnce()) -> u64 {
+    let before = EVERY_THREAD.1.load(Ordering::Relaxed);
+    EVERY_THREAD.0.store(true, Ordering::Relaxed);
+    f();
+    EVERY_THREAD.0.store(false, Ordering::Relaxed);
+    EVERY_THREAD.1.load(Ordering::Relaxed) - before
 }
 
 // ------------------------------------------------------------------------------------------
@@ -762,6 +782,127 @@ fn hot_path_allocates_nothing_u64_and_4mb() {
         }
     });
     assert_eq!(n, 0, "polling an empty input allocated");
+}
+
+/// What the Zenoh ports allocate: a receive and a release allocate nothing on the reader's
+/// thread (they copy into the input's buffer); a send allocates, and Zenoh allocates on its own
+/// threads for every message. The figures are printed (see the README).
+#[test]
+fn zenoh_receive_allocates_nothing_on_the_readers_thread_and_sends_are_counted() {
+    let ns = Ns::new("zalloc");
+    let conns = [
+        Connection::data(("a", "small"), ("b", "small")),
+        Connection::data(("a", "big"), ("b", "big")).with_queue(InputPolicy::Fifo { size: 2 }),
+    ];
+    let pa = Zenoh::provider(&ns.0, &conns);
+    let pb = Zenoh::provider(&ns.0, &conns);
+    let mut small = pa.open_publisher("a", &out_u64("small")).unwrap();
+    let mut small_in = pb
+        .open_subscriber("b", &in_u64("small", InputPolicy::Fifo { size: 4 }), None)
+        .unwrap();
+    const MILLION: usize = 1_000_000;
+    let mut big_decl = decl(
+        "big",
+        PortKind::Data,
+        PortDirection::Output,
+        <[i32] as PortPayload>::payload_type(),
+        InputPolicy::default(),
+    );
+    big_decl.max_len = MILLION;
+    let mut big = pa.open_publisher("a", &big_decl).unwrap();
+    big_decl.direction = PortDirection::Input;
+    let mut big_in = pb.open_subscriber("b", &big_decl, None).unwrap();
+    Zenoh::wait_ports(&pa, "a", "small", 1);
+    Zenoh::wait_ports(&pa, "a", "big", 1);
+
+    // One round: send (counted on this thread), wait until it arrived (not counted: polling
+    // an empty input), receive and release (counted on this thread).
+    struct Counts {
+        send: u64,
+        receive: u64,
+    }
+    let mut counts = Counts {
+        send: 0,
+        receive: 0,
+    };
+    let round = |out: &mut dyn RawPublisher,
+                 input: &mut dyn RawSubscriber,
+                 len: usize,
+                 v: u64,
+                 c: &mut Counts| {
+        c.send += count_allocs(|| {
+            let loan = out.loan(len).unwrap();
+            // SAFETY: the loan holds at least 8 bytes (a u64 or 1M i32), aligned, ours.
+            unsafe { loan.ptr.cast::<u64>().as_ptr().write(v) };
+            out.send(loan, len).unwrap();
+        });
+        let until = Instant::now() + REPLY_WAIT;
+        loop {
+            let mut got = None;
+            c.receive += count_allocs(|| {
+                if let Some(s) = input.receive().unwrap() {
+                    // SAFETY: at least 8 readable bytes, aligned.
+                    got = Some((unsafe { s.ptr.cast::<u64>().as_ptr().read() }, s.bytes));
+                    input.release(s);
+                }
+            });
+            if let Some((x, bytes)) = got {
+                assert_eq!(x, v);
+                assert_eq!(bytes, if len == 1 { 8 } else { len * 4 });
+                break;
+            }
+            assert!(Instant::now() < until, "sample {v} never arrived");
+            std::thread::yield_now();
+        }
+    };
+    for v in 0..200 {
+        round(small.as_mut(), small_in.as_mut(), 1, v, &mut counts);
+    }
+    for v in 0..5 {
+        round(big.as_mut(), big_in.as_mut(), MILLION, v, &mut counts);
+    }
+    // Measured, after the warm-up (the input's buffer has grown to a million i32).
+    const N: u64 = 1000;
+    const NB: u64 = 20;
+    let mut c = Counts {
+        send: 0,
+        receive: 0,
+    };
+    let all_small = count_allocs_everywhere(|| {
+        for v in 1000..1000 + N {
+            round(small.as_mut(), small_in.as_mut(), 1, v, &mut c);
+        }
+    });
+    let (small_send, small_recv) = (c.send, c.receive);
+    let mut c = Counts {
+        send: 0,
+        receive: 0,
+    };
+    let all_big = count_allocs_everywhere(|| {
+        for v in 1000..1000 + NB {
+            round(big.as_mut(), big_in.as_mut(), MILLION, v, &mut c);
+        }
+    });
+    let (big_send, big_recv) = (c.send, c.receive);
+    println!(
+        "zenoh allocations per message: u64 send {:.1} (sender's thread), receive {:.1} \
+         (reader's thread), {:.1} in the whole process (sender, reader and Zenoh's threads); \
+         1M i32 send {:.1}, receive {:.1}, {:.1} in the whole process",
+        small_send as f64 / N as f64,
+        small_recv as f64 / N as f64,
+        all_small as f64 / N as f64,
+        big_send as f64 / NB as f64,
+        big_recv as f64 / NB as f64,
+        all_big as f64 / NB as f64,
+    );
+    assert_eq!(small_recv, 0, "u64 receive/release allocated");
+    assert_eq!(big_recv, 0, "1M i32 receive/release allocated");
+    assert!(
+        small_send > 0,
+        "a Zenoh send allocates (the README says so)"
+    );
+    assert_eq!(small_in.counters().snapshot().dropped, 0);
+    assert_eq!(big_in.counters().snapshot().dropped, 0);
 }
 
 #[test]

@@ -18,6 +18,30 @@
 //! one in reverse order (each engine stops and destroys its components in reverse order, writes
 //! its report and exits 0), merges the reports and exits 0.
 //!
+//! # Several hosts
+//!
+//! Nodes with a `host` attribute (profiles README, `nodes/node`) run on that host. `opros run
+//! app.xml` on a machine runs the nodes without `host` and those whose host names this machine
+//! (its host name, or a name or address that resolves to one of its non-loopback addresses);
+//! `opros run app.xml --host NAME` runs exactly the nodes whose host is `NAME`. Start one
+//! supervisor per host with the same profile — terminal 1 / terminal 2:
+//!
+//! ```text
+//! base-pc (10.0.0.1)$ opros run robot.xml            # nodes with host="10.0.0.1" (and none)
+//! arm-pc  (10.0.0.2)$ opros run robot.xml --host 10.0.0.2
+//! ```
+//!
+//! Each supervisor starts, watches, restarts and stops its own nodes only and lists the others
+//! as remote (`remote_nodes` in the report). Connections the plan marks `zenoh` (both ends on
+//! different hosts, or `transport zenoh`) go over Zenoh, the others over shared memory, through
+//! `shm_ports::RoutedTransport`. An engine with a Zenoh connection opens one peer session: no
+//! scouting, endpoints from [`mesh`] (node `i` listens on `base + i`, `base` derived from the
+//! application name unless `--zenoh-port BASE`; of each pair of nodes exactly one connects, and
+//! Zenoh retries until the other answers, so hosts may start in any order), keys scoped by the
+//! application name. Components must expect a peer on another host to come and go: calls to it
+//! fail with `NoProvider` while it is away, and samples sent before its inputs are connected are
+//! not delivered. The report of each node lists the engines its session saw (`zenoh.peers`).
+//!
 //! # Supervision
 //!
 //! The supervisor waits on every engine process (`waitpid` in a thread per child), so it learns
@@ -172,7 +196,8 @@ fn service_methods(
 }
 
 /// The transport's connection table from the plan (every connection of the application, so
-/// that every engine sees the same table).
+/// that every engine sees the same table), each with the transport the plan chose for it
+/// (shared memory on one host, Zenoh between hosts or when the profile asks for it).
 pub fn connections(plan: &profiles::Plan) -> Vec<shm_ports::Connection> {
     plan.connections
         .iter()
@@ -185,6 +210,10 @@ pub fn connections(plan: &profiles::Plan) -> Vec<shm_ports::Connection> {
                 rt_executor::port::PortKind::Event => shm_ports::Connection::event(from, to),
                 rt_executor::port::PortKind::Service => shm_ports::Connection::service(from, to),
             };
+            let conn = match c.transport {
+                profiles::model::Transport::Zenoh => conn.over(shm_ports::Transport::Zenoh),
+                _ => conn,
+            };
             match &c.queue {
                 Some(q) if kind != rt_executor::port::PortKind::Service => {
                     conn.with_queue(q.to_policy())
@@ -193,4 +222,46 @@ pub fn connections(plan: &profiles::Plan) -> Vec<shm_ports::Connection> {
             }
         })
         .collect()
+}
+
+/// The Zenoh endpoints of every engine of the plan (see [`shm_ports::Mesh`]): node ports from
+/// the application name (or `base_port`), one link per pair of nodes that a Zenoh connection
+/// joins. Every host computes the same.
+pub fn mesh(plan: &profiles::Plan, base_port: Option<u16>) -> shm_ports::Mesh {
+    let nodes = plan
+        .nodes
+        .iter()
+        .map(|n| shm_ports::MeshNode::new(n.id(), n.spec.host.as_deref()))
+        .collect();
+    let mut mesh = shm_ports::Mesh::new(&plan.name, nodes, base_port);
+    let node_of = |component: &str| plan.component(component).map(|c| c.node.as_str());
+    for c in &plan.connections {
+        if c.transport == profiles::model::Transport::Zenoh
+            && let (Some(a), Some(b)) = (node_of(&c.source.component), node_of(&c.target.component))
+        {
+            mesh.link(a, b);
+        }
+    }
+    mesh
+}
+
+/// Whether `host` names this machine: `localhost` and the loopback addresses, this machine's
+/// host name (`/proc/sys/kernel/hostname`), or a name or address that resolves to an address
+/// of one of this machine's interfaces other than loopback (one it can bind a socket to;
+/// every machine can bind loopback addresses, so a name that resolves to one says nothing).
+pub fn host_is_here(host: &str) -> bool {
+    if matches!(host, "" | "localhost" | "127.0.0.1" | "::1") {
+        return true;
+    }
+    let own = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+    if own.trim() == host {
+        return true;
+    }
+    use std::net::ToSocketAddrs;
+    match (host, 0).to_socket_addrs() {
+        Ok(addrs) => addrs
+            .into_iter()
+            .any(|a| !a.ip().is_loopback() && std::net::TcpListener::bind((a.ip(), 0)).is_ok()),
+        Err(_) => false,
+    }
 }

@@ -36,6 +36,10 @@ pub struct EngineArgs {
     /// node the number of executors of the nodes before it).
     #[arg(long, default_value_t = 0)]
     pub core_offset: usize,
+    /// The base of the Zenoh ports (default: derived from the application name; every host
+    /// of the application must use the same).
+    #[arg(long)]
+    pub zenoh_port: Option<u16>,
 }
 
 /// Runs the engine of one node. Returns whether it ended cleanly.
@@ -111,15 +115,46 @@ fn engine(args: &EngineArgs, registry: &Registry, sock: &mut UnixStream) -> anyh
             ..Default::default()
         })
         .unwrap_or_default();
-    let mut builder = shm_ports::ShmTransport::builder()
+    // Same-host connections over iceoryx2, the others over Zenoh: a peer session with the
+    // endpoints of this node in the application's mesh (no scouting), keys scoped by the
+    // application name.
+    let mesh = super::mesh(&plan, args.zenoh_port);
+    let unreachable = mesh.unreachable_pairs();
+    if !unreachable.is_empty() {
+        bail!(
+            "nodes {unreachable:?} exchange over Zenoh but neither can reach the other: give \
+             them a host"
+        );
+    }
+    let endpoints = mesh.endpoints(&args.node);
+    let shm = shm_ports::ShmTransport::builder()
         .namespace(&args.namespace)
-        .service_thread(service_thread)
-        .connections(super::connections(&plan))
+        .service_thread(service_thread.clone())
         .node_name(&format!("{}-{}", sanitize(&args.node), std::process::id()));
+    let zenoh = shm_ports::ZenohTransport::builder()
+        .application(&plan.name)
+        .node_name(&args.node)
+        .listen(endpoints.listen.clone())
+        .connect(endpoints.connect.clone())
+        .service_thread(service_thread);
+    let mut builder = shm_ports::RoutedTransport::builder()
+        .shm(shm)
+        .zenoh(zenoh)
+        .connections(super::connections(&plan))
+        .local_components(plan.components_on(&args.node).map(|c| c.name.clone()));
     for (name, d) in &decls {
         builder = builder.declarations(name, d.clone());
     }
     let transport = Arc::new(builder.create().context("cannot set up the ports")?);
+    if let Some(z) = transport.zenoh() {
+        tracing::info!(
+            "node {}: Zenoh peer {} listening on {:?}, connecting to {:?}",
+            args.node,
+            z.zid(),
+            z.listen_endpoints(),
+            z.connect_endpoints()
+        );
+    }
 
     let mut container = Container::new(ContainerConfig {
         auto_core_offset: args.core_offset,
@@ -201,7 +236,10 @@ fn engine(args: &EngineArgs, registry: &Registry, sock: &mut UnixStream) -> anyh
     }
     let stopped = container.stop();
     let destroyed = container.destroy();
-    let report = container.report();
+    let report = super::report::EngineReport {
+        container: container.report(),
+        zenoh: transport.zenoh().map(super::report::ZenohReport::of),
+    };
     let json = serde_json::to_vec_pretty(&report)?;
     std::fs::write(&args.report, json)
         .with_context(|| format!("cannot write {}", args.report.display()))?;

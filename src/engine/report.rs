@@ -9,8 +9,11 @@
 //! | `namespace` | the run's shared-memory namespace |
 //! | `duration_s` | from the start of the components to the stop request |
 //! | `host` | kernel, PREEMPT_RT, CPU, cores, RT throttling (as `rt_executor::realtime::HostReport`) |
-//! | `nodes[]` | one per node: `node`, `starts` (1 + restarts), `restarts`, `pids`, `exit` (how the last process ended), `gave_up`, `report` |
+//! | `host_name` | the host this supervisor runs the nodes of (`--host`, or `null`: this machine) |
+//! | `nodes[]` | one per node this supervisor ran: `node`, `starts` (1 + restarts), `restarts`, `pids`, `exit` (how the last process ended), `gave_up`, `report`, `zenoh` |
 //! | `nodes[].report` | the last engine process' report (`rt_executor::report::ContainerReport`): `executors[]` with `name`, `period_ms`, requested and `obtained` policy/priority/core, `cycles`, `overruns`, `skipped_releases`, `wakeup` and `cycle` percentiles (`min_us`, `avg_us`, `p50_us`, `p90_us`, `p99_us`, `p999_us`, `max_us`, `count`), `migrations[]`; `components[]` with `name`, `state`, `mode`, `executor`, `execute` and `update` percentiles, `counters` (executions, deadline misses, errors, panics, events, requests...), `ports[]` with their counters (`sent`, `received`, `dropped`, `overwritten`, ...), `last_fault`; `overruns[]` |
+//! | `nodes[].zenoh` | for a node with connections to other hosts (else `null`): `zid` (its Zenoh id), `listen` and `connect` (its endpoints), `peers[]` (the other engines of the application it saw: `node`, `alive` at its stop, `joined` and `left` counts, `first_seen_s` and `last_change_s` since its start), `incompatible_peers` (peer ports that appeared with another type) |
+//! | `remote_nodes[]` | the nodes of the application that run on other hosts (started by their own supervisor): `node`, `host` |
 //! | `supervision[]` | every supervision event: `at_s` (since the run started), `node`, `event` (`started`, `crashed`, `restarting`, `gave_up`, `stopped`), `detail` |
 
 use serde::{Deserialize, Serialize};
@@ -31,8 +34,14 @@ pub struct RunReport {
     pub duration_s: f64,
     /// Host facts.
     pub host: HostReport,
-    /// One entry per node.
+    /// The host whose nodes this supervisor ran (`--host`), `None` for this machine.
+    #[serde(default)]
+    pub host_name: Option<String>,
+    /// One entry per node this supervisor ran.
     pub nodes: Vec<NodeReport>,
+    /// Nodes of the application on other hosts (their own supervisors run them).
+    #[serde(default)]
+    pub remote_nodes: Vec<RemoteNode>,
     /// Supervision events, in order.
     pub supervision: Vec<SupervisionEvent>,
 }
@@ -54,6 +63,88 @@ pub struct NodeReport {
     pub gave_up: bool,
     /// The last engine's report (absent if it did not stop cleanly).
     pub report: Option<ContainerReport>,
+    /// Its Zenoh session, if it had connections to other hosts.
+    #[serde(default)]
+    pub zenoh: Option<ZenohReport>,
+}
+
+/// A node of the application that another host's supervisor runs.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RemoteNode {
+    /// Node id.
+    pub node: String,
+    /// Its host.
+    pub host: String,
+}
+
+/// What an engine's Zenoh session saw.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ZenohReport {
+    /// The session's Zenoh id.
+    pub zid: String,
+    /// Endpoints it listened on.
+    pub listen: Vec<String>,
+    /// Endpoints it connected to.
+    pub connect: Vec<String>,
+    /// The other engines it saw.
+    pub peers: Vec<PeerReport>,
+    /// Peer ports that appeared with another type than the port they connect to.
+    pub incompatible_peers: u64,
+}
+
+impl ZenohReport {
+    /// The report of a transport, now.
+    pub fn of(z: &shm_ports::ZenohTransport) -> ZenohReport {
+        ZenohReport {
+            zid: z.zid(),
+            listen: z.listen_endpoints().to_vec(),
+            connect: z.connect_endpoints().to_vec(),
+            peers: z
+                .peers()
+                .into_iter()
+                .map(|p| PeerReport {
+                    node: p.node,
+                    alive: p.alive,
+                    joined: p.joined,
+                    left: p.left,
+                    first_seen_s: p.first_seen_s,
+                    last_change_s: p.last_change_s,
+                })
+                .collect(),
+            incompatible_peers: z
+                .stats()
+                .incompatible_peers
+                .load(std::sync::atomic::Ordering::Relaxed),
+        }
+    }
+}
+
+/// Another engine, as one engine's Zenoh session saw it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PeerReport {
+    /// Its node id.
+    pub node: String,
+    /// Whether it was reachable when this engine stopped.
+    pub alive: bool,
+    /// How often it appeared.
+    pub joined: u32,
+    /// How often it went away.
+    pub left: u32,
+    /// When it first appeared (seconds after this engine's transport was created).
+    pub first_seen_s: f64,
+    /// When it last appeared or went away.
+    pub last_change_s: f64,
+}
+
+/// What an engine writes when it stops: its container's report and its Zenoh session's.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EngineReport {
+    /// The container (executors, components, ports).
+    #[serde(flatten)]
+    pub container: ContainerReport,
+    /// The Zenoh session, if any.
+    #[serde(default)]
+    pub zenoh: Option<ZenohReport>,
 }
 
 /// One supervision event.

@@ -15,7 +15,7 @@ use anyhow::{Context as _, bail};
 use rt_executor::registry::Registry;
 
 use super::protocol::{self, EngineMsg, SupervisorCmd};
-use super::report::{NodeReport, RunReport, SupervisionEvent};
+use super::report::{EngineReport, NodeReport, RemoteNode, RunReport, SupervisionEvent};
 
 /// Options of `opros run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -31,6 +31,16 @@ pub struct RunArgs {
     /// How long engines may take to initialise their components.
     #[arg(long, default_value = "30s", value_parser = humantime::parse_duration)]
     pub init_timeout: Duration,
+    /// Run the nodes whose `host` is NAME (default: the nodes without `host`, and those whose
+    /// host names this machine: its host name, or one of its addresses). Start one supervisor
+    /// per host, each with the same profile.
+    #[arg(long, value_name = "NAME")]
+    pub host: Option<String>,
+    /// Base of the Zenoh ports between hosts: node i of the application listens on BASE + i
+    /// (default: 17000 + 10 × (a hash of the application name mod 1000)). Every host must
+    /// use the same.
+    #[arg(long, value_name = "BASE")]
+    pub zenoh_port: Option<u16>,
 }
 
 enum Event {
@@ -85,6 +95,7 @@ struct NodeState {
 
 struct Supervisor<'a> {
     exe: PathBuf,
+    zenoh_port: Option<u16>,
     plan_path: PathBuf,
     socket: PathBuf,
     dir: PathBuf,
@@ -147,6 +158,11 @@ impl Supervisor<'_> {
             .arg(&report)
             .arg("--core-offset")
             .arg(self.nodes[idx].core_offset.to_string())
+            .args(
+                self.zenoh_port
+                    .map(|p| vec!["--zenoh-port".to_string(), p.to_string()])
+                    .unwrap_or_default(),
+            )
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -421,18 +437,43 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
     for c in &plan.components {
         super::port_decls(registry, c).map_err(|e| anyhow::anyhow!(e))?;
     }
-    if let Some(c) = plan
-        .connections
+    // The nodes of this host; the others are run by their hosts' supervisors.
+    let is_local = |n: &profiles::NodePlan| -> bool {
+        let h = n
+            .spec
+            .host
+            .as_deref()
+            .filter(|h| !matches!(*h, "localhost" | "127.0.0.1" | "::1"));
+        match (&args.host, h) {
+            (Some(want), Some(h)) => want == h,
+            (Some(want), None) => matches!(want.as_str(), "localhost" | "127.0.0.1" | "::1"),
+            (None, None) => true,
+            (None, Some(h)) => super::host_is_here(h),
+        }
+    };
+    let local: Vec<&profiles::NodePlan> = plan.nodes.iter().filter(|n| is_local(n)).collect();
+    let remote_nodes: Vec<RemoteNode> = plan
+        .nodes
         .iter()
-        .find(|c| c.transport == profiles::model::Transport::Zenoh)
-    {
+        .filter(|n| !is_local(n))
+        .map(|n| RemoteNode {
+            node: n.id().to_string(),
+            host: n.spec.host.clone().unwrap_or_else(|| "this host".into()),
+        })
+        .collect();
+    if local.is_empty() {
+        let hosts: Vec<String> = remote_nodes
+            .iter()
+            .map(|r| format!("{} on {}", r.node, r.host))
+            .collect();
         bail!(
-            "connection {}.{} -> {}.{} crosses hosts: the Zenoh transport for remote nodes is not \
-             available in this build; place both nodes on this host",
-            c.source.component,
-            c.source.port,
-            c.target.component,
-            c.target.port
+            "no node of '{}' runs on {}: {}; start `opros run` on those hosts, or choose one \
+             with --host NAME",
+            plan.name,
+            args.host
+                .as_deref()
+                .map_or("this host".to_string(), |h| format!("host {h}")),
+            hosts.join(", ")
         );
     }
 
@@ -455,12 +496,12 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
 
     let mut sup = Supervisor {
         exe: std::env::current_exe().context("cannot find the host binary")?,
+        zenoh_port: args.zenoh_port,
         plan_path,
         socket,
         dir: dir.clone(),
         namespace: ns.clone(),
-        nodes: plan
-            .nodes
+        nodes: local
             .iter()
             .scan(0usize, |offset, n| {
                 let o = *offset;
@@ -496,6 +537,12 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
         plan.components.len(),
         plan.nodes.len()
     );
+    for r in &remote_nodes {
+        eprintln!(
+            "opros: node {} runs on host {} (started by the supervisor there)",
+            r.node, r.host
+        );
+    }
     for i in 0..sup.nodes.len() {
         sup.spawn(i)?;
     }
@@ -545,16 +592,24 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
     let nodes = sup
         .nodes
         .iter()
-        .map(|n| NodeReport {
-            node: n.id.clone(),
-            starts: n.starts,
-            restarts: n.restarts,
-            pids: n.pids.clone(),
-            exit: n.exit.clone(),
-            gave_up: n.gave_up,
-            report: std::fs::read(sup.report_path(&n.id))
+        .map(|n| {
+            let engine: Option<EngineReport> = std::fs::read(sup.report_path(&n.id))
                 .ok()
-                .and_then(|b| serde_json::from_slice(&b).ok()),
+                .and_then(|b| serde_json::from_slice(&b).ok());
+            let (report, zenoh) = match engine {
+                Some(e) => (Some(e.container), e.zenoh),
+                None => (None, None),
+            };
+            NodeReport {
+                node: n.id.clone(),
+                starts: n.starts,
+                restarts: n.restarts,
+                pids: n.pids.clone(),
+                exit: n.exit.clone(),
+                gave_up: n.gave_up,
+                report,
+                zenoh,
+            }
         })
         .collect::<Vec<_>>();
     let clean = ok && nodes.iter().all(|n| !n.gave_up && n.report.is_some());
@@ -564,7 +619,9 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
         namespace: ns.clone(),
         duration_s: duration.as_secs_f64(),
         host: rt_executor::realtime::setup_process(false),
+        host_name: args.host.clone(),
         nodes,
+        remote_nodes,
         supervision: std::mem::take(&mut sup.events),
     };
     print_summary(&report);
@@ -593,6 +650,12 @@ fn print_summary(r: &RunReport) {
         r.duration_s,
         r.host.summary()
     );
+    for n in &r.remote_nodes {
+        eprintln!(
+            "  node {} on host {}: run by that host's supervisor",
+            n.node, n.host
+        );
+    }
     for n in &r.nodes {
         eprintln!(
             "  node {}: {} start(s), {} restart(s), last exit: {}{}",
@@ -602,6 +665,37 @@ fn print_summary(r: &RunReport) {
             n.exit.as_deref().unwrap_or("-"),
             if n.gave_up { " (gave up)" } else { "" }
         );
+        if let Some(z) = &n.zenoh {
+            let peers: Vec<String> = z
+                .peers
+                .iter()
+                .map(|p| {
+                    format!(
+                        "{} ({}, joined {}×, left {}×)",
+                        p.node,
+                        if p.alive { "alive" } else { "gone" },
+                        p.joined,
+                        p.left
+                    )
+                })
+                .collect();
+            eprintln!(
+                "    zenoh {}: listen {:?}, connect {:?}; peers: {}{}",
+                z.zid,
+                z.listen,
+                z.connect,
+                if peers.is_empty() {
+                    "none seen".to_string()
+                } else {
+                    peers.join(", ")
+                },
+                if z.incompatible_peers > 0 {
+                    format!("; {} peer ports of another type", z.incompatible_peers)
+                } else {
+                    String::new()
+                }
+            );
+        }
         let Some(rep) = &n.report else {
             eprintln!("    no report (the engine did not stop cleanly)");
             continue;

@@ -4,4 +4,5 @@ mod check;
 mod cris;
 mod latency;
 mod new;
+mod remote;
 mod run;

@@ -10,8 +10,8 @@
 //! | required service | a querier on its provider's key; one query per call |
 //! | the engine | a liveliness token `opros/<app>/n/<node>` (what the run report lists as peers) |
 //!
-//! Keys are scoped by the application name, which every host of a run agrees on (see
-//! [`wire`]). Types are checked at connect: each port declares a liveliness token carrying its
+//! Keys are scoped by the application name, which every host of a run agrees on (the
+//! crate README). Types are checked at connect: each port declares a liveliness token carrying its
 //! type name and layout, and opening a port looks up the tokens of the ports it connects to; a
 //! different type fails with [`PortOpenError::Incompatible`] naming both ports and both types.
 //! A peer that appears later with another type is reported (`tracing` error, and
@@ -30,7 +30,7 @@ pub(crate) mod publisher;
 pub mod routed;
 pub(crate) mod server;
 pub(crate) mod subscriber;
-pub mod wire;
+pub(crate) mod wire;
 
 use std::collections::BTreeMap;
 use std::ptr::NonNull;
@@ -300,7 +300,9 @@ impl ZenohTransportBuilder {
         set(&mut c, "listen/endpoints", &listen)?;
         set(&mut c, "connect/endpoints", &connect)?;
         set(&mut c, "scouting/multicast/enabled", "false")?;
-        set(&mut c, "scouting/gossip/enabled", "false")?;
+        // Gossip stays on (Zenoh's peer routing relies on it to tell duplicates apart) but never
+        // connects to anything it learns of: a session talks to its configured peers only.
+        set(&mut c, "scouting/gossip/autoconnect", "[]")?;
         // A large message goes out in fragments; give it up to a second of a congested link
         // before Zenoh drops it (50 ms by default), so that a slow (debug) build still moves a
         // million ints. Small messages keep Zenoh's 1 ms.

@@ -50,6 +50,7 @@ pub struct RoutedTransportBuilder {
     shm: ShmTransportBuilder,
     zenoh: ZenohTransportBuilder,
     connections: Vec<Connection>,
+    local: Option<BTreeSet<String>>,
 }
 
 impl RoutedTransportBuilder {
@@ -68,6 +69,14 @@ impl RoutedTransportBuilder {
     /// Every connection of the application, each with its [`Transport`].
     pub fn connections(mut self, connections: impl IntoIterator<Item = Connection>) -> Self {
         self.connections.extend(connections);
+        self
+    }
+
+    /// The components this process hosts (default: any). Zenoh connections with no end here
+    /// are left out after the routing is decided on the whole table, so that a process without
+    /// a remote connection of its own opens no Zenoh session.
+    pub fn local_components<S: Into<String>>(mut self, names: impl IntoIterator<Item = S>) -> Self {
+        self.local = Some(names.into_iter().map(Into::into).collect());
         self
     }
 
@@ -92,8 +101,10 @@ impl RoutedTransportBuilder {
         let mut zenoh_conns = Vec::new();
         let mut promoted = Vec::new();
         for c in self.connections {
+            let here = |e: &Endpoint| self.local.as_ref().is_none_or(|l| l.contains(&e.component));
+            let local = here(&c.from) || here(&c.to);
             let over = if c.kind != PortKind::Service && remote_inputs.contains(&c.to) {
-                if c.transport == Transport::Shm {
+                if c.transport == Transport::Shm && local {
                     promoted.push(format!("{} -> {}", c.from, c.to));
                 }
                 Transport::Zenoh
@@ -102,7 +113,8 @@ impl RoutedTransportBuilder {
             };
             match over {
                 Transport::Shm => shm_conns.push(c),
-                Transport::Zenoh => zenoh_conns.push(c.over(Transport::Zenoh)),
+                Transport::Zenoh if local => zenoh_conns.push(c.over(Transport::Zenoh)),
+                Transport::Zenoh => {}
             }
         }
         for p in &promoted {
@@ -162,6 +174,7 @@ impl RoutedTransport {
             shm: ShmTransport::builder(),
             zenoh: ZenohTransport::builder(),
             connections: Vec::new(),
+            local: None,
         }
     }
 

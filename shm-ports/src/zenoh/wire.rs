@@ -19,7 +19,7 @@ use crate::table::Endpoint;
 /// Escapes one key-expression chunk: `[A-Za-z0-9_.-]` stay, every other byte becomes `%XX`.
 /// Zenoh reserves `*`, `$`, `?`, `#`, `/` and chunks that start with `@`; the result never
 /// contains them and is never empty (an empty text becomes `%`).
-pub fn escape(text: &str) -> String {
+pub(crate) fn escape(text: &str) -> String {
     if text.is_empty() {
         return "%".into();
     }
@@ -35,7 +35,7 @@ pub fn escape(text: &str) -> String {
 }
 
 /// The inverse of [`escape`] (`None` for malformed escapes).
-pub fn unescape(chunk: &str) -> Option<String> {
+pub(crate) fn unescape(chunk: &str) -> Option<String> {
     if chunk == "%" {
         return Some(String::new());
     }

@@ -1,0 +1,305 @@
+//! `opros run` across hosts: the helloworld with its two nodes on two "hosts" (two network
+//! namespaces joined by a veth pair), one supervisor per host, talking over Zenoh.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// Two network namespaces (`10.77.0.1/24`, `10.77.0.2/24` on a veth pair, loopback up), with
+/// names unique to this test; deleted when dropped, also when the test fails.
+struct NetPair {
+    a: String,
+    b: String,
+}
+
+fn ip(args: &[&str]) -> Result<(), String> {
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| format!("ip {}: {e}", args.join(" ")))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "ip {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    }
+}
+
+impl NetPair {
+    fn create() -> Result<NetPair, String> {
+        static N: AtomicU64 = AtomicU64::new(0);
+        let tag = format!(
+            "{}{}",
+            std::process::id() % 100_000,
+            N.fetch_add(1, Ordering::Relaxed)
+        );
+        let pair = NetPair {
+            a: format!("opr{tag}a"),
+            b: format!("opr{tag}b"),
+        };
+        let (va, vb) = (format!("opr{tag}va"), format!("opr{tag}vb"));
+        ip(&["netns", "add", &pair.a])?;
+        ip(&["netns", "add", &pair.b])?;
+        ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb])?;
+        let set = |name: &str, ns: &str, addr: &str| -> Result<(), String> {
+            ip(&["link", "set", name, "netns", ns])?;
+            ip(&["-n", ns, "addr", "add", addr, "dev", name])?;
+            ip(&["-n", ns, "link", "set", name, "up"])?;
+            ip(&["-n", ns, "link", "set", "lo", "up"])
+        };
+        if let Err(e) = set(&va, &pair.a, "10.77.0.1/24") {
+            let _ = ip(&["link", "del", &va]);
+            return Err(e);
+        }
+        set(&vb, &pair.b, "10.77.0.2/24")?;
+        Ok(pair)
+    }
+
+    /// `ip netns exec NS opros run ...`, its stderr lines on a channel.
+    fn opros_run(&self, in_a: bool, args: &[&str]) -> (Child, mpsc::Receiver<String>) {
+        let mut child = Command::new("ip")
+            .args(["netns", "exec", if in_a { &self.a } else { &self.b }])
+            .arg(env!("CARGO_BIN_EXE_opros"))
+            .arg("run")
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (tx, rx) = mpsc::channel();
+        let err = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines() {
+                let Ok(l) = line else { return };
+                if tx.send(l).is_err() {
+                    return;
+                }
+            }
+        });
+        (child, rx)
+    }
+}
+
+impl Drop for NetPair {
+    fn drop(&mut self) {
+        let _ = ip(&["netns", "del", &self.a]);
+        let _ = ip(&["netns", "del", &self.b]);
+    }
+}
+
+/// Kills a child that is still running when the test ends (a failed assertion).
+struct Reap(Option<Child>);
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        if let Some(c) = &mut self.0
+            && let Ok(None) = c.try_wait()
+        {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Waits for a line containing `pat`; every line seen is kept in `log`.
+fn wait_line(
+    rx: &mpsc::Receiver<String>,
+    log: &mut Vec<String>,
+    pat: &str,
+    timeout: Duration,
+) -> bool {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        if let Ok(l) = rx.recv_timeout(Duration::from_millis(100)) {
+            let hit = l.contains(pat);
+            log.push(l);
+            if hit {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// The helloworld with `maker` on 10.77.0.1 and `printer` on 10.77.0.2.
+fn two_host_hello(dir: &Path) -> PathBuf {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/examples/hello");
+    for f in ["HelloMaker.xml", "MessagePrint.xml", "MessagePrinter.xml"] {
+        std::fs::copy(src.join(f), dir.join(f)).unwrap();
+    }
+    let app = std::fs::read_to_string(src.join("hello.xml"))
+        .unwrap()
+        .replace(
+            "<node id=\"maker\" ",
+            "<node id=\"maker\" host=\"10.77.0.1\" ",
+        )
+        .replace(
+            "<node id=\"printer\" ",
+            "<node id=\"printer\" host=\"10.77.0.2\" ",
+        );
+    assert!(
+        app.contains("host=\"10.77.0.2\""),
+        "the sample's nodes changed"
+    );
+    let path = dir.join("hello-two-hosts.xml");
+    std::fs::write(&path, app).unwrap();
+    path
+}
+
+fn read_report(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+fn component<'a>(r: &'a serde_json::Value, node: &str, name: &str) -> &'a serde_json::Value {
+    let n = r["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["node"] == node)
+        .unwrap_or_else(|| panic!("no node {node} in {r}"));
+    n["report"]["components"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == name)
+        .unwrap()
+}
+
+fn port<'a>(c: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    &c["ports"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == name)
+        .unwrap()["counters"]
+}
+
+#[test]
+fn the_helloworld_on_two_hosts_exchanges_data_events_and_calls_over_zenoh() {
+    let net = match NetPair::create() {
+        Ok(n) => n,
+        Err(e) => {
+            println!("SKIPPED: two-host run: network namespaces are not available here ({e})");
+            return;
+        }
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let app = two_host_hello(dir.path());
+    let app = app.to_str().unwrap();
+    let (ra, rb) = (dir.path().join("a.json"), dir.path().join("b.json"));
+    // Host A: finds its node by its address; runs until SIGINT.
+    let (a, a_rx) = net.opros_run(true, &[app, "--report", ra.to_str().unwrap()]);
+    let mut a = Reap(Some(a));
+    let mut a_log = Vec::new();
+    assert!(
+        wait_line(
+            &a_rx,
+            &mut a_log,
+            "all 1 nodes running",
+            Duration::from_secs(60)
+        ),
+        "host A did not come up:\n{}",
+        a_log.join("\n")
+    );
+    // Host B: chooses its node by name; runs 4 s.
+    let (b, b_rx) = net.opros_run(
+        false,
+        &[
+            app,
+            "--host",
+            "10.77.0.2",
+            "--for",
+            "4s",
+            "--report",
+            rb.to_str().unwrap(),
+        ],
+    );
+    let mut b = Reap(Some(b));
+    let b_status = b.0.as_mut().unwrap().wait().unwrap();
+    let b_log: Vec<String> = b_rx.try_iter().collect();
+    assert!(b_status.success(), "host B:\n{}", b_log.join("\n"));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(a.0.as_ref().unwrap().id() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .unwrap();
+    let a_status = a.0.as_mut().unwrap().wait().unwrap();
+    a_log.extend(a_rx.try_iter());
+    assert!(a_status.success(), "host A:\n{}", a_log.join("\n"));
+
+    let ra = read_report(&ra);
+    let rb = read_report(&rb);
+    // Each supervisor ran its own node and names the other as remote.
+    assert_eq!(ra["nodes"].as_array().unwrap().len(), 1);
+    assert_eq!(ra["remote_nodes"][0]["node"], "printer");
+    assert_eq!(ra["remote_nodes"][0]["host"], "10.77.0.2");
+    assert_eq!(rb["host_name"], "10.77.0.2");
+    assert_eq!(rb["remote_nodes"][0]["node"], "maker");
+    // Their Zenoh sessions: B connected to A's endpoint, and each saw the other engine.
+    let za = &ra["nodes"][0]["zenoh"];
+    let zb = &rb["nodes"][0]["zenoh"];
+    let a_listen = za["listen"][0].as_str().unwrap();
+    assert!(a_listen.starts_with("tcp/10.77.0.1:"), "{za}");
+    assert_eq!(zb["connect"][0], a_listen, "{zb}");
+    assert_eq!(za["connect"].as_array().unwrap().len(), 0, "{za}");
+    assert_eq!(za["peers"][0]["node"], "printer", "{za}");
+    assert!(za["peers"][0]["joined"].as_u64().unwrap() >= 1);
+    assert_eq!(zb["peers"][0]["node"], "maker", "{zb}");
+    assert_eq!(zb["peers"][0]["alive"], true, "A outlived B: {zb}");
+    assert_eq!(za["incompatible_peers"], 0);
+
+    // Data, events and service calls crossed: every message the printer took was whole, none
+    // was lost, and the maker got answers.
+    let mp = component(&rb, "printer", "MessagePrinter");
+    let hm = component(&ra, "maker", "HelloMaker");
+    for p in ["DataIn", "EventIn", "MessagePrint"] {
+        let c = port(mp, p);
+        assert!(c["received"].as_u64().unwrap() > 0, "{p}: {c}");
+        assert_eq!(c["dropped"], 0, "{p}: {c}");
+        assert_eq!(c["malformed"], 0, "{p}: {c}");
+    }
+    // What arrived was handed to on_event / on_request, except what came in while the
+    // component was stopping (counted as dropped events and rejected requests).
+    let counters = &mp["counters"];
+    let events = counters["events"].as_u64().unwrap();
+    let calls = counters["requests"].as_u64().unwrap();
+    assert_eq!(
+        events + counters["events_dropped"].as_u64().unwrap(),
+        port(mp, "EventIn")["received"].as_u64().unwrap(),
+        "{mp}"
+    );
+    assert_eq!(mp["metrics"]["events"].as_u64().unwrap(), events, "{mp}");
+    assert_eq!(mp["metrics"]["calls"].as_u64().unwrap(), calls, "{mp}");
+    assert!(calls > 0, "{mp}");
+    let answered = hm["metrics"]["answered"].as_u64().unwrap();
+    assert!(answered > 0, "{hm}");
+    assert!(answered <= calls, "{answered} answers to {calls} calls");
+    assert!(port(hm, "EventOut")["sent"].as_u64().unwrap() >= events);
+}
+
+#[test]
+fn a_profile_whose_nodes_are_all_elsewhere_says_where_they_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = two_host_hello(dir.path());
+    let out = Command::new(env!("CARGO_BIN_EXE_opros"))
+        .arg("run")
+        .arg(&app)
+        .args(["--host", "nowhere", "--for", "1s"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    for part in [
+        "no node of 'hello' runs on host nowhere",
+        "maker on 10.77.0.1",
+        "printer on 10.77.0.2",
+    ] {
+        assert!(err.contains(part), "'{err}' lacks '{part}'");
+    }
+}
