@@ -303,3 +303,134 @@ fn a_profile_whose_nodes_are_all_elsewhere_says_where_they_run() {
         assert!(err.contains(part), "'{err}' lacks '{part}'");
     }
 }
+
+#[test]
+fn a_crashed_engine_on_one_host_is_restarted_and_the_other_host_sees_it_come_back() {
+    let net = match NetPair::create() {
+        Ok(n) => n,
+        Err(e) => {
+            println!("SKIPPED: two-host restart: network namespaces are not available here ({e})");
+            return;
+        }
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let app = two_host_hello(dir.path());
+    let app = app.to_str().unwrap();
+    let (ra, rb) = (dir.path().join("a.json"), dir.path().join("b.json"));
+    let (a, a_rx) = net.opros_run(true, &[app, "--report", ra.to_str().unwrap()]);
+    let mut a = Reap(Some(a));
+    let mut a_log = Vec::new();
+    assert!(
+        wait_line(
+            &a_rx,
+            &mut a_log,
+            "all 1 nodes running",
+            Duration::from_secs(60)
+        ),
+        "host A did not come up:\n{}",
+        a_log.join("\n")
+    );
+    let pid: i32 = a_log
+        .iter()
+        .find(|l| l.contains("node maker: spawned pid"))
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|p| p.parse().ok())
+        .expect("the maker's pid");
+    let (b, b_rx) = net.opros_run(
+        false,
+        &[
+            app,
+            "--host",
+            "10.77.0.2",
+            "--for",
+            "8s",
+            "--report",
+            rb.to_str().unwrap(),
+        ],
+    );
+    let mut b = Reap(Some(b));
+    let mut b_log = Vec::new();
+    assert!(
+        wait_line(
+            &b_rx,
+            &mut b_log,
+            "all 1 nodes running",
+            Duration::from_secs(60)
+        ),
+        "host B did not come up:\n{}",
+        b_log.join("\n")
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(pid),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .unwrap();
+    assert!(
+        wait_line(
+            &a_rx,
+            &mut a_log,
+            "node maker: crashed",
+            Duration::from_secs(10)
+        ),
+        "the crash was not detected:\n{}",
+        a_log.join("\n")
+    );
+    assert!(
+        wait_line(
+            &a_rx,
+            &mut a_log,
+            "node maker: started",
+            Duration::from_secs(30)
+        ),
+        "the maker was not restarted:\n{}",
+        a_log.join("\n")
+    );
+    let b_status = b.0.as_mut().unwrap().wait().unwrap();
+    b_log.extend(b_rx.try_iter());
+    assert!(b_status.success(), "host B:\n{}", b_log.join("\n"));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(a.0.as_ref().unwrap().id() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .unwrap();
+    let a_status = a.0.as_mut().unwrap().wait().unwrap();
+    a_log.extend(a_rx.try_iter());
+    assert!(a_status.success(), "host A:\n{}", a_log.join("\n"));
+
+    let ra = read_report(&ra);
+    let rb = read_report(&rb);
+    let maker = &ra["nodes"][0];
+    assert_eq!(
+        (maker["starts"].as_u64(), maker["restarts"].as_u64()),
+        (Some(2), Some(1))
+    );
+    // The printer's session saw the maker go away and come back, and ran untouched.
+    let printer = &rb["nodes"][0];
+    assert_eq!(printer["starts"], 1);
+    let peer = &printer["zenoh"]["peers"][0];
+    assert_eq!(peer["node"], "maker", "{peer}");
+    assert_eq!(
+        (
+            peer["joined"].as_u64(),
+            peer["left"].as_u64(),
+            peer["alive"].as_bool()
+        ),
+        (Some(2), Some(1), Some(true)),
+        "{peer}"
+    );
+    // It received from both incarnations: more events than the restarted maker sent, none
+    // lost or malformed (the new incarnation starts a new sequence).
+    let mp = component(&rb, "printer", "MessagePrinter");
+    let hm = component(&ra, "maker", "HelloMaker");
+    let events = port(mp, "EventIn")["received"].as_u64().unwrap();
+    assert!(
+        events > port(hm, "EventOut")["sent"].as_u64().unwrap(),
+        "{mp}\n{hm}"
+    );
+    for p in ["DataIn", "EventIn"] {
+        assert_eq!(port(mp, p)["dropped"], 0, "{p}: {mp}");
+        assert_eq!(port(mp, p)["malformed"], 0, "{p}: {mp}");
+    }
+    assert!(hm["metrics"]["answered"].as_u64().unwrap() > 0, "{hm}");
+}
