@@ -272,7 +272,9 @@ impl Supervisor<'_> {
                     return;
                 }
                 self.record(&node, "crashed", detail);
-                let n = self.node_mut(&node).expect("node exists");
+                let Some(n) = self.node_mut(&node) else {
+                    return;
+                };
                 let may_restart = running
                     && n.spec.restart == profiles::RestartPolicy::OnFailure
                     && n.restarts < n.spec.max_restarts;
