@@ -812,8 +812,7 @@ impl rt_executor::Component for LatencyReceiver {
             self.log.counters.receive_errors += 1;
             return Ok(());
         }
-        // The payload is read from its bytes (`Event::get` builds a `PayloadType`, with a
-        // `String`, per call: it would allocate).
+        // The payload is read from its bytes: only the key, at both ends of a million ints.
         let b = event.bytes();
         match self.common.as_ref().map(|c| c.payload) {
             Some(Payload::Int) if event.payload_type().name == "i32" => match int_at(b, 0) {

@@ -218,9 +218,12 @@ pub const SERVICE_NA: &str = "a required service port is connected to exactly on
                               (OPRoS; checked by the profile loader), so one call cannot reach M \
                               providers";
 
-/// Why the remote rows have no figure yet.
-pub const REMOTE_PENDING: &str = "needs the Zenoh transport between network namespaces (the \
-                                  remote-ports issue); not measured, no figure is made up";
+/// How the remote rows are measured.
+pub const REMOTE_METHOD: &str = "senders and receivers run under two supervisors in two network \
+                                 namespaces joined by a veth pair (10.78.0.1, 10.78.0.2), their \
+                                 engines connected over Zenoh (TCP); receivers are woken (the \
+                                 engine's Zenoh port thread), a million ints are copied in (every \
+                                 remote send copies the bytes into Zenoh's buffers)";
 
 /// The paper's figure (ms) of a cell, `None` where the paper says NA.
 pub fn paper_ms(
@@ -293,6 +296,8 @@ pub struct RunSpec {
     pub receiver: Receiver,
     /// How a million ints are sent (`None` for one int).
     pub fill: Option<Fill>,
+    /// Same host or two network namespaces.
+    pub placement: Placement,
 }
 
 impl RunSpec {
@@ -310,18 +315,37 @@ impl RunSpec {
         }
         s.push('-');
         s.push_str(self.receiver.as_str());
+        if self.placement == Placement::Remote {
+            s.push_str("-remote");
+        }
         s
     }
 
-    /// The sender period: 1 ms for one int; for a million ints 2 ms with one sender and 10 ms
-    /// with ten (a round of ten copy-in senders copies 40 MB, and longer periods keep the
-    /// input queues that cover a stalled receiver small).
+    /// The sender period. Local: 1 ms for one int; for a million ints 2 ms with one sender
+    /// and 10 ms with ten (a round of ten copy-in senders copies 40 MB, and longer periods keep
+    /// the input queues that cover a stalled receiver small). Remote (TCP, where a round of a
+    /// million ints moves 4 to 40 MB through the network stack): one int 1 ms (a call 5 ms with
+    /// one caller and 20 ms with ten: its answer must be in within 4/5 of the cycle, and the ten
+    /// calls of a round are served one after the other); a million 50 ms with one sender and
+    /// 250 ms with ten. (Longer remote periods for data and events would measure the VM's
+    /// wake-up of idle threads: at 5 ms the one-way p50 of a remote 1:1 data port was twice
+    /// that at 1 ms.)
     pub fn period(&self) -> std::time::Duration {
         use std::time::Duration;
-        match (self.payload, self.topology.senders()) {
-            (Payload::Int, _) => Duration::from_millis(1),
-            (Payload::Million, 1) => Duration::from_millis(2),
-            (Payload::Million, _) => Duration::from_millis(10),
+        let one = self.topology.senders() == 1;
+        match (self.placement, self.payload, one) {
+            (Placement::Local, Payload::Int, _) => Duration::from_millis(1),
+            (Placement::Local, Payload::Million, true) => Duration::from_millis(2),
+            (Placement::Local, Payload::Million, false) => Duration::from_millis(10),
+            (Placement::Remote, Payload::Int, true) if self.kind == Kind::Service => {
+                Duration::from_millis(5)
+            }
+            (Placement::Remote, Payload::Int, false) if self.kind == Kind::Service => {
+                Duration::from_millis(20)
+            }
+            (Placement::Remote, Payload::Int, _) => Duration::from_millis(1),
+            (Placement::Remote, Payload::Million, true) => Duration::from_millis(50),
+            (Placement::Remote, Payload::Million, false) => Duration::from_millis(250),
         }
     }
 
@@ -330,7 +354,7 @@ impl RunSpec {
         let base = CellKey {
             kind: self.kind,
             topology: self.topology,
-            placement: Placement::Local,
+            placement: self.placement,
             payload: self.payload,
             variant: None,
         };
@@ -424,12 +448,44 @@ pub fn local_runs() -> Vec<RunSpec> {
                         payload,
                         receiver,
                         fill,
+                        placement: Placement::Local,
                     });
                 }
             }
         }
     }
     runs
+}
+
+/// Every engine run of the remote rows, in table order: one per cell, woken receivers, a
+/// million ints copied in (see [`REMOTE_METHOD`]).
+pub fn remote_runs() -> Vec<RunSpec> {
+    let mut runs = Vec::new();
+    for kind in Kind::ALL {
+        for payload in [Payload::Int, Payload::Million] {
+            for topology in Topology::ALL {
+                if kind == Kind::Service && topology.receivers() > 1 {
+                    continue;
+                }
+                runs.push(RunSpec {
+                    kind,
+                    topology,
+                    payload,
+                    receiver: Receiver::Woken,
+                    fill: (payload == Payload::Million).then_some(Fill::CopyIn),
+                    placement: Placement::Remote,
+                });
+            }
+        }
+    }
+    runs
+}
+
+/// Every run: the local rows, then the remote ones.
+pub fn all_runs() -> Vec<RunSpec> {
+    let mut v = local_runs();
+    v.extend(remote_runs());
+    v
 }
 
 #[cfg(test)]
@@ -501,5 +557,20 @@ mod tests {
             runs.iter()
                 .all(|r| r.kind != Kind::Service || r.topology.receivers() == 1)
         );
+    }
+
+    #[test]
+    fn remote_runs_cover_every_remote_cell_once() {
+        let runs = remote_runs();
+        let mut keys: Vec<CellKey> = runs.iter().flat_map(|r| r.cells()).collect();
+        let n = keys.len();
+        keys.sort();
+        keys.dedup();
+        assert_eq!(keys.len(), n, "a cell is measured twice");
+        // data: 4 topologies x 2 payloads; event: the same; service: 2 x 2 payloads x 2 legs.
+        assert_eq!(n, 8 + 8 + 8);
+        assert!(keys.iter().all(|k| k.placement == Placement::Remote));
+        let all: std::collections::HashSet<String> = all_runs().iter().map(|r| r.id()).collect();
+        assert_eq!(all.len(), local_runs().len() + runs.len());
     }
 }

@@ -16,6 +16,7 @@
 mod analysis;
 mod cells;
 mod copy;
+mod netns;
 mod output;
 mod profile;
 mod raw;
@@ -140,11 +141,13 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
         run::Timing {
             warmup: Duration::from_millis(50),
             measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(0.2)),
+            min_rounds: 3,
         }
     } else {
         run::Timing {
             warmup: Duration::from_millis(500),
             measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(8.0)),
+            min_rounds: 20,
         }
     };
     let partial = cli.quick || cli.only.is_some();
@@ -159,10 +162,30 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
     let load_before = results::load_average();
 
     let selected = |id: &str| cli.only.as_deref().is_none_or(|f| id.contains(f));
-    let runs: Vec<cells::RunSpec> = cells::local_runs()
+    let mut runs: Vec<cells::RunSpec> = cells::all_runs()
         .into_iter()
         .filter(|r| selected(&r.id()))
         .collect();
+    // The remote rows' two hosts: network namespaces (root only); without them the remote
+    // cells are skipped, with the reason.
+    let mut remote_off = None;
+    let net = if runs.iter().any(|r| r.placement == cells::Placement::Remote) {
+        match netns::NetPair::create() {
+            Ok(n) => Some(n),
+            Err(e) => {
+                let why = format!(
+                    "not measured: the remote rows need two network namespaces (`ip netns`, \
+                     as root) and could not create them: {e}"
+                );
+                eprintln!("warning: {why}");
+                runs.retain(|r| r.placement == cells::Placement::Local);
+                remote_off = Some(why);
+                None
+            }
+        }
+    } else {
+        None
+    };
     let raws: Vec<raw::RawCase> = raw::RawCase::all()
         .into_iter()
         .filter(|c| selected(&c.id()))
@@ -183,7 +206,7 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
     let mut outcomes = Vec::new();
     for spec in &runs {
         pb.set_message(spec.id());
-        let o = run::run(&exe, spec, &work, &timing);
+        let o = run::run(&exe, spec, &work, &timing, net.as_ref());
         if let Some(e) = &o.error {
             pb.println(format!("run {} failed: {e}", spec.id()));
         }
@@ -208,7 +231,12 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
     pb.inc(1);
     pb.finish_and_clear();
 
-    let all_cells = results::build_cells(&outcomes, &|s: &cells::RunSpec| selected(&s.id()));
+    drop(net);
+    let all_cells = results::build_cells(
+        &outcomes,
+        &|s: &cells::RunSpec| selected(&s.id()),
+        remote_off.as_deref(),
+    );
     let copy_row = CopyRow {
         paper_ms: cells::PAPER_COPY_MS,
         p50_ms: copy.p50_ms,

@@ -7,7 +7,7 @@ use anyhow::Context as _;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::cells::{PAPER_COPY_MS, Placement, REMOTE_PENDING, SERVICE_NA};
+use crate::cells::{PAPER_COPY_MS, REMOTE_METHOD, SERVICE_NA};
 use crate::results::{Cell, Results, Status};
 
 /// A millisecond figure with three significant digits.
@@ -148,9 +148,6 @@ pub fn text(r: &Results) -> String {
             Status::NotApplicable => {
                 let _ = writeln!(s, "{lead} NA: no such cell (see below)");
             }
-            Status::Pending => {
-                let _ = writeln!(s, "{lead} pending (remote transport)");
-            }
             _ => {
                 let _ = writeln!(
                     s,
@@ -209,7 +206,7 @@ pub fn text(r: &Results) -> String {
     }
     let _ = writeln!(s);
     let _ = writeln!(s, "NA: service 1:M and N:M: {SERVICE_NA}.");
-    let _ = writeln!(s, "pending: the remote rows {REMOTE_PENDING}.");
+    let _ = writeln!(s, "remote: {REMOTE_METHOD}.");
     let notes: Vec<&Cell> = r
         .cells
         .iter()
@@ -332,7 +329,7 @@ pub fn markdown(r: &Results) -> String {
         ratio(cp.ratio)
     );
     let _ = writeln!(s, "\nNA — service 1:M and N:M: {SERVICE_NA}.\n");
-    let _ = writeln!(s, "pending — the remote rows {REMOTE_PENDING}.\n");
+    let _ = writeln!(s, "remote — {REMOTE_METHOD}.\n");
     let _ = writeln!(s, "## Raw iceoryx2 beside the port layer (1:1, data)\n");
     let _ = writeln!(
         s,
@@ -384,12 +381,7 @@ pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
     let cells: Vec<&Cell> = r
         .cells
         .iter()
-        .filter(|c| {
-            c.placement == Placement::Local
-                && c.status == Status::Measured
-                && c.paper_ms.is_some()
-                && c.p50_ms.is_some()
-        })
+        .filter(|c| c.status == Status::Measured && c.paper_ms.is_some() && c.p50_ms.is_some())
         .collect();
     let mut points: Vec<(String, f64, f64, f64)> = cells
         .iter()
@@ -422,12 +414,13 @@ pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
         (1e-4, 1e3)
     };
     let n = points.len();
-    let root = SVGBackend::new(path, (1500, 680)).into_drawing_area();
+    let width = (n as u32 * 24 + 200).max(1500);
+    let root = SVGBackend::new(path, (width, 680)).into_drawing_area();
     let draw = || -> Result<(), Box<dyn std::error::Error + '_>> {
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(
-                "OPRoS Table 1, local cells: paper (2010) vs this machine — elapsed ms, log scale",
+                "OPRoS Table 1: paper (2010) vs this machine — elapsed ms, log scale (local cells, then remote)",
                 ("sans-serif", 22),
             )
             .margin(12)

@@ -5,7 +5,8 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::cells::{Fill, Kind, Payload, Receiver, RunSpec};
+use crate::cells::{Fill, Kind, Payload, Placement, Receiver, RunSpec};
+use crate::netns::{RECEIVER_HOST, SENDER_HOST};
 
 /// Node of the senders (one engine process).
 pub const SENDER_NODE: &str = "senders";
@@ -246,9 +247,24 @@ pub fn generate(
     );
     // Receivers first: started first, stopped last (the supervisor stops in reverse order), so
     // that every message sent reaches a running receiver.
+    // Remote: each node on its own host (network namespace), its supervisor started there with
+    // `--host`; their engines connect over Zenoh (the later node, the senders, connects).
+    let (rh, sh) = match spec.placement {
+        Placement::Local => (String::new(), String::new()),
+        Placement::Remote => (
+            format!(" host=\"{RECEIVER_HOST}\""),
+            format!(" host=\"{SENDER_HOST}\""),
+        ),
+    };
     let _ = writeln!(app, "\t<nodes>");
-    let _ = writeln!(app, "\t\t<node id=\"{RECEIVER_NODE}\" restart=\"never\"/>");
-    let _ = writeln!(app, "\t\t<node id=\"{SENDER_NODE}\" restart=\"never\"/>");
+    let _ = writeln!(
+        app,
+        "\t\t<node id=\"{RECEIVER_NODE}\"{rh} restart=\"never\"/>"
+    );
+    let _ = writeln!(
+        app,
+        "\t\t<node id=\"{SENDER_NODE}\"{sh} restart=\"never\"/>"
+    );
     let _ = writeln!(app, "\t</nodes>");
     let _ = writeln!(app, "\t<subcomponents>");
     for (node, list) in [(RECEIVER_NODE, &receivers), (SENDER_NODE, &senders)] {
@@ -288,12 +304,12 @@ pub fn generate(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cells::local_runs;
+    use crate::cells::all_runs;
 
     #[test]
     fn every_generated_application_loads_and_checks() {
         let base = std::env::temp_dir().join(format!("lt-profiles-{}", std::process::id()));
-        for spec in local_runs() {
+        for spec in all_runs() {
             let dir = base.join(spec.id());
             let g = generate(&spec, &dir, &dir.join("logs"), 100).unwrap();
             let (plan, warnings) = match profiles::load_plan(&g.app) {
@@ -302,6 +318,17 @@ mod tests {
             };
             assert!(warnings.is_empty(), "{}: {warnings:?}", spec.id());
             assert_eq!(plan.nodes.len(), 2);
+            let hosts: Vec<Option<&str>> =
+                plan.nodes.iter().map(|n| n.spec.host.as_deref()).collect();
+            match spec.placement {
+                Placement::Local => assert_eq!(hosts, [None, None], "{}", spec.id()),
+                Placement::Remote => assert_eq!(
+                    hosts,
+                    [Some(RECEIVER_HOST), Some(SENDER_HOST)],
+                    "{}",
+                    spec.id()
+                ),
+            }
             assert_eq!(
                 plan.components.len(),
                 spec.topology.senders() + spec.topology.receivers()

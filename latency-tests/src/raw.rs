@@ -79,6 +79,7 @@ impl RawCase {
             payload: self.payload,
             receiver: self.receiver,
             fill: self.fill,
+            placement: crate::cells::Placement::Local,
         }
     }
 

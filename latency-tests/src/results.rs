@@ -7,8 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::analysis::{Summary, summarize};
 use crate::cells::{
-    self, CellKey, Fill, Kind, Payload, Placement, REMOTE_PENDING, Receiver, RunSpec, SERVICE_NA,
-    Topology,
+    self, CellKey, Fill, Kind, Payload, Placement, Receiver, RunSpec, SERVICE_NA, Topology,
 };
 use crate::raw::RawOutcome;
 use crate::run::RunOutcome;
@@ -22,9 +21,6 @@ pub enum Status {
     /// Does not exist (service 1:M and N:M).
     #[serde(rename = "NA")]
     NotApplicable,
-    /// Needs a transport that does not exist yet (remote rows).
-    #[serde(rename = "pending")]
-    Pending,
     /// The run failed (the note says why).
     #[serde(rename = "failed")]
     Failed,
@@ -39,7 +35,6 @@ impl Status {
         match self {
             Status::Measured => "measured",
             Status::NotApplicable => "NA",
-            Status::Pending => "pending",
             Status::Failed => "failed",
             Status::Skipped => "skipped",
         }
@@ -278,10 +273,15 @@ fn note_of(o: &RunOutcome) -> Option<String> {
     (!notes.is_empty()).then(|| notes.join("; "))
 }
 
-/// Every cell, in table order: measured ones from `runs`, NA and pending ones by rule.
-pub fn build_cells(runs: &[RunOutcome], selected: &dyn Fn(&RunSpec) -> bool) -> Vec<Cell> {
+/// Every cell, in table order: measured ones from `runs`, NA ones by rule. Where `remote_off`
+/// gives a reason (no network namespaces here), the remote cells are skipped with it.
+pub fn build_cells(
+    runs: &[RunOutcome],
+    selected: &dyn Fn(&RunSpec) -> bool,
+    remote_off: Option<&str>,
+) -> Vec<Cell> {
     let mut out = Vec::new();
-    let planned = cells::local_runs();
+    let planned = cells::all_runs();
     for placement in [Placement::Local, Placement::Remote] {
         for payload in [Payload::Int, Payload::Million] {
             for kind in Kind::ALL {
@@ -301,23 +301,11 @@ pub fn build_cells(runs: &[RunOutcome], selected: &dyn Fn(&RunSpec) -> bool) -> 
                         ));
                         continue;
                     }
-                    if placement == Placement::Remote {
-                        let key = CellKey {
-                            kind,
-                            topology,
-                            placement,
-                            payload,
-                            variant: None,
-                        };
-                        out.push(Cell::blank(
-                            &key,
-                            Status::Pending,
-                            Some(REMOTE_PENDING.to_string()),
-                        ));
-                        continue;
-                    }
                     for spec in planned.iter().filter(|r| {
-                        r.kind == kind && r.topology == topology && r.payload == payload
+                        r.kind == kind
+                            && r.topology == topology
+                            && r.payload == payload
+                            && r.placement == placement
                     }) {
                         let outcome = runs.iter().find(|o| o.spec == *spec);
                         for (i, key) in spec.cells().iter().enumerate() {
@@ -326,6 +314,9 @@ pub fn build_cells(runs: &[RunOutcome], selected: &dyn Fn(&RunSpec) -> bool) -> 
                             c.fill = spec.fill;
                             c.period_ms = Some(spec.period().as_secs_f64() * 1e3);
                             match outcome {
+                                None if placement == Placement::Remote && remote_off.is_some() => {
+                                    c.note = remote_off.map(str::to_string);
+                                }
                                 None => {
                                     if selected(spec) {
                                         c.status = Status::Failed;
@@ -376,8 +367,7 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
     let mut locked = true;
     let mut any = false;
     for o in runs {
-        let Some(r) = &o.report else { continue };
-        for n in &r.nodes {
+        for n in o.reports.iter().flat_map(|r| r.nodes.iter()) {
             let Some(c) = &n.report else { continue };
             if !any {
                 h.cpu = c.host.cpu.clone();
@@ -544,9 +534,11 @@ pub fn targets(cells: &[Cell], copy: &CopyRow, raw: &[RawRow]) -> Vec<TargetChec
             }
         }
     }
-    // 4. Copy-in <= 1.3x the copy row (a round of N senders makes N copies).
+    // 4. Copy-in <= 1.3x the copy row (a round of N senders makes N copies); local cells (a
+    // remote copy-in also crosses the network).
     for c in cells.iter().filter(|c| {
         c.status == Status::Measured
+            && c.placement == Placement::Local
             && c.fill == Some(Fill::CopyIn)
             && c.variant.as_deref() != Some("round-trip")
     }) {
@@ -591,12 +583,11 @@ mod tests {
 
     #[test]
     fn without_runs_every_cell_is_listed_with_its_rule() {
-        let cells = build_cells(&[], &|_| false);
-        // local: 36 measured-or-skipped + 4 NA; remote: 20 pending + 4 NA.
+        let cells = build_cells(&[], &|_| false, None);
+        // local: 36 measured-or-skipped + 4 NA; remote: 24 measured-or-skipped + 4 NA.
         let count = |s: Status| cells.iter().filter(|c| c.status == s).count();
-        assert_eq!(count(Status::Skipped), 36);
+        assert_eq!(count(Status::Skipped), 36 + 24);
         assert_eq!(count(Status::NotApplicable), 8);
-        assert_eq!(count(Status::Pending), 20);
         assert!(
             cells
                 .iter()
@@ -605,12 +596,19 @@ mod tests {
                     && c.topology.receivers() > 1
                     && c.paper_ms.is_none())
         );
-        assert!(
-            cells
-                .iter()
-                .filter(|c| c.status == Status::Pending)
-                .all(|c| c.placement == Placement::Remote && c.p50_ms.is_none())
-        );
+        assert!(cells.iter().all(|c| c.p50_ms.is_none()));
+        // Selected but not run: failed, except remote cells where namespaces are unavailable.
+        let off = build_cells(&[], &|_| true, Some("no namespaces"));
+        for c in &off {
+            match (c.status, c.placement) {
+                (Status::NotApplicable, _) => {}
+                (Status::Skipped, Placement::Remote) => {
+                    assert_eq!(c.note.as_deref(), Some("no namespaces"))
+                }
+                (Status::Failed, Placement::Local) => {}
+                other => panic!("{}: {other:?}", c.key().label()),
+            }
+        }
         let json = serde_json::to_value(&cells[0]).unwrap();
         for f in [
             "kind",

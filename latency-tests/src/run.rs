@@ -1,15 +1,18 @@
 //! Runs one cell's application through the real engine (`<this binary> run app.xml`, which is
 //! `opros run`: the supervisor starts one engine process per node) and collects its logs.
+//! A remote cell runs two supervisors, one per network namespace (`ip netns exec <ns> <this
+//! binary> run app.xml --host <address>`), each starting the node placed on its host.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use opros::engine::report::RunReport;
 
 use crate::analysis::{self, Log, RoundStats};
-use crate::cells::RunSpec;
+use crate::cells::{Placement, RunSpec};
+use crate::netns::{NetPair, RECEIVER_HOST, SENDER_HOST};
 use crate::profile;
 
 /// How long a run warms up and measures.
@@ -19,9 +22,28 @@ pub struct Timing {
     pub warmup: Duration,
     /// Measured.
     pub measure: Duration,
+    /// Fewest rounds measured per run, whatever its period (the remote million-int runs have
+    /// periods of 250 ms).
+    pub min_rounds: u32,
 }
 
 impl Timing {
+    /// The timing of `spec`'s run: remote runs measure half as long (their periods are 5 to
+    /// 250 times the local ones, and they are one sample per cell, not several variants), but
+    /// at least [`Timing::min_rounds`] rounds after a warm-up of at least 5 rounds.
+    pub fn of(&self, spec: &RunSpec) -> Timing {
+        let period = spec.period();
+        let share = match spec.placement {
+            crate::cells::Placement::Local => 1.0,
+            crate::cells::Placement::Remote => 0.5,
+        };
+        Timing {
+            warmup: self.warmup.max(period * 5),
+            measure: self.measure.mul_f64(share).max(period * self.min_rounds),
+            min_rounds: self.min_rounds,
+        }
+    }
+
     /// The whole `--for` of a run: warm-up, measurement and a short tail (the last rounds,
     /// while the components stop, are not part of the measurement).
     pub fn run_for(&self) -> Duration {
@@ -69,8 +91,8 @@ pub struct RunOutcome {
     pub spec: RunSpec,
     /// The rounds.
     pub stats: RoundStats,
-    /// The supervisor's run report.
-    pub report: Option<RunReport>,
+    /// The supervisors' run reports (one; two for a remote run, receivers' first).
+    pub reports: Vec<RunReport>,
     /// Why the run failed, if it did.
     pub error: Option<String>,
     /// Counters of the logs.
@@ -83,21 +105,29 @@ pub struct RunOutcome {
     pub dir: PathBuf,
 }
 
-/// Runs `spec` with `exe` as the host binary, in `work/<id>/`.
-pub fn run(exe: &Path, spec: &RunSpec, work: &Path, timing: &Timing) -> RunOutcome {
+/// Runs `spec` with `exe` as the host binary, in `work/<id>/`; a remote run in the namespaces of
+/// `net`.
+pub fn run(
+    exe: &Path,
+    spec: &RunSpec,
+    work: &Path,
+    timing: &Timing,
+    net: Option<&NetPair>,
+) -> RunOutcome {
+    let timing = &timing.of(spec);
     let t0 = Instant::now();
     let dir = work.join(spec.id());
     let mut out = RunOutcome {
         spec: *spec,
         stats: RoundStats::default(),
-        report: None,
+        reports: Vec::new(),
         error: None,
         totals: LogTotals::default(),
         deadline_misses: 0,
         wall: Duration::ZERO,
         dir: dir.clone(),
     };
-    if let Err(e) = run_inner(exe, spec, &dir, timing, &mut out) {
+    if let Err(e) = run_inner(exe, spec, &dir, timing, net, &mut out) {
         out.error = Some(format!("{e:#}"));
     }
     out.wall = t0.elapsed();
@@ -109,6 +139,7 @@ fn run_inner(
     spec: &RunSpec,
     dir: &Path,
     timing: &Timing,
+    net: Option<&NetPair>,
     out: &mut RunOutcome,
 ) -> anyhow::Result<()> {
     let _ = std::fs::remove_dir_all(dir);
@@ -120,57 +151,80 @@ fn run_inner(
     let rounds = (span.as_nanos() / period.as_nanos()) as usize * 3 / 2 + 200;
     let g = profile::generate(spec, dir, &logs, rounds)
         .with_context(|| format!("cannot write the profiles into {}", dir.display()))?;
-    let report_path = dir.join("report.json");
-    let log_path = dir.join("supervisor.log");
-    let log = std::fs::File::create(&log_path)
-        .with_context(|| format!("cannot create {}", log_path.display()))?;
-    let mut child = Command::new(exe)
-        .arg("run")
-        .arg(&g.app)
-        .arg("--for")
-        .arg(format!("{}ms", timing.run_for().as_millis()))
-        .arg("--report")
-        .arg(&report_path)
-        .stdin(Stdio::null())
-        .stdout(Stdio::from(log.try_clone()?))
-        .stderr(Stdio::from(log))
-        .spawn()
-        .with_context(|| format!("cannot start {}", exe.display()))?;
     let limit = timing.run_for() + Duration::from_secs(90);
-    let start = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait()? {
-            break s;
+    match spec.placement {
+        Placement::Local => {
+            let report = dir.join("report.json");
+            let log = dir.join("supervisor.log");
+            let mut child = supervisor(Command::new(exe), &g.app, timing, None, &report, &log)?;
+            let status = wait(&mut child, limit, &log)?;
+            read_report(&report, out);
+            if !status.success() {
+                anyhow::bail!("the engine run failed ({status}); see {}", log.display());
+            }
         }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            let _ = child.wait();
-            anyhow::bail!(
-                "the run did not end within {} s (see {})",
-                limit.as_secs(),
-                log_path.display()
+        Placement::Remote => {
+            let net = net.context("a remote run needs the network namespaces")?;
+            // The receivers' host first, until its node runs (the senders' engine connects
+            // to it); it runs until the senders' host is done, then stops on SIGINT.
+            let (r_report, r_log) = (dir.join("report-receivers.json"), dir.join("receivers.log"));
+            let (s_report, s_log) = (dir.join("report-senders.json"), dir.join("senders.log"));
+            let mut receivers = Reap(supervisor(
+                with_exe(net.exec(false), exe),
+                &g.app,
+                &Timing {
+                    measure: timing.measure + limit,
+                    ..*timing
+                },
+                Some(RECEIVER_HOST),
+                &r_report,
+                &r_log,
+            )?);
+            wait_for_line(
+                &mut receivers.0,
+                &r_log,
+                "nodes running",
+                Duration::from_secs(60),
+            )?;
+            let mut senders = Reap(supervisor(
+                with_exe(net.exec(true), exe),
+                &g.app,
+                timing,
+                Some(SENDER_HOST),
+                &s_report,
+                &s_log,
+            )?);
+            let s_status = wait(&mut senders.0, limit, &s_log)?;
+            let _ = nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(receivers.0.id() as i32),
+                nix::sys::signal::Signal::SIGINT,
             );
+            let r_status = wait(&mut receivers.0, Duration::from_secs(30), &r_log)?;
+            read_report(&r_report, out);
+            read_report(&s_report, out);
+            if !s_status.success() {
+                anyhow::bail!(
+                    "the senders' engine run failed ({s_status}); see {}",
+                    s_log.display()
+                );
+            }
+            if !r_status.success() {
+                anyhow::bail!(
+                    "the receivers' engine run failed ({r_status}); see {}",
+                    r_log.display()
+                );
+            }
         }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    if let Ok(bytes) = std::fs::read(&report_path) {
-        out.report = serde_json::from_slice(&bytes).ok();
     }
-    if let Some(r) = &out.report {
-        out.deadline_misses = r
-            .nodes
-            .iter()
-            .filter_map(|n| n.report.as_ref())
-            .flat_map(|c| c.components.iter())
-            .map(|c| c.counters.deadline_misses)
-            .sum();
-    }
-    if !status.success() {
-        anyhow::bail!(
-            "the engine run failed ({status}); see {}",
-            log_path.display()
-        );
-    }
+    out.deadline_misses = out
+        .reports
+        .iter()
+        .flat_map(|r| r.nodes.iter())
+        .filter(|n| n.node == profile::SENDER_NODE)
+        .filter_map(|n| n.report.as_ref())
+        .flat_map(|c| c.components.iter())
+        .map(|c| c.counters.deadline_misses)
+        .sum();
     let mut senders = Vec::new();
     for (_, path) in &g.senders {
         let l = analysis::read_log(path)?;
@@ -191,4 +245,102 @@ fn run_inner(
         spec.kind == crate::cells::Kind::Service,
     );
     Ok(())
+}
+
+fn with_exe(mut c: Command, exe: &Path) -> Command {
+    c.arg(exe);
+    c
+}
+
+/// `<cmd> run app --for .. --report .. [--host ..]`, output into `log`.
+fn supervisor(
+    mut cmd: Command,
+    app: &Path,
+    timing: &Timing,
+    host: Option<&str>,
+    report: &Path,
+    log: &Path,
+) -> anyhow::Result<Child> {
+    let file =
+        std::fs::File::create(log).with_context(|| format!("cannot create {}", log.display()))?;
+    cmd.arg("run")
+        .arg(app)
+        .arg("--for")
+        .arg(format!("{}ms", timing.run_for().as_millis()))
+        .arg("--report")
+        .arg(report);
+    if let Some(h) = host {
+        cmd.arg("--host").arg(h);
+    }
+    cmd.stdin(Stdio::null())
+        .stdout(Stdio::from(file.try_clone()?))
+        .stderr(Stdio::from(file))
+        .spawn()
+        .with_context(|| format!("cannot start {:?}", cmd.get_program()))
+}
+
+/// Waits for `child` to end, at most `limit` (then kills it and fails).
+fn wait(child: &mut Child, limit: Duration, log: &Path) -> anyhow::Result<ExitStatus> {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait()? {
+            return Ok(s);
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            anyhow::bail!(
+                "the run did not end within {} s (see {})",
+                limit.as_secs(),
+                log.display()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits until `log` holds a line containing `pat`; fails if `child` ends first or after
+/// `limit`.
+fn wait_for_line(child: &mut Child, log: &Path, pat: &str, limit: Duration) -> anyhow::Result<()> {
+    let start = Instant::now();
+    loop {
+        if std::fs::read_to_string(log).is_ok_and(|s| s.contains(pat)) {
+            return Ok(());
+        }
+        if let Some(s) = child.try_wait()? {
+            anyhow::bail!(
+                "the receivers' supervisor ended ({s}) before its node ran; see {}",
+                log.display()
+            );
+        }
+        if start.elapsed() > limit {
+            anyhow::bail!(
+                "the receivers' node did not run within {} s; see {}",
+                limit.as_secs(),
+                log.display()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn read_report(path: &Path, out: &mut RunOutcome) {
+    if let Some(r) = std::fs::read(path)
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok())
+    {
+        out.reports.push(r);
+    }
+}
+
+/// Kills a supervisor that is still running when a run fails.
+struct Reap(Child);
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
 }

@@ -26,15 +26,28 @@ const TOPOLOGIES: [&str; 4] = ["1:1", "1:M", "N:1", "N:M"];
 const PLACEMENTS: [&str; 2] = ["local", "remote"];
 const PAYLOADS: [&str; 2] = ["int", "1M"];
 
-fn expected_variants(kind: &str, payload: &str) -> BTreeSet<Option<&'static str>> {
-    let v: &[Option<&str>] = match (kind, payload) {
-        ("data", "int") => &[Some("spin"), Some("woken")],
-        ("data" | "event", "1M") => &[Some("zero-copy"), Some("copy-in")],
-        ("event", "int") => &[None],
-        ("service", _) => &[Some("request"), Some("round-trip")],
+fn expected_variants(kind: &str, placement: &str, payload: &str) -> BTreeSet<Option<&'static str>> {
+    let v: &[Option<&str>] = match (kind, placement, payload) {
+        ("data", "local", "int") => &[Some("spin"), Some("woken")],
+        ("data", "remote", "int") => &[Some("woken")],
+        ("data" | "event", "local", "1M") => &[Some("zero-copy"), Some("copy-in")],
+        ("data" | "event", "remote", "1M") => &[Some("copy-in")],
+        ("event", _, "int") => &[None],
+        ("service", _, _) => &[Some("request"), Some("round-trip")],
         _ => &[],
     };
     v.iter().copied().collect()
+}
+
+/// Whether the run could not measure the remote rows here (no network namespaces).
+fn remote_off(cells: &[&Value]) -> bool {
+    let off = cells.iter().any(|c| c["status"] == "skipped");
+    use std::os::unix::fs::MetadataExt as _;
+    let root = std::fs::metadata("/proc/self").is_ok_and(|m| m.uid() == 0);
+    if off && root {
+        panic!("remote cells skipped although this test runs as root: {cells:?}");
+    }
+    off
 }
 
 #[test]
@@ -98,20 +111,22 @@ fn a_quick_run_fills_every_cell_of_table_1() {
                         assert!(c["p50_ms"].is_null(), "{name}");
                         let note = c["note"].as_str().unwrap_or("");
                         assert!(note.contains("exactly one provided port"), "{name}: {note}");
-                    } else if placement == "remote" {
-                        assert_eq!(here.len(), 1, "{name}");
-                        let c = here[0];
-                        assert_eq!(c["status"], "pending", "{name}");
-                        assert!(c["paper_ms"].as_f64().is_some(), "{name}: paper figure");
-                        assert!(
-                            c["p50_ms"].is_null() && c["p99_ms"].is_null() && c["max_ms"].is_null(),
-                            "{name}: a pending cell has no figure"
-                        );
-                        assert_eq!(c["samples"], 0, "{name}");
+                    } else if placement == "remote" && remote_off(&here) {
+                        // No network namespaces (not root): skipped, with the reason.
+                        for c in &here {
+                            assert_eq!(c["status"], "skipped", "{name}");
+                            let note = c["note"].as_str().unwrap_or("");
+                            assert!(note.contains("network namespaces"), "{name}: {note}");
+                            assert!(c["p50_ms"].is_null(), "{name}: no figure");
+                        }
                     } else {
                         let variants: BTreeSet<Option<&str>> =
                             here.iter().map(|c| c["variant"].as_str()).collect();
-                        assert_eq!(variants, expected_variants(kind, payload), "{name}");
+                        assert_eq!(
+                            variants,
+                            expected_variants(kind, placement, payload),
+                            "{name}"
+                        );
                         for c in &here {
                             let label = format!("{name} {:?}", c["variant"]);
                             assert_eq!(c["status"], "measured", "{label}: {:?}", c["note"]);
@@ -131,8 +146,8 @@ fn a_quick_run_fills_every_cell_of_table_1() {
         }
     }
     assert_eq!(seen, cells.len(), "cells outside the table");
-    // 36 measured local cells, 20 pending remote ones, 8 NA.
-    assert_eq!(cells.len(), 64);
+    // 36 local cells, 24 remote ones, 8 NA.
+    assert_eq!(cells.len(), 68);
 
     let copy = &json["copy_benchmark"];
     assert_eq!(copy["paper_ms"], 7.61);
@@ -266,12 +281,6 @@ fn props(list: &[(&str, &str)]) -> Properties {
     p
 }
 
-/// Components that call a typed port handle of rt-executor which allocates by itself:
-/// `InputPort::receive` (its payload check builds a `PayloadType`, with a `String`) and
-/// `RequiredPort::call_nonblocking` (the same, to tell a slice request from a value). Their
-/// callbacks are counted and reported, but only the rest is asserted to be allocation-free.
-const PLATFORM_ALLOCATES: [&str; 5] = ["rd", "rz", "rc", "ss", "sb"];
-
 #[test]
 fn latency_components_allocate_nothing_in_steady_state() {
     let ns = format!("lt-alloc-{}", std::process::id());
@@ -377,25 +386,14 @@ fn latency_components_allocate_nothing_in_steady_state() {
     let _ = remove_namespace(&ns);
 
     eprintln!("allocations in {CYCLES} cycles, by component: {by:?}; stepping thread: {stepping}");
-    let mine: Vec<&(&str, u64)> = by
-        .iter()
-        .filter(|(n, _)| !PLATFORM_ALLOCATES.contains(n))
-        .collect();
     assert!(
-        mine.iter().all(|(_, n)| *n == 0),
+        by.iter().all(|(_, n)| *n == 0),
         "allocations in {CYCLES} cycles, by component: {by:?}"
     );
-    // Everything the stepping thread allocated happened inside the components that call the
-    // allocating typed handles: the executor's cycle and every other callback allocate nothing.
-    let platform: u64 = by
-        .iter()
-        .filter(|(n, _)| PLATFORM_ALLOCATES.contains(n))
-        .map(|(_, n)| n)
-        .sum();
+    // Nothing else on the stepping thread either: the executor's cycle allocates nothing.
     assert_eq!(
-        stepping, platform,
-        "the stepping thread allocated {stepping} times, the components calling allocating \
-         typed handles {platform} ({by:?})"
+        stepping, 0,
+        "the stepping thread allocated {stepping} times ({by:?})"
     );
 
     // And the messages went through.

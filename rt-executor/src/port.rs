@@ -119,12 +119,19 @@ unsafe impl PortData for () {
 pub trait PortPayload: 'static {
     /// The element type (the type itself for fixed-size payloads, `u8` for `str`).
     type Element: PortData;
+    /// The canonical name ([`PayloadType::name`]), for checks on the realtime path that must
+    /// not build a [`PayloadType`] (its name is a `String`).
+    const NAME: &'static str;
+    /// Whether this is a variable-length slice ([`PayloadType::slice`]).
+    const SLICE: bool;
     /// The payload description.
     fn payload_type() -> PayloadType;
 }
 
 impl<T: PortData> PortPayload for T {
     type Element = T;
+    const NAME: &'static str = T::TYPE_NAME;
+    const SLICE: bool = false;
     fn payload_type() -> PayloadType {
         PayloadType {
             name: T::TYPE_NAME.to_string(),
@@ -137,6 +144,8 @@ impl<T: PortData> PortPayload for T {
 
 impl<T: PortData> PortPayload for [T] {
     type Element = T;
+    const NAME: &'static str = T::SLICE_NAME;
+    const SLICE: bool = true;
     fn payload_type() -> PayloadType {
         PayloadType {
             name: T::SLICE_NAME.to_string(),
@@ -149,6 +158,8 @@ impl<T: PortData> PortPayload for [T] {
 
 impl PortPayload for str {
     type Element = u8;
+    const NAME: &'static str = "str";
+    const SLICE: bool = true;
     fn payload_type() -> PayloadType {
         PayloadType {
             name: "str".to_string(),
@@ -1004,8 +1015,7 @@ fn payload_fits<T: ?Sized + PortPayload>(raw: &RawSample) -> bool {
     let size = std::mem::size_of::<T::Element>();
     let align = std::mem::align_of::<T::Element>();
     let aligned = (raw.ptr.as_ptr() as usize).is_multiple_of(align);
-    let t = T::payload_type();
-    let size_ok = if t.slice {
+    let size_ok = if T::SLICE {
         size == 0 || raw.bytes.is_multiple_of(size)
     } else {
         raw.bytes >= size
@@ -1162,7 +1172,7 @@ impl<'a> Event<'a> {
 
     /// The payload as `T`; an error if the port carries another type or the bytes are malformed.
     pub fn get<T: ?Sized + ViewPayload>(&self) -> Result<&T, PortReceiveError> {
-        if T::payload_type().name != self.payload_type.name {
+        if T::NAME != self.payload_type.name {
             return Err(PortReceiveError::Malformed);
         }
         T::view(self.bytes)
@@ -1381,7 +1391,7 @@ impl RequiredPort {
     ) -> Result<CallId, PortSendError> {
         let bytes = payload_bytes(request);
         let elem = std::mem::size_of::<<M::Request as PortPayload>::Element>().max(1);
-        let len = if <M::Request as PortPayload>::payload_type().slice {
+        let len = if <M::Request as PortPayload>::SLICE {
             bytes.len() / elem
         } else {
             1
