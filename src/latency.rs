@@ -76,6 +76,8 @@ struct LatencyOutput {
     kernel: String,
     preempt_rt: bool,
     memory_locked: bool,
+    /// The PM QoS CPU latency request held while measuring (µs), as cyclictest holds one.
+    cpu_latency_us: Option<u32>,
     cpu: String,
     warnings: Vec<String>,
     cores: Vec<CoreFigures>,
@@ -169,6 +171,7 @@ pub fn run(args: LatencyArgs) -> anyhow::Result<()> {
         kernel: report.host.kernel.clone(),
         preempt_rt: report.host.preempt_rt,
         memory_locked: report.host.memory_locked,
+        cpu_latency_us: report.host.cpu_latency_us,
         cpu: report.host.cpu.clone(),
         warnings: report
             .host

@@ -159,6 +159,12 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
         None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("results"),
     };
     std::fs::create_dir_all(&work)?;
+    // The whole benchmark (engines, raw iceoryx2, the copy row) runs under one PM QoS CPU
+    // latency request, the one the engines hold themselves while they run realtime executors
+    // (0 µs unless OPROS_CPU_LATENCY_US says otherwise), so that every row sees the same idle
+    // states.
+    let cpu_latency = rt_executor::container::default_cpu_latency()
+        .and_then(|max| rt_executor::realtime::hold_cpu_latency(max).ok());
     let load_before = results::load_average();
 
     let selected = |id: &str| cli.only.as_deref().is_none_or(|f| id.contains(f));
@@ -203,7 +209,19 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
     );
     pb.enable_steady_tick(Duration::from_millis(200));
 
+    // Each raw iceoryx2 case runs right after the platform cell it is compared with, so that
+    // the two see the same state of this (shared, drifting) machine.
     let mut outcomes = Vec::new();
+    let mut raw_outcomes = Vec::new();
+    let run_raw = |case: &raw::RawCase, raw_outcomes: &mut Vec<raw::RawOutcome>| {
+        pb.set_message(case.id());
+        let o = raw::run(&exe, case, &work, &timing);
+        if let Some(e) = &o.error {
+            pb.println(format!("{} failed: {e}", case.id()));
+        }
+        raw_outcomes.push(o);
+        pb.inc(1);
+    };
     for spec in &runs {
         pb.set_message(spec.id());
         let o = run::run(&exe, spec, &work, &timing, net.as_ref());
@@ -212,16 +230,12 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
         }
         outcomes.push(o);
         pb.inc(1);
-    }
-    let mut raw_outcomes = Vec::new();
-    for case in &raws {
-        pb.set_message(case.id());
-        let o = raw::run(&exe, case, &work, &timing);
-        if let Some(e) = &o.error {
-            pb.println(format!("{} failed: {e}", case.id()));
+        for case in raws.iter().filter(|c| c.platform_run() == *spec) {
+            run_raw(case, &mut raw_outcomes);
         }
-        raw_outcomes.push(o);
-        pb.inc(1);
+    }
+    for case in raws.iter().filter(|c| !runs.contains(&c.platform_run())) {
+        run_raw(case, &mut raw_outcomes);
     }
     pb.set_message("copy benchmark");
     let copy_period = Duration::from_millis(2);
@@ -260,6 +274,7 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
         v
     };
     host.copy_obtained = copy_obtained;
+    host.cpu_latency_us = cpu_latency.as_ref().map(|h| h.us());
     if host.cpu.is_empty() {
         let h = rt_executor::realtime::setup_process(false);
         host.cpu = h.cpu;

@@ -36,14 +36,16 @@ fn header_lines(r: &Results) -> Vec<String> {
     let h = &r.host;
     let mut v = vec![
         format!(
-            "host: {} | {} cores | kernel {} | PREEMPT_RT: {} | RT throttling: {} | mlockall: {}",
+            "host: {} | {} cores | kernel {} | PREEMPT_RT: {} | RT throttling: {} | mlockall: {} | CPU latency request: {}",
             h.cpu,
             h.cores,
             h.kernel,
             if h.preempt_rt { "yes" } else { "no" },
             h.rt_throttling
                 .map_or("off".into(), |s| format!("{:.0} %", s * 100.0)),
-            if h.memory_locked { "yes" } else { "no" }
+            if h.memory_locked { "yes" } else { "no" },
+            h.cpu_latency_us
+                .map_or("none".into(), |us| format!("{us} µs (idle cores poll)"))
         ),
         format!(
             "senders (periodic executor): obtained {}",

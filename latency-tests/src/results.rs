@@ -171,6 +171,9 @@ pub struct Host {
     pub copy_obtained: String,
     /// Anything the engines were denied.
     pub denied: Vec<String>,
+    /// The PM QoS CPU latency request (µs) held for the whole benchmark, if it was granted.
+    #[serde(default)]
+    pub cpu_latency_us: Option<u32>,
 }
 
 /// The copy benchmark row.

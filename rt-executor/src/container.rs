@@ -51,6 +51,29 @@ pub struct ContainerConfig {
     /// Where the automatic spread starts (0: the highest-numbered core). Engines of one
     /// application use different offsets, so that their executors spread over the host.
     pub auto_core_offset: usize,
+    /// While a `SCHED_FIFO` / `SCHED_RR` executor runs, hold a PM QoS CPU latency request of
+    /// this much ([`realtime::hold_cpu_latency`]: idle cores that take longer to wake are not
+    /// used). Default: 0 µs, as cyclictest does, unless the environment variable
+    /// `OPROS_CPU_LATENCY_US` says another number of µs or `off` (then `None`: no request).
+    pub cpu_latency: Option<Duration>,
+}
+
+/// The default of [`ContainerConfig::cpu_latency`]: `OPROS_CPU_LATENCY_US` (µs, or `off`),
+/// else 0 µs.
+pub fn default_cpu_latency() -> Option<Duration> {
+    match std::env::var("OPROS_CPU_LATENCY_US") {
+        Ok(v) if v.trim().eq_ignore_ascii_case("off") => None,
+        Ok(v) => match v.trim().parse::<u64>() {
+            Ok(us) => Some(Duration::from_micros(us)),
+            Err(_) => {
+                tracing::warn!(
+                    "OPROS_CPU_LATENCY_US={v:?} is neither a number of µs nor `off`; using 0 µs"
+                );
+                Some(Duration::ZERO)
+            }
+        },
+        Err(_) => Some(Duration::ZERO),
+    }
 }
 
 impl Default for ContainerConfig {
@@ -62,6 +85,7 @@ impl Default for ContainerConfig {
             start_delay: Duration::from_millis(2),
             cores: None,
             auto_core_offset: 0,
+            cpu_latency: default_cpu_latency(),
         }
     }
 }
@@ -158,6 +182,7 @@ pub struct Container {
     monitor: Option<MonitorHandle>,
     started: bool,
     host: Option<HostReport>,
+    cpu_latency_hold: Option<realtime::CpuLatencyHold>,
     stop_failures: Vec<String>,
 }
 
@@ -183,6 +208,7 @@ impl Container {
             monitor: None,
             started: false,
             host: None,
+            cpu_latency_hold: None,
             stop_failures: Vec::new(),
         }
     }
@@ -346,8 +372,18 @@ impl Container {
     }
 
     fn spawn_executors(&mut self) -> Result<(), ContainerError> {
-        self.host = Some(realtime::setup_process(self.config.lock_memory));
+        let mut host = realtime::setup_process(self.config.lock_memory);
         let plans = self.plan();
+        let realtime = plans.iter().any(|p| p.config.policy != SchedPolicy::Other);
+        if let (true, Some(max), None) = (realtime, self.config.cpu_latency, &self.cpu_latency_hold)
+        {
+            match realtime::hold_cpu_latency(max) {
+                Ok(h) => self.cpu_latency_hold = Some(h),
+                Err(e) => host.warnings.push(e),
+            }
+        }
+        host.cpu_latency_us = self.cpu_latency_hold.as_ref().map(|h| h.us());
+        self.host = Some(host);
         let mut monitor_priority: Option<(SchedPolicy, u8)> = None;
         let mut periodic = Vec::new();
         for plan in plans {

@@ -233,6 +233,19 @@ pub fn lock_all_memory() -> Result<(), OsError> {
     }
 }
 
+/// Opens a PM QoS CPU latency request (`/dev/cpu_dma_latency`) of `us` microseconds: while the
+/// returned file stays open, the kernel keeps every core out of idle states whose exit latency
+/// exceeds it (0: idle cores poll instead of halting). Closing the file withdraws the request.
+pub fn open_cpu_latency_request(us: u32) -> std::io::Result<std::fs::File> {
+    use std::io::Write as _;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")?;
+    // The kernel takes a binary s32 (or a hex string).
+    f.write_all(&(us.min(i32::MAX as u32) as i32).to_ne_bytes())?;
+    Ok(f)
+}
+
 /// Touches `bytes` of the calling thread's stack so that its pages are mapped (and, after
 /// `mlockall`, resident) before the first cycle. Returns the number of bytes touched.
 #[inline(never)]

@@ -5,6 +5,7 @@
 //! denied and how to grant it, and [`RtObtained`] / [`HostReport`] state what the run really got.
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
@@ -58,6 +59,9 @@ pub struct HostReport {
     pub rt_throttling: Option<f64>,
     /// Whether `mlockall` succeeded.
     pub memory_locked: bool,
+    /// The PM QoS CPU latency request (µs) this process holds, if any ([`hold_cpu_latency`]).
+    #[serde(default)]
+    pub cpu_latency_us: Option<u32>,
     /// Warnings about what was denied.
     pub warnings: Vec<String>,
 }
@@ -150,7 +154,49 @@ pub fn setup_process(lock_memory: bool) -> HostReport {
         allowed_cores: os::allowed_cores(),
         rt_throttling: os::rt_throttling(),
         memory_locked,
+        cpu_latency_us: None,
         warnings,
+    }
+}
+
+/// A PM QoS CPU latency request held by this process (see [`hold_cpu_latency`]); withdrawn when
+/// dropped.
+#[derive(Debug)]
+pub struct CpuLatencyHold {
+    _file: std::fs::File,
+    us: u32,
+}
+
+impl CpuLatencyHold {
+    /// The requested worst-case exit latency of an idle core, in µs.
+    pub fn us(&self) -> u32 {
+        self.us
+    }
+}
+
+static WARNED_CPU_LATENCY: AtomicBool = AtomicBool::new(false);
+
+/// Asks the kernel to keep every core out of idle states that take longer than `max` to leave,
+/// for as long as the returned hold lives: what cyclictest does (`/dev/cpu_dma_latency`, 0 µs by
+/// default). A realtime thread woken on an idle core otherwise first waits for the core to wake
+/// up: tens of µs from a halted virtual CPU (measured here: a woken iceoryx2 receiver's p50 fell
+/// from 44 µs to 10 µs with the request at 0), up to hundreds from a deep C-state. The price is
+/// power: idle cores poll. On denial (the device is root-only) one warning names how to grant
+/// it, and the error is returned.
+pub fn hold_cpu_latency(max: Duration) -> Result<CpuLatencyHold, String> {
+    let us = max.as_micros().min(u32::MAX as u128) as u32;
+    match os::open_cpu_latency_request(us) {
+        Ok(f) => Ok(CpuLatencyHold { _file: f, us }),
+        Err(e) => {
+            let msg = format!(
+                "the CPU latency request ({us} µs on /dev/cpu_dma_latency) was denied ({e}): idle \
+                 cores may halt, and a thread woken on one waits for it to wake up. Run as root, \
+                 or give the user write access to /dev/cpu_dma_latency (a udev rule); \
+                 OPROS_CPU_LATENCY_US=off stops asking."
+            );
+            warn_once(&WARNED_CPU_LATENCY, &msg);
+            Err(msg)
+        }
     }
 }
 
@@ -158,7 +204,7 @@ impl HostReport {
     /// One line for the head of a report.
     pub fn summary(&self) -> String {
         format!(
-            "{} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | mlockall: {} | RT throttling: {}",
+            "{} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | mlockall: {} | RT throttling: {} | CPU latency request: {}",
             self.cpu,
             self.online_cores,
             self.allowed_cores,
@@ -167,6 +213,8 @@ impl HostReport {
             if self.memory_locked { "yes" } else { "no" },
             self.rt_throttling
                 .map_or("off".to_string(), |s| format!("{:.0} %", s * 100.0)),
+            self.cpu_latency_us
+                .map_or("none".to_string(), |us| format!("{us} µs")),
         )
     }
 }
