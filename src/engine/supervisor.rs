@@ -646,11 +646,18 @@ fn print_summary(r: &RunReport) {
     for n in &r.nodes {
         by_node.insert(&n.node, n);
     }
+    let h = &r.host;
     eprintln!(
-        "opros: '{}' ran {:.1} s; {}",
+        "opros: '{}' ran {:.1} s; {} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | RT throttling: {}",
         r.application,
         r.duration_s,
-        r.host.summary()
+        h.cpu,
+        h.online_cores,
+        h.allowed_cores,
+        h.kernel,
+        if h.preempt_rt { "yes" } else { "no" },
+        h.rt_throttling
+            .map_or("off".to_string(), |s| format!("{:.0} %", s * 100.0)),
     );
     for n in &r.remote_nodes {
         eprintln!(
@@ -702,6 +709,13 @@ fn print_summary(r: &RunReport) {
             eprintln!("    no report (the engine did not stop cleanly)");
             continue;
         };
+        eprintln!(
+            "    engine: mlockall {}, CPU latency request {}",
+            if rep.host.memory_locked { "yes" } else { "no" },
+            rep.host
+                .cpu_latency_us
+                .map_or("none".to_string(), |us| format!("{us} µs"))
+        );
         for e in &rep.executors {
             let ob = e
                 .obtained
