@@ -75,6 +75,8 @@ struct LatencyOutput {
     requested_priority: u8,
     kernel: String,
     preempt_rt: bool,
+    /// The kernel's preemption model (none, voluntary, full, lazy, rt), if known.
+    preemption: Option<String>,
     memory_locked: bool,
     /// The PM QoS CPU latency request held while measuring (µs), as cyclictest holds one.
     cpu_latency_us: Option<u32>,
@@ -170,6 +172,7 @@ pub fn run(args: LatencyArgs) -> anyhow::Result<()> {
         requested_priority: priority,
         kernel: report.host.kernel.clone(),
         preempt_rt: report.host.preempt_rt,
+        preemption: report.host.preemption.clone(),
         memory_locked: report.host.memory_locked,
         cpu_latency_us: report.host.cpu_latency_us,
         cpu: report.host.cpu.clone(),

@@ -281,6 +281,7 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
         host.cores = h.online_cores;
         host.kernel = h.kernel;
         host.preempt_rt = h.preempt_rt;
+        host.preemption = h.preemption;
         host.rt_throttling = h.rt_throttling;
     }
     let results = Results {

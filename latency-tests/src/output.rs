@@ -36,11 +36,12 @@ fn header_lines(r: &Results) -> Vec<String> {
     let h = &r.host;
     let mut v = vec![
         format!(
-            "host: {} | {} cores | kernel {} | PREEMPT_RT: {} | RT throttling: {} | mlockall: {} | CPU latency request: {}",
+            "host: {} | {} cores | kernel {} | PREEMPT_RT: {} | preemption: {} | RT throttling: {} | mlockall: {} | CPU latency request: {}",
             h.cpu,
             h.cores,
             h.kernel,
             if h.preempt_rt { "yes" } else { "no" },
+            h.preemption.as_deref().unwrap_or("unknown"),
             h.rt_throttling
                 .map_or("off".into(), |s| format!("{:.0} %", s * 100.0)),
             if h.memory_locked { "yes" } else { "no" },

@@ -151,6 +151,9 @@ pub struct Host {
     pub kernel: String,
     /// Whether the kernel is PREEMPT_RT.
     pub preempt_rt: bool,
+    /// The kernel's preemption model, if known.
+    #[serde(default)]
+    pub preemption: Option<String>,
     /// RT throttling share, if on.
     pub rt_throttling: Option<f64>,
     /// Whether every engine locked its memory.
@@ -377,6 +380,7 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
                 h.cores = c.host.online_cores;
                 h.kernel = c.host.kernel.clone();
                 h.preempt_rt = c.host.preempt_rt;
+                h.preemption = c.host.preemption.clone();
                 h.rt_throttling = c.host.rt_throttling;
                 any = true;
             }

@@ -309,6 +309,58 @@ pub fn kernel_is_preempt_rt() -> bool {
     kernel_version().contains("PREEMPT_RT")
 }
 
+/// The kernel's preemption model: `none`, `voluntary`, `full`, `lazy` or `rt`, from (in this
+/// order) PREEMPT_RT, `/sys/kernel/debug/sched/preempt` (the chosen model of a PREEMPT_DYNAMIC
+/// kernel), `preempt=` on the kernel command line, the kernel configuration (`/proc/config.gz`
+/// or `/boot/config-<release>`); `None` if none of them tells.
+pub fn kernel_preemption() -> Option<String> {
+    if kernel_is_preempt_rt() {
+        return Some("rt".into());
+    }
+    if let Ok(s) = std::fs::read_to_string("/sys/kernel/debug/sched/preempt")
+        && let Some(m) = s
+            .split_whitespace()
+            .find(|w| w.starts_with('(') && w.ends_with(')'))
+    {
+        return Some(m.trim_matches(|c| c == '(' || c == ')').to_string());
+    }
+    if let Ok(cmdline) = std::fs::read_to_string("/proc/cmdline")
+        && let Some(v) = cmdline
+            .split_whitespace()
+            .take_while(|w| *w != "--")
+            .find_map(|w| w.strip_prefix("preempt="))
+    {
+        return Some(v.to_string());
+    }
+    let config = read_kernel_config()?;
+    let set = |k: &str| config.lines().any(|l| l.trim() == format!("{k}=y"));
+    [
+        ("CONFIG_PREEMPT_RT", "rt"),
+        ("CONFIG_PREEMPT_LAZY", "lazy"),
+        ("CONFIG_PREEMPT", "full"),
+        ("CONFIG_PREEMPT_VOLUNTARY", "voluntary"),
+        ("CONFIG_PREEMPT_NONE", "none"),
+    ]
+    .into_iter()
+    .find(|(k, _)| set(k))
+    .map(|(_, v)| v.to_string())
+}
+
+fn read_kernel_config() -> Option<String> {
+    use std::io::Read as _;
+    if let Ok(f) = std::fs::File::open("/proc/config.gz") {
+        let mut s = String::new();
+        if flate2::read::GzDecoder::new(f)
+            .read_to_string(&mut s)
+            .is_ok()
+        {
+            return Some(s);
+        }
+    }
+    let release = kernel_version().split(' ').next()?.to_string();
+    std::fs::read_to_string(format!("/boot/config-{release}")).ok()
+}
+
 /// `uname -r` and `uname -v` joined by a space.
 pub fn kernel_version() -> String {
     // SAFETY: utsname is plain data; zeroed is a valid value.

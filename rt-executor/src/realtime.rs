@@ -49,6 +49,9 @@ pub struct HostReport {
     pub kernel: String,
     /// Whether the kernel is PREEMPT_RT.
     pub preempt_rt: bool,
+    /// The kernel's preemption model (`none`, `voluntary`, `full`, `lazy`, `rt`), if known.
+    #[serde(default)]
+    pub preemption: Option<String>,
     /// CPU model.
     pub cpu: String,
     /// Online cores.
@@ -69,6 +72,7 @@ pub struct HostReport {
 static WARNED_SCHED: AtomicBool = AtomicBool::new(false);
 static WARNED_AFFINITY: AtomicBool = AtomicBool::new(false);
 static WARNED_MLOCK: AtomicBool = AtomicBool::new(false);
+static WARNED_PREEMPTION: AtomicBool = AtomicBool::new(false);
 
 fn warn_once(flag: &AtomicBool, msg: &str) {
     if !flag.swap(true, Ordering::Relaxed) {
@@ -129,6 +133,18 @@ pub fn apply_to_current_thread(req: &ThreadRtRequest) -> RtObtained {
 /// Process-wide setup: locks memory if asked, and reads the host facts.
 pub fn setup_process(lock_memory: bool) -> HostReport {
     let mut warnings = Vec::new();
+    let preemption = os::kernel_preemption();
+    if let Some(p @ ("none" | "voluntary")) = preemption.as_deref() {
+        warn_once(
+            &WARNED_PREEMPTION,
+            &format!(
+                "the kernel's preemption model is '{p}': a task running kernel code is not \
+                 preempted, so a realtime thread woken on its core waits until it leaves the \
+                 kernel (up to milliseconds). Boot with preempt=full (a PREEMPT_DYNAMIC kernel) \
+                 or use a PREEMPT_RT kernel for realtime loops."
+            ),
+        );
+    }
     let mut memory_locked = false;
     if lock_memory {
         match os::lock_all_memory() {
@@ -149,6 +165,7 @@ pub fn setup_process(lock_memory: bool) -> HostReport {
     HostReport {
         kernel: os::kernel_version(),
         preempt_rt: os::kernel_is_preempt_rt(),
+        preemption,
         cpu: os::cpu_model(),
         online_cores: os::online_cores(),
         allowed_cores: os::allowed_cores(),
@@ -204,12 +221,13 @@ impl HostReport {
     /// One line for the head of a report.
     pub fn summary(&self) -> String {
         format!(
-            "{} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | mlockall: {} | RT throttling: {} | CPU latency request: {}",
+            "{} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | preemption: {} | mlockall: {} | RT throttling: {} | CPU latency request: {}",
             self.cpu,
             self.online_cores,
             self.allowed_cores,
             self.kernel,
             if self.preempt_rt { "yes" } else { "no" },
+            self.preemption.as_deref().unwrap_or("unknown"),
             if self.memory_locked { "yes" } else { "no" },
             self.rt_throttling
                 .map_or("off".to_string(), |s| format!("{:.0} %", s * 100.0)),
@@ -222,6 +240,22 @@ impl HostReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_preemption_model_is_one_the_kernel_knows() {
+        let p = os::kernel_preemption();
+        assert!(
+            matches!(
+                p.as_deref(),
+                None | Some("none" | "voluntary" | "full" | "lazy" | "rt")
+            ),
+            "{p:?}"
+        );
+        assert_eq!(setup_process(false).preemption, p);
+        if os::kernel_is_preempt_rt() {
+            assert_eq!(p.as_deref(), Some("rt"));
+        }
+    }
 
     #[test]
     fn obtained_reflects_the_kernel() {

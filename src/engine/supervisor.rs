@@ -648,7 +648,7 @@ fn print_summary(r: &RunReport) {
     }
     let h = &r.host;
     eprintln!(
-        "opros: '{}' ran {:.1} s; {} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | RT throttling: {}",
+        "opros: '{}' ran {:.1} s; {} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | preemption: {} | RT throttling: {}",
         r.application,
         r.duration_s,
         h.cpu,
@@ -656,6 +656,7 @@ fn print_summary(r: &RunReport) {
         h.allowed_cores,
         h.kernel,
         if h.preempt_rt { "yes" } else { "no" },
+        h.preemption.as_deref().unwrap_or("unknown"),
         h.rt_throttling
             .map_or("off".to_string(), |s| format!("{:.0} %", s * 100.0)),
     );
