@@ -247,9 +247,19 @@ fn cris_drive_cia402_moves_the_simulated_drives_and_releases_them() {
         "x never decreases: {x:?}"
     );
     assert!(stdout.contains("CANopen: SDO"), "{stdout}");
-    // Released: Shutdown (Ready to switch on) and NMT pre-operational, at rest.
+    // Released: Shutdown (Ready to switch on) and NMT pre-operational, at rest. The last frames
+    // the CLI wrote before it exited may still be in the pseudo-terminal when it is gone: the
+    // simulator gets up to 3 s to read them.
     for node in [2, 3] {
-        let s = sim.snapshot(node).unwrap();
+        let released = |s: &::cris::cia402::sim::DriveSimSnapshot| {
+            s.state == State::ReadyToSwitchOn && s.nmt == NmtState::PreOperational
+        };
+        let t0 = std::time::Instant::now();
+        let mut s = sim.snapshot(node).unwrap();
+        while !released(&s) && t0.elapsed() < std::time::Duration::from_secs(3) {
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            s = sim.snapshot(node).unwrap();
+        }
         assert_eq!(s.state, State::ReadyToSwitchOn, "{s:?}");
         assert_eq!(s.nmt, NmtState::PreOperational);
         assert_eq!((s.target_velocity, s.velocity), (0, 0));
