@@ -176,7 +176,7 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
     // cells are skipped, with the reason.
     let mut remote_off = None;
     let net = if runs.iter().any(|r| r.placement == cells::Placement::Remote) {
-        match netns::NetPair::create() {
+        match netns::create() {
             Ok(n) => Some(n),
             Err(e) => {
                 let why = format!(

@@ -34,8 +34,8 @@ impl Timing {
     pub fn of(&self, spec: &RunSpec) -> Timing {
         let period = spec.period();
         let share = match spec.placement {
-            crate::cells::Placement::Local => 1.0,
-            crate::cells::Placement::Remote => 0.5,
+            Placement::Local => 1.0,
+            Placement::Remote => 0.5,
         };
         Timing {
             warmup: self.warmup.max(period * 5),

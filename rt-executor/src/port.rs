@@ -125,49 +125,32 @@ pub trait PortPayload: 'static {
     /// Whether this is a variable-length slice ([`PayloadType::slice`]).
     const SLICE: bool;
     /// The payload description.
-    fn payload_type() -> PayloadType;
+    fn payload_type() -> PayloadType {
+        PayloadType {
+            name: Self::NAME.to_string(),
+            element_size: std::mem::size_of::<Self::Element>(),
+            element_align: std::mem::align_of::<Self::Element>(),
+            slice: Self::SLICE,
+        }
+    }
 }
 
 impl<T: PortData> PortPayload for T {
     type Element = T;
     const NAME: &'static str = T::TYPE_NAME;
     const SLICE: bool = false;
-    fn payload_type() -> PayloadType {
-        PayloadType {
-            name: T::TYPE_NAME.to_string(),
-            element_size: std::mem::size_of::<T>(),
-            element_align: std::mem::align_of::<T>(),
-            slice: false,
-        }
-    }
 }
 
 impl<T: PortData> PortPayload for [T] {
     type Element = T;
     const NAME: &'static str = T::SLICE_NAME;
     const SLICE: bool = true;
-    fn payload_type() -> PayloadType {
-        PayloadType {
-            name: T::SLICE_NAME.to_string(),
-            element_size: std::mem::size_of::<T>(),
-            element_align: std::mem::align_of::<T>(),
-            slice: true,
-        }
-    }
 }
 
 impl PortPayload for str {
     type Element = u8;
     const NAME: &'static str = "str";
     const SLICE: bool = true;
-    fn payload_type() -> PayloadType {
-        PayloadType {
-            name: "str".to_string(),
-            element_size: 1,
-            element_align: 1,
-            slice: true,
-        }
-    }
 }
 
 // ---------------------------------------------------------------------------------------------

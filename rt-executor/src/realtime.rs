@@ -196,10 +196,10 @@ static WARNED_CPU_LATENCY: AtomicBool = AtomicBool::new(false);
 /// Asks the kernel to keep every core out of idle states that take longer than `max` to leave,
 /// for as long as the returned hold lives: what cyclictest does (`/dev/cpu_dma_latency`, 0 µs by
 /// default). A realtime thread woken on an idle core otherwise first waits for the core to wake
-/// up: tens of µs from a halted virtual CPU (measured here: a woken iceoryx2 receiver's p50 fell
-/// from 44 µs to 10 µs with the request at 0), up to hundreds from a deep C-state. The price is
-/// power: idle cores poll. On denial (the device is root-only) one warning names how to grant
-/// it, and the error is returned.
+/// up (measured here, on a VM whose idle cores halt: a woken iceoryx2 receiver's p50 fell from
+/// 44 µs to 10–28 µs, over five runs, with the request at 0). The price is power: idle cores
+/// poll. On denial (the device is root-only) one warning names how to grant it, and the error
+/// is returned.
 pub fn hold_cpu_latency(max: Duration) -> Result<CpuLatencyHold, String> {
     let us = max.as_micros().min(u32::MAX as u128) as u32;
     match os::open_cpu_latency_request(us) {

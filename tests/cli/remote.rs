@@ -4,93 +4,38 @@
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-/// Two network namespaces (`10.77.0.1/24`, `10.77.0.2/24` on a veth pair, loopback up), with
-/// names unique to this test; deleted when dropped, also when the test fails.
-struct NetPair {
-    a: String,
-    b: String,
+use opros::netns::NetPair;
+
+/// The two hosts of these tests: `10.77.0.1` (a) and `10.77.0.2` (b).
+fn net_pair() -> Result<NetPair, String> {
+    NetPair::create("opr", "10.77.0.1", "10.77.0.2")
 }
 
-fn ip(args: &[&str]) -> Result<(), String> {
-    let out = Command::new("ip")
+/// `ip netns exec <a or b> opros run ...`, its stderr lines on a channel.
+fn opros_run(net: &NetPair, in_a: bool, args: &[&str]) -> (Child, mpsc::Receiver<String>) {
+    let mut child = net
+        .exec(in_a)
+        .arg(env!("CARGO_BIN_EXE_opros"))
+        .arg("run")
         .args(args)
-        .output()
-        .map_err(|e| format!("ip {}: {e}", args.join(" ")))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "ip {}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&out.stderr).trim()
-        ))
-    }
-}
-
-impl NetPair {
-    fn create() -> Result<NetPair, String> {
-        static N: AtomicU64 = AtomicU64::new(0);
-        let tag = format!(
-            "{}{}",
-            std::process::id() % 100_000,
-            N.fetch_add(1, Ordering::Relaxed)
-        );
-        let pair = NetPair {
-            a: format!("opr{tag}a"),
-            b: format!("opr{tag}b"),
-        };
-        let (va, vb) = (format!("opr{tag}va"), format!("opr{tag}vb"));
-        ip(&["netns", "add", &pair.a])?;
-        ip(&["netns", "add", &pair.b])?;
-        ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb])?;
-        let set = |name: &str, ns: &str, addr: &str| -> Result<(), String> {
-            ip(&["link", "set", name, "netns", ns])?;
-            ip(&["-n", ns, "addr", "add", addr, "dev", name])?;
-            ip(&["-n", ns, "link", "set", name, "up"])?;
-            ip(&["-n", ns, "link", "set", "lo", "up"])
-        };
-        if let Err(e) = set(&va, &pair.a, "10.77.0.1/24") {
-            let _ = ip(&["link", "del", &va]);
-            return Err(e);
-        }
-        set(&vb, &pair.b, "10.77.0.2/24")?;
-        Ok(pair)
-    }
-
-    /// `ip netns exec NS opros run ...`, its stderr lines on a channel.
-    fn opros_run(&self, in_a: bool, args: &[&str]) -> (Child, mpsc::Receiver<String>) {
-        let mut child = Command::new("ip")
-            .args(["netns", "exec", if in_a { &self.a } else { &self.b }])
-            .arg(env!("CARGO_BIN_EXE_opros"))
-            .arg("run")
-            .args(args)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let (tx, rx) = mpsc::channel();
-        let err = child.stderr.take().unwrap();
-        std::thread::spawn(move || {
-            for line in BufReader::new(err).lines() {
-                let Ok(l) = line else { return };
-                if tx.send(l).is_err() {
-                    return;
-                }
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = mpsc::channel();
+    let err = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(err).lines() {
+            let Ok(l) = line else { return };
+            if tx.send(l).is_err() {
+                return;
             }
-        });
-        (child, rx)
-    }
-}
-
-impl Drop for NetPair {
-    fn drop(&mut self) {
-        let _ = ip(&["netns", "del", &self.a]);
-        let _ = ip(&["netns", "del", &self.b]);
-    }
+        }
+    });
+    (child, rx)
 }
 
 /// Kills a child that is still running when the test ends (a failed assertion).
@@ -182,7 +127,7 @@ fn port<'a>(c: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
 
 #[test]
 fn the_helloworld_on_two_hosts_exchanges_data_events_and_calls_over_zenoh() {
-    let net = match NetPair::create() {
+    let net = match net_pair() {
         Ok(n) => n,
         Err(e) => {
             println!("SKIPPED: two-host run: network namespaces are not available here ({e})");
@@ -194,7 +139,7 @@ fn the_helloworld_on_two_hosts_exchanges_data_events_and_calls_over_zenoh() {
     let app = app.to_str().unwrap();
     let (ra, rb) = (dir.path().join("a.json"), dir.path().join("b.json"));
     // Host A: finds its node by its address; runs until SIGINT.
-    let (a, a_rx) = net.opros_run(true, &[app, "--report", ra.to_str().unwrap()]);
+    let (a, a_rx) = opros_run(&net, true, &[app, "--report", ra.to_str().unwrap()]);
     let mut a = Reap(Some(a));
     let mut a_log = Vec::new();
     assert!(
@@ -208,7 +153,8 @@ fn the_helloworld_on_two_hosts_exchanges_data_events_and_calls_over_zenoh() {
         a_log.join("\n")
     );
     // Host B: chooses its node by name; runs 4 s.
-    let (b, b_rx) = net.opros_run(
+    let (b, b_rx) = opros_run(
+        &net,
         false,
         &[
             app,
@@ -306,7 +252,7 @@ fn a_profile_whose_nodes_are_all_elsewhere_says_where_they_run() {
 
 #[test]
 fn a_crashed_engine_on_one_host_is_restarted_and_the_other_host_sees_it_come_back() {
-    let net = match NetPair::create() {
+    let net = match net_pair() {
         Ok(n) => n,
         Err(e) => {
             println!("SKIPPED: two-host restart: network namespaces are not available here ({e})");
@@ -317,7 +263,7 @@ fn a_crashed_engine_on_one_host_is_restarted_and_the_other_host_sees_it_come_bac
     let app = two_host_hello(dir.path());
     let app = app.to_str().unwrap();
     let (ra, rb) = (dir.path().join("a.json"), dir.path().join("b.json"));
-    let (a, a_rx) = net.opros_run(true, &[app, "--report", ra.to_str().unwrap()]);
+    let (a, a_rx) = opros_run(&net, true, &[app, "--report", ra.to_str().unwrap()]);
     let mut a = Reap(Some(a));
     let mut a_log = Vec::new();
     assert!(
@@ -336,7 +282,8 @@ fn a_crashed_engine_on_one_host_is_restarted_and_the_other_host_sees_it_come_bac
         .and_then(|l| l.rsplit(' ').next())
         .and_then(|p| p.parse().ok())
         .expect("the maker's pid");
-    let (b, b_rx) = net.opros_run(
+    let (b, b_rx) = opros_run(
+        &net,
         false,
         &[
             app,
