@@ -93,6 +93,25 @@ impl ServiceMethod for Echo {
     type Response = u64;
 }
 
+type R<T = ()> = anyhow::Result<T>;
+
+/// Any failure as an error naming what failed (Zenoh's errors are boxed, the port layer's are
+/// typed; both print).
+trait Ctx<T> {
+    fn ctx(self, what: &str) -> R<T>;
+}
+
+impl<T, E: std::fmt::Display> Ctx<T> for Result<T, E> {
+    fn ctx(self, what: &str) -> R<T> {
+        self.map_err(|e| anyhow::anyhow!("{what}: {e}"))
+    }
+}
+
+/// A lock whose holder panicked is still usable for these counters.
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn echo_decl(name: &str, dir: PortDirection) -> ServiceDecl {
     let mut d = ServiceDecl::new(name, "Echo").method::<Echo>();
     d.direction = dir;
@@ -133,35 +152,42 @@ fn decl(name: &str, kind: PortKind, dir: PortDirection, payload: PayloadType) ->
     }
 }
 
-fn zenoh_config(listen: Option<String>, connect: Option<String>) -> zenoh::Config {
+fn zenoh_config(listen: Option<String>, connect: Option<String>) -> R<zenoh::Config> {
     let mut c = zenoh::Config::default();
     let list = |e: Option<String>| e.map(|e| format!("[\"{e}\"]")).unwrap_or("[]".into());
-    c.insert_json5("mode", "\"peer\"").unwrap();
-    c.insert_json5("listen/endpoints", &list(listen)).unwrap();
-    c.insert_json5("connect/endpoints", &list(connect)).unwrap();
+    c.insert_json5("mode", "\"peer\"")
+        .ctx("Zenoh configuration")?;
+    c.insert_json5("listen/endpoints", &list(listen))
+        .ctx("Zenoh configuration")?;
+    c.insert_json5("connect/endpoints", &list(connect))
+        .ctx("Zenoh configuration")?;
     c.insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    c.insert_json5("scouting/gossip/autoconnect", "[]").unwrap();
+        .ctx("Zenoh configuration")?;
+    c.insert_json5("scouting/gossip/autoconnect", "[]")
+        .ctx("Zenoh configuration")?;
     c.insert_json5(
         "transport/link/tx/queue/congestion_control/drop/max_wait_before_drop_fragments",
         "1000000",
     )
-    .unwrap();
-    c
+    .ctx("Zenoh configuration")?;
+    Ok(c)
 }
 
 struct Flag(Mutex<u64>, Condvar);
 impl WakeTarget for Flag {
     fn wake(&self) {
-        *self.0.lock().unwrap() += 1;
+        *lock(&self.0) += 1;
         self.1.notify_all();
     }
 }
 impl Flag {
     fn wait_past(&self, seen: u64) -> u64 {
-        let mut g = self.0.lock().unwrap();
+        let mut g = lock(&self.0);
         while *g <= seen {
-            g = self.1.wait(g).unwrap();
+            g = self
+                .1
+                .wait(g)
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
         }
         *g
     }
@@ -173,7 +199,7 @@ struct Side {
     ports: Arc<ZenohTransport>,
 }
 
-fn side(role: &str, addr: &str) -> Side {
+fn side(role: &str, addr: &str) -> R<Side> {
     let (raw_l, raw_c, ports_l, ports_c) = if role == "pong" {
         (
             Some(format!("tcp/{addr}:{RAW_PORT}")),
@@ -189,9 +215,9 @@ fn side(role: &str, addr: &str) -> Side {
             vec![format!("tcp/{addr}:{PORTS_PORT}")],
         )
     };
-    let raw = zenoh::open(zenoh_config(raw_l, raw_c))
+    let raw = zenoh::open(zenoh_config(raw_l, raw_c)?)
         .wait()
-        .expect("raw session");
+        .ctx("raw Zenoh session")?;
     let ports = ZenohTransport::builder()
         .application("remote-pingpong")
         .node_name(role)
@@ -199,29 +225,29 @@ fn side(role: &str, addr: &str) -> Side {
         .listen(ports_l)
         .connect(ports_c)
         .create()
-        .expect("port transport");
-    Side {
+        .ctx("port-layer Zenoh transport")?;
+    Ok(Side {
         raw,
         ports: Arc::new(ports),
-    }
+    })
 }
 
-fn put_u64(p: &mut dyn RawPublisher, v: u64) {
-    let loan = p.loan(1).expect("loan");
+fn put_u64(p: &mut dyn RawPublisher, v: u64) -> R {
+    let loan = p.loan(1).ctx("loan")?;
     // SAFETY: at least 8 writable bytes, aligned, ours alone.
     unsafe { loan.ptr.cast::<u64>().as_ptr().write(v) };
-    p.send(loan, 1).expect("send");
+    p.send(loan, 1).ctx("send")
 }
 
 /// Polls `s` until a `u64` arrives (yielding the core between polls: on a small machine
 /// Zenoh's own threads need it).
-fn poll_u64(s: &mut dyn RawSubscriber) -> u64 {
+fn poll_u64(s: &mut dyn RawSubscriber) -> R<u64> {
     loop {
-        if let Some(x) = s.receive().expect("receive") {
+        if let Some(x) = s.receive().ctx("receive")? {
             // SAFETY: 8 readable bytes, aligned.
             let v = unsafe { x.ptr.cast::<u64>().as_ptr().read() };
             s.release(x);
-            return v;
+            return Ok(v);
         }
         std::thread::yield_now();
     }
@@ -238,12 +264,12 @@ fn copy_out(p: &ZBytes, buf: &mut [u8]) -> usize {
 }
 
 /// A million `i32` of value `v`, written in place.
-fn put_million(p: &mut dyn RawPublisher, v: i32) {
-    let loan = p.loan(MILLION).expect("loan");
+fn put_million(p: &mut dyn RawPublisher, v: i32) -> R {
+    let loan = p.loan(MILLION).ctx("loan")?;
     // SAFETY: the loan holds MILLION writable, aligned i32, ours alone.
     let s = unsafe { std::slice::from_raw_parts_mut(loan.ptr.cast::<i32>().as_ptr(), MILLION) };
     s.fill(v);
-    p.send(loan, MILLION).expect("send");
+    p.send(loan, MILLION).ctx("send")
 }
 
 // ------------------------------------------------------------------------------------------
@@ -264,25 +290,48 @@ struct Served {
 impl WakeTarget for Served {
     fn wake(&self) {
         let mut n = 0;
-        if let Some((i, o)) = self.events.lock().unwrap().as_mut() {
-            while let Some(x) = i.receive().unwrap() {
-                // SAFETY: 8 readable bytes, aligned.
-                let v = unsafe { x.ptr.cast::<u64>().as_ptr().read() };
-                i.release(x);
-                put_u64(o.as_mut(), v);
-                n += 1;
+        // A failure here is printed and the echo not counted: ping then times out and says so.
+        if let Some((i, o)) = lock(&self.events).as_mut() {
+            loop {
+                match i.receive() {
+                    Ok(Some(x)) => {
+                        // SAFETY: 8 readable bytes, aligned.
+                        let v = unsafe { x.ptr.cast::<u64>().as_ptr().read() };
+                        i.release(x);
+                        match put_u64(o.as_mut(), v) {
+                            Ok(()) => n += 1,
+                            Err(e) => eprintln!("pong: event echo: {e:#}"),
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        eprintln!("pong: event input: {e}");
+                        break;
+                    }
+                }
             }
         }
-        if let Some(server) = self.calls.lock().unwrap().as_mut() {
-            while let Some(r) = server.receive().unwrap() {
-                // SAFETY: an 8-byte aligned u64 request.
-                let v = unsafe { r.ptr.cast::<u64>().as_ptr().read() };
-                server.respond(r, &v.to_ne_bytes()).unwrap();
-                n += 1;
+        if let Some(server) = lock(&self.calls).as_mut() {
+            loop {
+                match server.receive() {
+                    Ok(Some(r)) => {
+                        // SAFETY: an 8-byte aligned u64 request.
+                        let v = unsafe { r.ptr.cast::<u64>().as_ptr().read() };
+                        match server.respond(r, &v.to_ne_bytes()) {
+                            Ok(()) => n += 1,
+                            Err(e) => eprintln!("pong: answer: {e}"),
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        eprintln!("pong: provided port: {e}");
+                        break;
+                    }
+                }
             }
         }
         if n > 0 {
-            *self.done.lock().unwrap() += n;
+            *lock(&self.done) += n;
             self.cv.notify_all();
         }
     }
@@ -291,16 +340,19 @@ impl WakeTarget for Served {
 impl Served {
     /// Waits until `n` more were served than when the last wait ended.
     fn wait_for(&self, n: u64) {
-        let mut g = self.done.lock().unwrap();
+        let mut g = lock(&self.done);
         while *g < n {
-            g = self.cv.wait(g).unwrap();
+            g = self
+                .cv
+                .wait(g)
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
         }
         *g -= n;
     }
 }
 
-fn pong(addr: &str) {
-    let side = side("pong", addr);
+fn pong(addr: &str) -> R {
+    let side = side("pong", addr)?;
     let raw = &side.raw;
     let p = side.ports.as_ref();
     let u64t = <u64 as PortPayload>::payload_type();
@@ -310,14 +362,14 @@ fn pong(addr: &str) {
             "pong",
             &decl("o64", PortKind::Data, PortDirection::Output, u64t.clone()),
         )
-        .unwrap();
+        .ctx("opening a port")?;
     let mut i64 = p
         .open_subscriber(
             "pong",
             &decl("i64", PortKind::Data, PortDirection::Input, u64t.clone()),
             None,
         )
-        .unwrap();
+        .ctx("opening a port")?;
     // Events and calls are served where their `Wake` is called (the port service thread), as
     // the engine runs `on_event` and `on_request`.
     let events = Arc::new(Served::default());
@@ -327,27 +379,27 @@ fn pong(addr: &str) {
             &decl("iev", PortKind::Event, PortDirection::Input, u64t.clone()),
             Some(Wake(events.clone())),
         )
-        .unwrap();
+        .ctx("opening a port")?;
     let oev = p
         .open_publisher(
             "pong",
             &decl("oev", PortKind::Event, PortDirection::Output, u64t.clone()),
         )
-        .unwrap();
-    *events.events.lock().unwrap() = Some((iev, oev));
+        .ctx("opening a port")?;
+    *lock(&events.events) = Some((iev, oev));
     let mut o1m = p
         .open_publisher(
             "pong",
             &decl("o1m", PortKind::Data, PortDirection::Output, i32s.clone()),
         )
-        .unwrap();
+        .ctx("opening a port")?;
     let mut i1m = p
         .open_subscriber(
             "pong",
             &decl("i1m", PortKind::Data, PortDirection::Input, i32s),
             None,
         )
-        .unwrap();
+        .ctx("opening a port")?;
     let calls = Arc::new(Served::default());
     let server = p
         .open_server(
@@ -355,17 +407,17 @@ fn pong(addr: &str) {
             &echo_decl("echo", PortDirection::Provided),
             Wake(calls.clone()),
         )
-        .unwrap();
-    *calls.calls.lock().unwrap() = Some(server);
-    let raw_pub64 = raw.declare_publisher("raw/pong64").wait().unwrap();
-    let raw_sub64 = raw.declare_subscriber("raw/ping64").wait().unwrap();
-    let raw_pubev = raw.declare_publisher("raw/pongev").wait().unwrap();
-    let raw_subev = raw.declare_subscriber("raw/pingev").wait().unwrap();
-    let raw_pub1m = raw.declare_publisher("raw/pong1m").wait().unwrap();
-    let raw_sub1m = raw.declare_subscriber("raw/ping1m").wait().unwrap();
-    let raw_q = raw.declare_queryable("raw/echo").wait().unwrap();
-    let ctl = raw.declare_subscriber("raw/ctl").wait().unwrap();
-    let ack = raw.declare_publisher("raw/ack").wait().unwrap();
+        .ctx("opening a port")?;
+    *lock(&calls.calls) = Some(server);
+    let raw_pub64 = raw.declare_publisher("raw/pong64").wait().ctx("Zenoh")?;
+    let raw_sub64 = raw.declare_subscriber("raw/ping64").wait().ctx("Zenoh")?;
+    let raw_pubev = raw.declare_publisher("raw/pongev").wait().ctx("Zenoh")?;
+    let raw_subev = raw.declare_subscriber("raw/pingev").wait().ctx("Zenoh")?;
+    let raw_pub1m = raw.declare_publisher("raw/pong1m").wait().ctx("Zenoh")?;
+    let raw_sub1m = raw.declare_subscriber("raw/ping1m").wait().ctx("Zenoh")?;
+    let raw_q = raw.declare_queryable("raw/echo").wait().ctx("Zenoh")?;
+    let ctl = raw.declare_subscriber("raw/ctl").wait().ctx("Zenoh")?;
+    let ack = raw.declare_publisher("raw/ack").wait().ctx("Zenoh")?;
     println!("ready");
     let _ = std::io::stdout().flush();
     while let Ok(cmd) = ctl.recv() {
@@ -379,7 +431,7 @@ fn pong(addr: &str) {
             w.next().unwrap_or("").to_string(),
             w.next().and_then(|x| x.parse::<u64>().ok()).unwrap_or(0),
         );
-        ack.put(text.as_str()).wait().unwrap();
+        ack.put(text.as_str()).wait().ctx("Zenoh")?;
         match case.as_str() {
             "quit" => break,
             "raw-u64" => {
@@ -393,33 +445,33 @@ fn pong(addr: &str) {
                     raw_pub64
                         .put(s.payload().to_bytes().as_ref())
                         .wait()
-                        .unwrap();
+                        .ctx("opening a port")?;
                 }
             }
             "ports-u64" => {
                 for _ in 0..n {
-                    let v = poll_u64(i64.as_mut());
-                    put_u64(o64.as_mut(), v);
+                    let v = poll_u64(i64.as_mut())?;
+                    put_u64(o64.as_mut(), v)?;
                 }
             }
             "raw-woken" => {
                 for _ in 0..n {
-                    let s = raw_subev.recv().unwrap();
+                    let s = raw_subev.recv().ctx("raw event")?;
                     raw_pubev
                         .put(s.payload().to_bytes().as_ref())
                         .wait()
-                        .unwrap();
+                        .ctx("opening a port")?;
                 }
             }
             "ports-woken" => events.wait_for(n),
             "raw-call" => {
                 for _ in 0..n {
-                    let q = raw_q.recv().unwrap();
+                    let q = raw_q.recv().ctx("raw query")?;
                     let v = q
                         .payload()
                         .map(|p| p.to_bytes().to_vec())
                         .unwrap_or_default();
-                    q.reply(q.key_expr().clone(), v).wait().unwrap();
+                    q.reply(q.key_expr().clone(), v).wait().ctx("Zenoh")?;
                 }
             }
             "ports-call" => calls.wait_for(n),
@@ -433,29 +485,33 @@ fn pong(addr: &str) {
                         std::thread::yield_now();
                     };
                     let len = copy_out(s.payload(), &mut buf);
-                    raw_pub1m.put(ZBytes::from(&buf[..len])).wait().unwrap();
+                    raw_pub1m
+                        .put(ZBytes::from(&buf[..len]))
+                        .wait()
+                        .ctx("Zenoh")?;
                 }
             }
             "ports-1m" => {
                 for _ in 0..n {
                     let x = loop {
-                        if let Some(x) = i1m.receive().unwrap() {
+                        if let Some(x) = i1m.receive().ctx("receive")? {
                             break x;
                         }
                         std::thread::yield_now();
                     };
-                    let loan = o1m.loan(MILLION).unwrap();
+                    let loan = o1m.loan(MILLION).ctx("loan")?;
                     // SAFETY: both buffers hold MILLION i32 (4 MB), distinct.
                     unsafe {
                         std::ptr::copy_nonoverlapping(x.ptr.as_ptr(), loan.ptr.as_ptr(), x.bytes)
                     };
                     i1m.release(x);
-                    o1m.send(loan, MILLION).unwrap();
+                    o1m.send(loan, MILLION).ctx("send")?;
                 }
             }
             other => eprintln!("pong: unknown case {other}"),
         }
     }
+    Ok(())
 }
 
 // ------------------------------------------------------------------------------------------
@@ -468,41 +524,53 @@ struct Figures {
 }
 
 impl Figures {
-    fn new() -> Figures {
-        Figures {
-            hist: Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).unwrap(),
+    fn new() -> R<Figures> {
+        Ok(Figures {
+            hist: Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).ctx("histogram")?,
             allocs: 0.0,
-        }
+        })
     }
 
     /// `warm` rounds, then `n` measured ones, numbered from `base`.
-    fn measure(&mut self, base: u64, warm: u64, n: u64, round: &mut dyn FnMut(u64)) {
+    fn measure(&mut self, base: u64, warm: u64, n: u64, round: &mut dyn FnMut(u64) -> R) -> R {
         for i in base..base + warm {
-            round(i);
+            round(i)?;
         }
         let a0 = ALLOCS.load(Ordering::Relaxed);
         for i in base + warm..base + warm + n {
             let t = Instant::now();
-            round(i);
+            round(i)?;
             self.hist.saturating_record(t.elapsed().as_nanos() as u64);
         }
         let total = self.allocs * (self.hist.len() - n) as f64;
         let added = (ALLOCS.load(Ordering::Relaxed) - a0) as f64;
         self.allocs = (total + added) / self.hist.len() as f64;
+        Ok(())
     }
+}
+
+/// The `u64` an echo carried, checked against the one sent.
+fn echoed(bytes: &[u8], sent: u64) -> R {
+    let got = u64::from_ne_bytes(
+        bytes
+            .try_into()
+            .map_err(|_| anyhow::anyhow!("an echo of {} bytes, not 8", bytes.len()))?,
+    );
+    anyhow::ensure!(got == sent, "sent {sent}, the echo carried {got}");
+    Ok(())
 }
 
 fn us(ns: u64) -> f64 {
     ns as f64 / 1000.0
 }
 
-fn ping(addr: &str, quick: bool, samples: Option<u64>) {
-    let side = side("ping", addr);
+fn ping(addr: &str, quick: bool, samples: Option<u64>) -> R {
+    let side = side("ping", addr)?;
     let raw = &side.raw;
     let p = side.ports.clone();
-    assert!(
+    anyhow::ensure!(
         p.wait_for_peers(1, Duration::from_secs(60)),
-        "the port layer did not reach pong"
+        "the port layer did not reach pong within 60 s"
     );
     let u64t = <u64 as PortPayload>::payload_type();
     let i32s = <[i32] as PortPayload>::payload_type();
@@ -511,20 +579,20 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
             "ping",
             &decl("o64", PortKind::Data, PortDirection::Output, u64t.clone()),
         )
-        .unwrap();
+        .ctx("opening a port")?;
     let mut i64 = p
         .open_subscriber(
             "ping",
             &decl("i64", PortKind::Data, PortDirection::Input, u64t.clone()),
             None,
         )
-        .unwrap();
+        .ctx("opening a port")?;
     let mut oev = p
         .open_publisher(
             "ping",
             &decl("oev", PortKind::Event, PortDirection::Output, u64t.clone()),
         )
-        .unwrap();
+        .ctx("opening a port")?;
     let flag = Arc::new(Flag(Mutex::new(0), Condvar::new()));
     let mut iev = p
         .open_subscriber(
@@ -532,24 +600,24 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
             &decl("iev", PortKind::Event, PortDirection::Input, u64t.clone()),
             Some(Wake(flag.clone())),
         )
-        .unwrap();
-    let mut seen = *flag.0.lock().unwrap();
+        .ctx("opening a port")?;
+    let mut seen = *lock(&flag.0);
     let mut o1m = p
         .open_publisher(
             "ping",
             &decl("o1m", PortKind::Data, PortDirection::Output, i32s.clone()),
         )
-        .unwrap();
+        .ctx("opening a port")?;
     let mut i1m = p
         .open_subscriber(
             "ping",
             &decl("i1m", PortKind::Data, PortDirection::Input, i32s),
             None,
         )
-        .unwrap();
+        .ctx("opening a port")?;
     let mut client = p
         .open_client("ping", &echo_decl("echo", PortDirection::Required))
-        .unwrap();
+        .ctx("opening a port")?;
     for (port, n) in [
         ("o64", 1),
         ("oev", 1),
@@ -558,25 +626,28 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
         ("iev", 1),
         ("i1m", 1),
     ] {
-        assert!(
+        anyhow::ensure!(
             p.wait_for_ports("ping", port, n, Duration::from_secs(60)),
-            "ping.{port} does not see pong"
+            "ping.{port} does not see pong within 60 s"
         );
     }
-    let raw_pub64 = raw.declare_publisher("raw/ping64").wait().unwrap();
-    let raw_sub64 = raw.declare_subscriber("raw/pong64").wait().unwrap();
-    let raw_pubev = raw.declare_publisher("raw/pingev").wait().unwrap();
-    let raw_subev = raw.declare_subscriber("raw/pongev").wait().unwrap();
-    let raw_pub1m = raw.declare_publisher("raw/ping1m").wait().unwrap();
-    let raw_sub1m = raw.declare_subscriber("raw/pong1m").wait().unwrap();
-    let raw_querier = raw.declare_querier("raw/echo").wait().unwrap();
-    let ctl = raw.declare_publisher("raw/ctl").wait().unwrap();
-    let ack = raw.declare_subscriber("raw/ack").wait().unwrap();
+    let raw_pub64 = raw.declare_publisher("raw/ping64").wait().ctx("Zenoh")?;
+    let raw_sub64 = raw.declare_subscriber("raw/pong64").wait().ctx("Zenoh")?;
+    let raw_pubev = raw.declare_publisher("raw/pingev").wait().ctx("Zenoh")?;
+    let raw_subev = raw.declare_subscriber("raw/pongev").wait().ctx("Zenoh")?;
+    let raw_pub1m = raw.declare_publisher("raw/ping1m").wait().ctx("Zenoh")?;
+    let raw_sub1m = raw.declare_subscriber("raw/pong1m").wait().ctx("Zenoh")?;
+    let raw_querier = raw.declare_querier("raw/echo").wait().ctx("Zenoh")?;
+    let ctl = raw.declare_publisher("raw/ctl").wait().ctx("Zenoh")?;
+    let ack = raw.declare_subscriber("raw/ack").wait().ctx("Zenoh")?;
     // The raw routes: wait until every raw publisher matches pong's subscriber.
     let until = Instant::now() + Duration::from_secs(60);
     for pb in [&raw_pub64, &raw_pubev, &raw_pub1m, &ctl] {
-        while !pb.matching_status().wait().unwrap().matching() {
-            assert!(Instant::now() < until, "raw Zenoh does not reach pong");
+        while !pb.matching_status().wait().ctx("Zenoh")?.matching() {
+            anyhow::ensure!(
+                Instant::now() < until,
+                "raw Zenoh does not reach pong within 60 s"
+            );
             std::thread::sleep(Duration::from_millis(10));
         }
     }
@@ -585,11 +656,16 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
         (true, None) => (200, 2_000, 5, 30),
         (false, None) => (2_000, 20_000, 20, 300),
     };
-    let start = |case: &str, k: u64| {
+    let start = |case: &str, k: u64| -> R {
         let msg = format!("{case} {k}");
-        ctl.put(msg.as_str()).wait().unwrap();
-        let a = ack.recv_timeout(Duration::from_secs(60)).unwrap().unwrap();
-        assert_eq!(a.payload().try_to_string().unwrap(), msg);
+        ctl.put(msg.as_str()).wait().ctx("Zenoh")?;
+        let a = ack
+            .recv_timeout(Duration::from_secs(60))
+            .ctx("pong's acknowledgement")?
+            .ok_or_else(|| anyhow::anyhow!("pong did not acknowledge '{msg}' within 60 s"))?;
+        let got = a.payload().try_to_string().ctx("pong's acknowledgement")?;
+        anyhow::ensure!(got == msg, "pong acknowledged '{got}', not '{msg}'");
+        Ok(())
     };
     // Raw and port blocks alternate (BLOCKS of each), so that a drift of the machine's load
     // falls on both alike; each block starts with its share of the warm-up.
@@ -597,20 +673,20 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
     let pair = |case: &str,
                 warm: u64,
                 n: u64,
-                raw: &mut dyn FnMut(u64),
-                port: &mut dyn FnMut(u64)|
-     -> (Figures, Figures) {
-        let mut r = Figures::new();
-        let mut q = Figures::new();
+                raw: &mut dyn FnMut(u64) -> R,
+                port: &mut dyn FnMut(u64) -> R|
+     -> R<(Figures, Figures)> {
+        let mut r = Figures::new()?;
+        let mut q = Figures::new()?;
         let (w, k) = (warm.div_ceil(BLOCKS), n.div_ceil(BLOCKS));
         for b in 0..BLOCKS {
             let base = b * (w + k);
-            start(&format!("raw-{case}"), w + k);
-            r.measure(base, w, k, raw);
-            start(&format!("ports-{case}"), w + k);
-            q.measure(base, w, k, port);
+            start(&format!("raw-{case}"), w + k)?;
+            r.measure(base, w, k, raw)?;
+            start(&format!("ports-{case}"), w + k)?;
+            q.measure(base, w, k, port)?;
         }
-        (r, q)
+        Ok((r, q))
     };
     let mut rows: Vec<(&str, Figures, Figures)> = Vec::new();
 
@@ -619,21 +695,20 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
         warm,
         n,
         &mut |i| {
-            raw_pub64.put(i.to_ne_bytes()).wait().unwrap();
+            raw_pub64.put(i.to_ne_bytes()).wait().ctx("Zenoh")?;
             let s = loop {
                 if let Ok(Some(s)) = raw_sub64.try_recv() {
                     break s;
                 }
                 std::thread::yield_now();
             };
-            let b = s.payload().to_bytes();
-            assert_eq!(u64::from_ne_bytes(b.as_ref().try_into().unwrap()), i);
+            echoed(s.payload().to_bytes().as_ref(), i)
         },
         &mut |i| {
-            put_u64(o64.as_mut(), i);
-            assert_eq!(poll_u64(i64.as_mut()), i);
+            put_u64(o64.as_mut(), i)?;
+            echoed(&poll_u64(i64.as_mut())?.to_ne_bytes(), i)
         },
-    );
+    )?;
     rows.push(("u64, both poll", r, q));
 
     let (r, q) = pair(
@@ -641,15 +716,14 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
         warm,
         n,
         &mut |i| {
-            raw_pubev.put(i.to_ne_bytes()).wait().unwrap();
-            let s = raw_subev.recv().unwrap();
-            let b = s.payload().to_bytes();
-            assert_eq!(u64::from_ne_bytes(b.as_ref().try_into().unwrap()), i);
+            raw_pubev.put(i.to_ne_bytes()).wait().ctx("Zenoh")?;
+            let s = raw_subev.recv().ctx("raw event")?;
+            echoed(s.payload().to_bytes().as_ref(), i)
         },
         &mut |i| {
-            put_u64(oev.as_mut(), i);
+            put_u64(oev.as_mut(), i)?;
             let v = loop {
-                if let Some(x) = iev.receive().unwrap() {
+                if let Some(x) = iev.receive().ctx("receive")? {
                     // SAFETY: 8 readable bytes, aligned.
                     let v = unsafe { x.ptr.cast::<u64>().as_ptr().read() };
                     iev.release(x);
@@ -657,9 +731,9 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
                 }
                 seen = flag.wait_past(seen);
             };
-            assert_eq!(v, i);
+            echoed(&v.to_ne_bytes(), i)
         },
-    );
+    )?;
     rows.push(("u64, both woken", r, q));
 
     let (r, q) = pair(
@@ -667,23 +741,29 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
         warm,
         n,
         &mut |i| {
-            let r = raw_querier.get().payload(i.to_ne_bytes()).wait().unwrap();
-            let reply = r.recv().unwrap();
-            let b = reply.result().unwrap().payload().to_bytes();
-            assert_eq!(u64::from_ne_bytes(b.as_ref().try_into().unwrap()), i);
+            let r = raw_querier
+                .get()
+                .payload(i.to_ne_bytes())
+                .wait()
+                .ctx("Zenoh")?;
+            let reply = r.recv().ctx("raw reply")?;
+            let sample = reply
+                .result()
+                .map_err(|e| anyhow::anyhow!("raw reply: an error reply {e:?}"))?;
+            echoed(sample.payload().to_bytes().as_ref(), i)
         },
         &mut |i| {
-            let loan = client.loan_request(0, 1).unwrap();
+            let loan = client.loan_request(0, 1).ctx("loan")?;
             // SAFETY: at least 8 writable, aligned bytes.
             unsafe { loan.ptr.cast::<u64>().as_ptr().write(i) };
-            let id = client.send_request(loan, 1).unwrap();
+            let id = client.send_request(loan, 1).ctx("call")?;
             let mut out = [0u8; 8];
             client
                 .wait_response(id, &mut out, Duration::from_secs(30))
-                .unwrap();
-            assert_eq!(u64::from_ne_bytes(out), i);
+                .ctx("answer")?;
+            echoed(&out, i)
         },
-    );
+    )?;
     rows.push(("call of one u64", r, q));
 
     let mut v = vec![0i32; MILLION];
@@ -696,7 +776,7 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
             v.fill(i as i32);
             // SAFETY: a Vec<i32> is MILLION × 4 initialised bytes.
             let bytes = unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<u8>(), MILLION * 4) };
-            raw_pub1m.put(ZBytes::from(bytes)).wait().unwrap();
+            raw_pub1m.put(ZBytes::from(bytes)).wait().ctx("Zenoh")?;
             let s = loop {
                 if let Ok(Some(s)) = raw_sub1m.try_recv() {
                     break s;
@@ -705,30 +785,46 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
             };
             let len = copy_out(s.payload(), &mut rx);
             let b = &rx[..len];
-            assert_eq!(b.len(), MILLION * 4);
-            assert_eq!(i32::from_ne_bytes(b[..4].try_into().unwrap()), i as i32);
-            assert_eq!(
-                i32::from_ne_bytes(b[b.len() - 4..].try_into().unwrap()),
-                i as i32
+            anyhow::ensure!(
+                b.len() == MILLION * 4,
+                "a raw echo of {} bytes, not {}",
+                b.len(),
+                MILLION * 4
             );
+            let (first, last) = (&b[..4], &b[b.len() - 4..]);
+            anyhow::ensure!(
+                first == last && first == (i as i32).to_ne_bytes(),
+                "the raw echo of round {i} carried {first:?} … {last:?}"
+            );
+            Ok(())
         },
         &mut |i| {
-            put_million(o1m.as_mut(), i as i32);
+            put_million(o1m.as_mut(), i as i32)?;
             let x = loop {
-                if let Some(x) = i1m.receive().unwrap() {
+                if let Some(x) = i1m.receive().ctx("receive")? {
                     break x;
                 }
                 std::thread::yield_now();
             };
-            assert_eq!(x.bytes, MILLION * 4);
-            // SAFETY: MILLION aligned i32 until release.
-            let s = unsafe { std::slice::from_raw_parts(x.ptr.cast::<i32>().as_ptr(), MILLION) };
-            assert_eq!((s[0], s[MILLION - 1]), (i as i32, i as i32));
+            let bytes = x.bytes;
+            let ends = (bytes == MILLION * 4).then(|| {
+                // SAFETY: MILLION aligned i32 until release.
+                let s =
+                    unsafe { std::slice::from_raw_parts(x.ptr.cast::<i32>().as_ptr(), MILLION) };
+                (s[0], s[MILLION - 1])
+            });
             i1m.release(x);
+            match ends {
+                None => anyhow::bail!("an echo of {bytes} bytes, not {}", MILLION * 4),
+                Some(e) if e != (i as i32, i as i32) => {
+                    anyhow::bail!("the echo of round {i} carried {e:?}")
+                }
+                Some(_) => Ok(()),
+            }
         },
-    );
+    )?;
     rows.push(("1M i32, both poll", r, q));
-    start("quit", 0);
+    start("quit", 0)?;
 
     let dropped = [i64.counters(), iev.counters(), i1m.counters()]
         .iter()
@@ -784,6 +880,7 @@ fn ping(addr: &str, quick: bool, samples: Option<u64>) {
         "(× = port layer ÷ raw Zenoh; a/rt = allocations per round trip in the ping process, \
          every thread)"
     );
+    Ok(())
 }
 
 // ------------------------------------------------------------------------------------------
@@ -831,7 +928,18 @@ fn namespaces() -> Result<Namespaces, String> {
     Ok(ns)
 }
 
-fn main() {
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("remote_pingpong: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> R<std::process::ExitCode> {
+    use std::process::ExitCode;
     let args: Vec<String> = std::env::args().skip(1).collect();
     let opt = |name: &str| {
         args.iter()
@@ -839,31 +947,42 @@ fn main() {
             .and_then(|i| args.get(i + 1).cloned())
     };
     let quick = args.iter().any(|a| a == "--quick");
-    let samples = opt("--samples").and_then(|s| s.parse().ok());
+    let samples = match opt("--samples") {
+        None => None,
+        Some(s) => Some(
+            s.parse()
+                .map_err(|_| anyhow::anyhow!("--samples {s}: not a number"))?,
+        ),
+    };
+    let addr = opt("--addr").unwrap_or("10.77.0.2".into());
     match args.first().map(String::as_str) {
-        Some("pong") => return pong(&opt("--addr").unwrap_or("10.77.0.2".into())),
-        Some("ping") => return ping(&opt("--addr").unwrap_or("10.77.0.2".into()), quick, samples),
+        Some("pong") => return pong(&addr).map(|()| ExitCode::SUCCESS),
+        Some("ping") => return ping(&addr, quick, samples).map(|()| ExitCode::SUCCESS),
         _ => {}
     }
-    let ns = match namespaces() {
-        Ok(ns) => ns,
-        Err(e) => {
-            eprintln!("cannot create network namespaces (run as root): {e}");
-            std::process::exit(1);
-        }
-    };
-    let exe = std::env::current_exe().expect("own path");
+    let ns = namespaces()
+        .map_err(|e| anyhow::anyhow!("cannot create network namespaces (run as root): {e}"))?;
+    let exe = std::env::current_exe().ctx("the path of this program")?;
     let mut pong = Command::new("ip")
         .args(["netns", "exec", &ns.1])
         .arg(&exe)
         .args(["pong", "--addr", "10.77.0.2"])
         .stdout(Stdio::piped())
         .spawn()
-        .expect("pong");
+        .ctx("starting pong (ip netns exec)")?;
     let mut line = String::new();
-    let mut out = BufReader::new(pong.stdout.take().expect("pong stdout"));
-    out.read_line(&mut line).expect("pong ready");
-    assert_eq!(line.trim(), "ready", "pong did not start");
+    let stdout = pong
+        .stdout
+        .take()
+        .ok_or_else(|| anyhow::anyhow!("pong has no stdout"))?;
+    BufReader::new(stdout)
+        .read_line(&mut line)
+        .ctx("reading pong's first line")?;
+    if line.trim() != "ready" {
+        let _ = pong.kill();
+        let _ = pong.wait();
+        anyhow::bail!("pong did not start (it printed {:?})", line.trim());
+    }
     let mut ping_args = vec!["ping".to_string(), "--addr".into(), "10.77.0.2".into()];
     ping_args.extend(args.iter().cloned());
     let status = Command::new("ip")
@@ -871,8 +990,11 @@ fn main() {
         .arg(&exe)
         .args(&ping_args)
         .status()
-        .expect("ping");
+        .ctx("starting ping (ip netns exec)")?;
     let _ = pong.wait();
     drop(ns);
-    std::process::exit(status.code().unwrap_or(1));
+    Ok(match status.code() {
+        Some(0) => ExitCode::SUCCESS,
+        _ => ExitCode::FAILURE,
+    })
 }
