@@ -121,7 +121,7 @@ fi
 # --- the test binary -------------------------------------------------------------------------
 if [ -z "$binary" ]; then
     log "building socketcan-selftest"
-    (cd "$here" && cargo build -q -p cris --bin socketcan-selftest) || die "cargo build failed"
+    (cd "$here" && cargo build -q -p opros-cris --bin socketcan-selftest) || die "cargo build failed"
     binary="${CARGO_TARGET_DIR:-$here/target}/debug/socketcan-selftest"
 fi
 [ -x "$binary" ] || die "no executable $binary"

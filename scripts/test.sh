@@ -42,4 +42,4 @@ cargo test --workspace --locked "$@"
 # The slot handoff protocol under loom (every interleaving within the preemption bound); it
 # needs `--cfg loom`, hence its own target directory.
 RUSTFLAGS="--cfg loom" CARGO_TARGET_DIR=target/loom \
-    cargo test -p rt-executor --test loom --release --locked
+    cargo test -p opros-rt-executor --test loom --release --locked

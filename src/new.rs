@@ -61,7 +61,7 @@ publish = false
 
 [dependencies]
 opros = {{ path = "{platform}" }}
-rt-executor = {{ path = "{platform}/rt-executor" }}
+opros-rt-executor = {{ path = "{platform}/rt-executor" }}
 
 # Debug builds that still hold a 1 kHz period (the platform's own setting).
 [profile.dev]

@@ -8,7 +8,7 @@
 //!   the caller receives the answer.
 //!
 //! The two-process latencies (pinned SCHED_FIFO ping-pong) are measured by
-//! `cargo run --release -p shm-ports --example pingpong`.
+//! `cargo run --release -p opros-shm-ports --example pingpong`.
 
 use std::hint::black_box;
 use std::mem::MaybeUninit;

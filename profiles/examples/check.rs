@@ -1,4 +1,4 @@
-//! Checks a profile and prints what `opros check` prints: `cargo run -p profiles --example check -- FILE`.
+//! Checks a profile and prints what `opros check` prints: `cargo run -p opros-profiles --example check -- FILE`.
 
 use std::process::ExitCode;
 

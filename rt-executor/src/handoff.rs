@@ -30,7 +30,7 @@
 //! Consequences: at most one thread is inside a component at any time (1), no notification is
 //! lost (2, 3), after a move exactly one executor runs the member (1, 4), and no cycle runs twice
 //! (5). `tests/loom.rs` checks these under every interleaving loom explores
-//! (`RUSTFLAGS="--cfg loom" cargo test -p rt-executor --test loom --release`).
+//! (`RUSTFLAGS="--cfg loom" cargo test -p opros-rt-executor --test loom --release`).
 
 #[cfg(loom)]
 use loom::sync::atomic::{AtomicU64, Ordering};

@@ -1,6 +1,6 @@
 //! Model check of the slot handoff protocol (`rt_executor::handoff`) with loom.
 //!
-//! Run with `RUSTFLAGS="--cfg loom" cargo test -p rt-executor --test loom --release`
+//! Run with `RUSTFLAGS="--cfg loom" cargo test -p opros-rt-executor --test loom --release`
 //! (`scripts/test.sh` does, in a target directory of its own). Without `--cfg loom` this file
 //! compiles to nothing: loom's atomics only work inside `loom::model`.
 //!

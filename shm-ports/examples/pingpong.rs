@@ -3,7 +3,7 @@
 //! ratios.
 //!
 //! ```text
-//! cargo run --release -p shm-ports --example pingpong -- [round_trips] [case filter]
+//! cargo run --release -p opros-shm-ports --example pingpong -- [round_trips] [case filter]
 //! ```
 //!
 //! The parent (ping, core 0) spawns itself as the child (pong, core 1) for each case:

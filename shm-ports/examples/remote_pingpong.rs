@@ -3,7 +3,7 @@
 //! p50/p99/max, the port layer's overhead as a ratio, and allocations per round trip.
 //!
 //! ```text
-//! sudo cargo run --release -p shm-ports --example remote_pingpong -- [--quick] [--samples N]
+//! sudo cargo run --release -p opros-shm-ports --example remote_pingpong -- [--quick] [--samples N]
 //! ```
 //!
 //! The parent creates the namespaces (`10.77.0.1/24`, `10.77.0.2/24`, deleted at the end),
