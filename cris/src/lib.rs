@@ -16,7 +16,7 @@
 //! - CAN ([`can`]): the frame type, the slcan codec and streaming parser, the slcan and
 //!   SocketCAN buses. CANopen ([`canopen`]): NMT, SDO, PDO, heartbeat, EMCY, a bus probe.
 //! - Links ([`link`]): `sim`, `serial:/dev/ttyUSB0@115200`, `slcan:/dev/ttyACM0@115200`,
-//!   `socketcan:can0`. Transports ([`transport`]): the raw serial tty.
+//!   `socketcan:can0`. Byte links ([`byte_link`]): the raw serial tty ([`serial`]).
 //!
 //! Time is always passed in ([`Timestamp`]); no driver reads the clock, so tests are
 //! deterministic.
@@ -34,7 +34,8 @@ pub mod sim;
 pub mod stats;
 pub mod time;
 pub mod traits;
-pub mod transport;
+pub mod byte_link;
+pub mod serial;
 pub mod types;
 
 pub use error::{
@@ -46,5 +47,6 @@ pub use open::{RobotConfig, open_device, open_robot};
 pub use stats::LinkStats;
 pub use time::Timestamp;
 pub use traits::{Battery, Bumpers, Driver, MobileBase, Robot};
-pub use transport::{SerialPort, Transport};
+pub use byte_link::ByteLink;
+pub use serial::SerialPort;
 pub use types::{BaseLimits, BatteryState, BumperState, Odometry, Pose2D, Twist, WheelSpeeds};

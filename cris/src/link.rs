@@ -93,7 +93,7 @@ impl Link {
         parse_link(s, s, 0)
     }
 
-    /// Whether a transport exists for this link kind (all kinds have one).
+    /// Whether a driver can open this link kind (all kinds have a byte link or a bus).
     pub fn is_supported(&self) -> bool {
         true
     }

@@ -5,7 +5,8 @@ use crate::can::slcan_parser::SlcanParser;
 use crate::can::{CanBus, CanFrame, CanStats};
 use crate::error::{DeviceError, LinkIoError, RejectedFrame};
 use crate::link::Link;
-use crate::transport::{SerialPort, Transport};
+use crate::byte_link::ByteLink;
+use crate::serial::SerialPort;
 
 /// Size of the transmit queue: about 40 full-length lines.
 pub const TX_QUEUE: usize = 1024;
@@ -13,7 +14,7 @@ pub const TX_QUEUE: usize = 1024;
 /// Reads per [`CanBus::recv`] call at most this many times before reporting "nothing now".
 const MAX_READS_PER_RECV: usize = 4;
 
-/// A CAN bus through an slcan adapter: ASCII lines over a byte [`Transport`] (a tty, or a pty
+/// A CAN bus through an slcan adapter: ASCII lines over a [`ByteLink`] (a tty, or a pty
 /// in tests).
 ///
 /// Opening sends `C\r` (close, in case the adapter was left open), `Sn\r` (the bitrate) and
@@ -23,8 +24,8 @@ const MAX_READS_PER_RECV: usize = 4;
 /// Received lines go through an [`SlcanParser`]; non-frame messages (answers, and the commands
 /// of a second host on a null-modem cable) are counted as `other_messages`.
 #[derive(Debug)]
-pub struct SlcanBus<T: Transport = SerialPort> {
-    transport: T,
+pub struct SlcanBus<L: ByteLink = SerialPort> {
+    link: L,
     name: String,
     bitrate: Bitrate,
     parser: SlcanParser,
@@ -46,7 +47,7 @@ impl SlcanBus<SerialPort> {
         let name = link.to_string();
         let rate = check_bitrate(&name, bitrate)?;
         let port = SerialPort::open_path(path, *baud).map_err(|e| rename(e, &name))?;
-        let mut bus = SlcanBus::with_transport_named(port, rate, name);
+        let mut bus = SlcanBus::with_byte_link_named(port, rate, name);
         bus.send_open_sequence()
             .map_err(|error| DeviceError::Write {
                 device: bus.name.clone(),
@@ -81,12 +82,12 @@ fn rename(e: DeviceError, name: &str) -> DeviceError {
     }
 }
 
-impl<T: Transport> SlcanBus<T> {
-    /// An slcan bus over any byte transport; sends the open sequence (`C`, `Sn`, `O`).
-    pub fn with_transport(transport: T, bitrate: u32) -> Result<Self, DeviceError> {
-        let name = transport.name().to_owned();
+impl<L: ByteLink> SlcanBus<L> {
+    /// An slcan bus over any byte link; sends the open sequence (`C`, `Sn`, `O`).
+    pub fn with_byte_link(link: L, bitrate: u32) -> Result<Self, DeviceError> {
+        let name = link.name().to_owned();
         let rate = check_bitrate(&name, bitrate)?;
-        let mut bus = SlcanBus::with_transport_named(transport, rate, name);
+        let mut bus = SlcanBus::with_byte_link_named(link, rate, name);
         bus.send_open_sequence()
             .map_err(|error| DeviceError::Write {
                 device: bus.name.clone(),
@@ -95,9 +96,9 @@ impl<T: Transport> SlcanBus<T> {
         Ok(bus)
     }
 
-    fn with_transport_named(transport: T, bitrate: Bitrate, name: String) -> Self {
+    fn with_byte_link_named(link: L, bitrate: Bitrate, name: String) -> Self {
         SlcanBus {
-            transport,
+            link,
             name,
             bitrate,
             parser: SlcanParser::new(),
@@ -141,7 +142,7 @@ impl<T: Transport> SlcanBus<T> {
     fn flush_tx(&mut self) -> Result<(), LinkIoError> {
         let mut sent = 0;
         while sent < self.tx_len {
-            let n = self.transport.write(&self.tx[sent..self.tx_len])?;
+            let n = self.link.write(&self.tx[sent..self.tx_len])?;
             if n == 0 {
                 break;
             }
@@ -158,14 +159,14 @@ impl<T: Transport> SlcanBus<T> {
         &self.parser
     }
 
-    /// The transport.
-    pub fn transport(&self) -> &T {
-        &self.transport
+    /// The byte link.
+    pub fn byte_link(&self) -> &L {
+        &self.link
     }
 
-    /// The transport, mutably.
-    pub fn transport_mut(&mut self) -> &mut T {
-        &mut self.transport
+    /// The byte link, mutably.
+    pub fn byte_link_mut(&mut self) -> &mut L {
+        &mut self.link
     }
 
     /// Bytes waiting in the transmit queue.
@@ -174,7 +175,7 @@ impl<T: Transport> SlcanBus<T> {
     }
 }
 
-impl<T: Transport> CanBus for SlcanBus<T> {
+impl<L: ByteLink> CanBus for SlcanBus<L> {
     fn recv(&mut self) -> Result<Option<CanFrame>, LinkIoError> {
         let mut reads = 0;
         loop {
@@ -195,7 +196,7 @@ impl<T: Transport> CanBus for SlcanBus<T> {
                 return Ok(None);
             }
             reads += 1;
-            let n = self.transport.read(self.parser.spare_mut())?;
+            let n = self.link.read(self.parser.spare_mut())?;
             if n == 0 {
                 return Ok(None);
             }
@@ -233,7 +234,7 @@ impl<T: Transport> CanBus for SlcanBus<T> {
     }
 
     fn reopen(&mut self) -> Result<(), DeviceError> {
-        self.transport.reopen().map_err(|e| rename(e, &self.name))?;
+        self.link.reopen().map_err(|e| rename(e, &self.name))?;
         self.parser.discard_all();
         self.send_open_sequence()
             .map_err(|error| DeviceError::Write {
@@ -326,7 +327,7 @@ mod tests {
         );
         assert_eq!(
             bus.name(),
-            format!("slcan:{}@115200", bus.transport().path().display())
+            format!("slcan:{}@115200", bus.byte_link().path().display())
         );
     }
 

@@ -1147,7 +1147,7 @@ impl SimServer {
             let _ = std::fs::remove_file(a);
             std::os::unix::fs::symlink(&path, a)?;
         }
-        let bus = crate::can::SlcanBus::with_transport(master, crate::can::DEFAULT_BITRATE)
+        let bus = crate::can::SlcanBus::with_byte_link(master, crate::can::DEFAULT_BITRATE)
             .map_err(|e| std::io::Error::other(e.to_string()))?;
         let mut s = SimServer::spawn(Box::new(bus), drives)?;
         s.path = Some(path);
@@ -1248,7 +1248,7 @@ fn serve(
     bus.stats()
 }
 
-/// The master side of a pty as a byte transport (the simulator's end of the cable).
+/// The master side of a pty as a byte link (the simulator's end of the cable).
 mod pty {
     use std::os::fd::OwnedFd;
     use std::path::PathBuf;
@@ -1257,7 +1257,8 @@ mod pty {
     use nix::fcntl::{FcntlArg, OFlag, fcntl};
 
     use crate::error::{DeviceError, LinkIoError};
-    use crate::transport::{Transport, configure_raw};
+    use crate::byte_link::ByteLink;
+    use crate::serial::configure_raw;
 
     /// The pty master; the slave is kept open so that the master never sees a hang-up when
     /// the driver closes its end.
@@ -1285,7 +1286,7 @@ mod pty {
         ))
     }
 
-    impl Transport for Master {
+    impl ByteLink for Master {
         fn read(&mut self, buf: &mut [u8]) -> Result<usize, LinkIoError> {
             match nix::unistd::read(&self.master, buf) {
                 Ok(n) => Ok(n),

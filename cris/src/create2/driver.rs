@@ -13,7 +13,8 @@ use crate::link::Link;
 use crate::stats::LinkStats;
 use crate::time::Timestamp;
 use crate::traits::{Battery, Bumpers, Driver, MobileBase};
-use crate::transport::{SerialPort, Transport};
+use crate::byte_link::ByteLink;
+use crate::serial::SerialPort;
 use crate::types::{BaseLimits, BatteryState, BumperState, Odometry, Pose2D, Twist, WheelSpeeds};
 
 /// The packets the driver streams: bumps and wheel drops, the four cliff sensors, voltage,
@@ -165,7 +166,7 @@ impl TxQueue {
         true
     }
 
-    fn flush(&mut self, t: &mut impl Transport) -> Result<usize, LinkIoError> {
+    fn flush(&mut self, t: &mut impl ByteLink) -> Result<usize, LinkIoError> {
         let mut total = 0;
         while self.len > 0 {
             let n = t.write(&self.buf[..self.len])?;
@@ -190,8 +191,8 @@ const MAX_READS_PER_UPDATE: usize = 16;
 /// *armed* once a frame reports the commanded mode. Wheel commands go out as Drive Direct (145)
 /// when they change and every [`Create2Config::resend_interval`].
 #[derive(Debug)]
-pub struct Create2<T: Transport = SerialPort> {
-    transport: T,
+pub struct Create2<L: ByteLink = SerialPort> {
+    link: L,
     device: String,
     cfg: Create2Config,
     parser: StreamParser,
@@ -220,26 +221,26 @@ impl Create2<SerialPort> {
     pub fn open(link: &Link, cfg: Create2Config, now: Timestamp) -> Result<Self, DeviceError> {
         cfg.validate(&link.to_string())?;
         let port = SerialPort::open(link)?;
-        Self::with_transport(port, cfg, now)
+        Self::with_byte_link(port, cfg, now)
     }
 }
 
-impl<T: Transport> Create2<T> {
-    /// Drives the robot over any transport (a serial port, or an in-memory emulator link in
+impl<L: ByteLink> Create2<L> {
+    /// Drives the robot over any byte link (a serial port, or an in-memory emulator link in
     /// tests) and sends Start.
-    pub fn with_transport(
-        transport: T,
+    pub fn with_byte_link(
+        link: L,
         cfg: Create2Config,
         now: Timestamp,
     ) -> Result<Self, DeviceError> {
-        let device = transport.name().to_owned();
+        let device = link.name().to_owned();
         cfg.validate(&device)?;
         let layout = StreamLayout::new(&DRIVER_STREAM).map_err(|e| DeviceError::Config {
             device: device.clone(),
             reason: format!("stream layout: {e}"),
         })?;
         let mut d = Create2 {
-            transport,
+            link,
             parser: StreamParser::new(Some(layout)),
             odo: EncoderOdometry::new(cfg.geometry),
             odometry_stamp: now,
@@ -296,18 +297,18 @@ impl<T: Transport> Create2<T> {
         self.parser.last_rejected()
     }
 
-    /// The transport.
-    pub fn transport(&self) -> &T {
-        &self.transport
+    /// The byte link.
+    pub fn byte_link(&self) -> &L {
+        &self.link
     }
 
-    /// The transport, mutably (tests drive an emulator link through this).
-    pub fn transport_mut(&mut self) -> &mut T {
-        &mut self.transport
+    /// The byte link, mutably (tests drive an emulator link through this).
+    pub fn byte_link_mut(&mut self) -> &mut L {
+        &mut self.link
     }
 
     fn flush_tx(&mut self) -> Result<(), LinkIoError> {
-        let n = self.tx.flush(&mut self.transport)?;
+        let n = self.tx.flush(&mut self.link)?;
         self.stats.bytes_sent += n as u64;
         Ok(())
     }
@@ -391,7 +392,7 @@ impl<T: Transport> Create2<T> {
     fn pump_rx(&mut self, now: Timestamp) -> Result<(), BaseIoError> {
         for _ in 0..MAX_READS_PER_UPDATE {
             let spare = self.parser.spare_mut();
-            let n = self.transport.read(spare)?;
+            let n = self.link.read(spare)?;
             if n == 0 {
                 break;
             }
@@ -497,7 +498,7 @@ impl<T: Transport> Create2<T> {
     }
 }
 
-impl<T: Transport> Driver for Create2<T> {
+impl<L: ByteLink> Driver for Create2<L> {
     fn device(&self) -> &str {
         &self.device
     }
@@ -527,7 +528,7 @@ impl<T: Transport> Driver for Create2<T> {
     fn reconnect(&mut self, now: Timestamp) -> Result<(), DeviceError> {
         let lost = matches!(self.fault.map(BaseIoError::fault), Some(Fault::LinkLost));
         if lost {
-            self.transport.reopen()?;
+            self.link.reopen()?;
         }
         self.parser.discard_all();
         let s = self.parser.stats();
@@ -606,7 +607,7 @@ impl<T: Transport> Driver for Create2<T> {
     }
 }
 
-impl<T: Transport> MobileBase for Create2<T> {
+impl<L: ByteLink> MobileBase for Create2<L> {
     fn set_twist(&mut self, twist: Twist, now: Timestamp) -> Result<(), BaseCommandError> {
         if let Some(e) = self.fault {
             self.stats.commands_rejected += 1;
@@ -653,26 +654,26 @@ impl<T: Transport> MobileBase for Create2<T> {
     }
 }
 
-impl<T: Transport> Bumpers for Create2<T> {
+impl<L: ByteLink> Bumpers for Create2<L> {
     fn bumpers(&self) -> BumperState {
         self.bumpers
     }
 }
 
-impl<T: Transport> Battery for Create2<T> {
+impl<L: ByteLink> Battery for Create2<L> {
     fn battery(&self) -> BatteryState {
         self.battery
     }
 }
 
-impl<T: Transport> Drop for Create2<T> {
+impl<L: ByteLink> Drop for Create2<L> {
     /// The Create keeps its last wheel command forever: dropping the driver sends zero wheel
     /// speeds (best effort). It does not send Stop; call [`Driver::shutdown`] for that.
     fn drop(&mut self) {
         if self.arm != Arm::Stopped {
             let mut b = [0u8; 5];
             if encode_drive_direct(&mut b, 0, 0).is_ok() {
-                let _ = self.transport.write(&b);
+                let _ = self.link.write(&b);
             }
         }
     }
@@ -694,7 +695,7 @@ mod tests {
         fn new(emu: EmulatorConfig) -> Rig {
             let link = EmulatorLink::new(Emulator::new(emu));
             let t = Timestamp::from_millis(1000);
-            let drv = Create2::with_transport(link, Create2Config::default(), t).unwrap();
+            let drv = Create2::with_byte_link(link, Create2Config::default(), t).unwrap();
             Rig { drv, t }
         }
 
@@ -706,7 +707,7 @@ mod tests {
         }
 
         fn emu(&mut self) -> &mut Emulator {
-            self.drv.transport_mut().emulator_mut()
+            self.drv.byte_link_mut().emulator_mut()
         }
 
         /// Runs for `ms` in 10 ms cycles, commanding `twist` every cycle if given.
@@ -714,7 +715,7 @@ mod tests {
             for _ in 0..ms / STEP_MS {
                 self.t += Duration::from_millis(STEP_MS);
                 let t = self.t;
-                self.drv.transport_mut().advance(t);
+                self.drv.byte_link_mut().advance(t);
                 if let Some(tw) = twist {
                     let _ = self.drv.set_twist(tw, t);
                 }
@@ -727,17 +728,17 @@ mod tests {
     #[test]
     fn arms_with_start_safe_and_stream() {
         let mut r = Rig::new(EmulatorConfig::default());
-        let s = r.drv.transport().emulator().snapshot();
+        let s = r.drv.byte_link().emulator().snapshot();
         assert_eq!(s.count(opcode::START), 1);
         assert_eq!(s.mode, OiMode::Passive);
         assert_eq!(s.count(opcode::SAFE), 0, "waits for the settle time");
         r.run(40, None).unwrap();
         assert_eq!(
-            r.drv.transport().emulator().snapshot().count(opcode::SAFE),
+            r.drv.byte_link().emulator().snapshot().count(opcode::SAFE),
             0
         );
         r.run(20, None).unwrap();
-        let s = r.drv.transport().emulator().snapshot();
+        let s = r.drv.byte_link().emulator().snapshot();
         assert_eq!((s.count(opcode::SAFE), s.count(opcode::STREAM)), (1, 1));
         assert!(s.streaming);
         r.run(30, None).unwrap();
@@ -757,7 +758,7 @@ mod tests {
         r.run(2000, Some(Twist::new(0.25, 0.0))).unwrap();
         r.run(1500, Some(Twist::new(0.2, 0.8))).unwrap();
         r.run(300, Some(Twist::ZERO)).unwrap();
-        let snap = r.drv.transport().emulator().snapshot();
+        let snap = r.drv.byte_link().emulator().snapshot();
         assert_eq!(snap.wheels_mm_s, (0, 0));
         let truth = snap.truth_at_last_frame;
         let odo = r.drv.odometry().pose;
@@ -790,7 +791,7 @@ mod tests {
         assert!((o.twist.linear - 0.3).abs() < 0.01, "{o:?}");
         // 0.6 m/s is above the 0.5 m/s wheel limit: limited, curvature kept.
         r.run(500, Some(Twist::new(0.6, 0.6))).unwrap();
-        let (right, left) = r.drv.transport().emulator().snapshot().wheels_mm_s;
+        let (right, left) = r.drv.byte_link().emulator().snapshot().wheels_mm_s;
         assert_eq!(right, 500);
         let ratio = (0.6 - 0.6 * 0.1175) / (0.6 + 0.6 * 0.1175);
         assert!((f64::from(left) / 500.0 - ratio).abs() < 0.003);
@@ -808,7 +809,7 @@ mod tests {
         r.run(200, None).unwrap();
         r.run(1000, Some(Twist::new(0.4, 0.0))).unwrap();
         r.run(200, Some(Twist::ZERO)).unwrap();
-        let snap = r.drv.transport().emulator().snapshot();
+        let snap = r.drv.byte_link().emulator().snapshot();
         assert!(
             snap.encoders.0 < 65_000,
             "left wrapped: {:?}",
@@ -827,25 +828,25 @@ mod tests {
         let mut r = Rig::armed();
         r.run(300, Some(Twist::new(0.2, 0.0))).unwrap();
         assert_eq!(
-            r.drv.transport().emulator().snapshot().wheels_mm_s,
+            r.drv.byte_link().emulator().snapshot().wheels_mm_s,
             (200, 200)
         );
         // No more commands: the robot keeps going until the deadman timeout...
         r.run(400, None).unwrap();
         assert_eq!(
-            r.drv.transport().emulator().snapshot().wheels_mm_s,
+            r.drv.byte_link().emulator().snapshot().wheels_mm_s,
             (200, 200)
         );
         // ...and is stopped by the driver after it.
         r.run(200, None).unwrap();
-        assert_eq!(r.drv.transport().emulator().snapshot().wheels_mm_s, (0, 0));
+        assert_eq!(r.drv.byte_link().emulator().snapshot().wheels_mm_s, (0, 0));
         assert_eq!(r.drv.link_stats().deadman_stops, 1);
         r.run(500, None).unwrap();
         assert_eq!(r.drv.link_stats().deadman_stops, 1, "counted once");
         // A new command restarts it.
         r.run(100, Some(Twist::new(0.1, 0.0))).unwrap();
         assert_eq!(
-            r.drv.transport().emulator().snapshot().wheels_mm_s,
+            r.drv.byte_link().emulator().snapshot().wheels_mm_s,
             (100, 100)
         );
     }
@@ -858,7 +859,7 @@ mod tests {
         let e = r.run(100, Some(Twist::new(0.2, 0.0))).unwrap_err();
         assert_eq!(e, BaseIoError::WheelDrop);
         assert_eq!(r.drv.fault(), Some(Fault::SafetyStop));
-        let snap = r.drv.transport().emulator().snapshot();
+        let snap = r.drv.byte_link().emulator().snapshot();
         assert_eq!(snap.wheels_mm_s, (0, 0));
         assert_eq!(
             snap.mode,
@@ -876,10 +877,10 @@ mod tests {
         r.drv.reconnect(r.t).unwrap();
         r.run(200, None).unwrap();
         assert!(r.drv.is_armed());
-        assert_eq!(r.drv.transport().emulator().mode(), OiMode::Safe);
+        assert_eq!(r.drv.byte_link().emulator().mode(), OiMode::Safe);
         r.run(100, Some(Twist::new(0.1, 0.0))).unwrap();
         assert_eq!(
-            r.drv.transport().emulator().snapshot().wheels_mm_s,
+            r.drv.byte_link().emulator().snapshot().wheels_mm_s,
             (100, 100)
         );
         let s = r.drv.link_stats();
@@ -906,7 +907,7 @@ mod tests {
     fn bad_frames_are_counted_exactly_and_do_not_disturb_odometry() {
         let mut r = Rig::armed();
         let before = r.drv.link_stats();
-        let sent_before = r.drv.transport().emulator().snapshot().counters;
+        let sent_before = r.drv.byte_link().emulator().snapshot().counters;
         r.emu().inject(Injection {
             corrupt_every: 7,
             ..Default::default()
@@ -931,7 +932,7 @@ mod tests {
         r.emu().inject(Injection::default());
         r.run(300, Some(Twist::ZERO)).unwrap();
         let s = r.drv.link_stats();
-        let c = r.drv.transport().emulator().snapshot().counters;
+        let c = r.drv.byte_link().emulator().snapshot().counters;
         assert!(c.frames_corrupted > 10 && c.frames_truncated > 10);
         assert_eq!(
             s.bad_checksum - before.bad_checksum,
@@ -952,7 +953,7 @@ mod tests {
         let last = r.drv.last_rejected().unwrap();
         assert!(!last.is_empty());
         // The encoders are cumulative: dropped frames cost no position.
-        let truth = r.drv.transport().emulator().snapshot().truth_at_last_frame;
+        let truth = r.drv.byte_link().emulator().snapshot().truth_at_last_frame;
         assert!(r.drv.odometry().pose.distance_to(&truth) < 0.001);
         assert!(r.drv.fault().is_none(), "defects are counted, not fatal");
     }
@@ -960,7 +961,7 @@ mod tests {
     #[test]
     fn frames_split_across_reads_are_reassembled() {
         let mut r = Rig::armed();
-        r.drv.transport_mut().set_max_read(3);
+        r.drv.byte_link_mut().set_max_read(3);
         r.run(500, Some(Twist::new(0.1, 0.0))).unwrap();
         let s = r.drv.link_stats();
         assert!(s.frames_ok > 40, "{s}");
@@ -1002,7 +1003,7 @@ mod tests {
             silent: true,
             ..Default::default()
         });
-        r.drv.transport_mut().inject_bytes(&[19, 30, 7, 0, 9]);
+        r.drv.byte_link_mut().inject_bytes(&[19, 30, 7, 0, 9]);
         r.run(100, None).unwrap();
         assert_eq!(
             r.drv.link_stats().truncated,
@@ -1015,14 +1016,14 @@ mod tests {
     fn unplugged_cable_is_a_lost_link_recovered_after_replug() {
         let mut r = Rig::armed();
         r.run(300, Some(Twist::new(0.2, 0.0))).unwrap();
-        r.drv.transport_mut().unplug();
+        r.drv.byte_link_mut().unplug();
         let e = r.run(20, Some(Twist::new(0.2, 0.0))).unwrap_err();
         assert_eq!(e, BaseIoError::Link(LinkIoError::Closed));
         assert_eq!(r.drv.fault(), Some(Fault::LinkLost));
         let err = r.drv.reconnect(r.t).unwrap_err().to_string();
         assert!(err.starts_with("emulator:create2: cannot open"), "{err}");
         assert_eq!(r.drv.fault(), Some(Fault::LinkLost), "still faulted");
-        r.drv.transport_mut().replug();
+        r.drv.byte_link_mut().replug();
         r.drv.reconnect(r.t).unwrap();
         let x_before = r.drv.odometry().pose.x;
         r.run(200, None).unwrap();
@@ -1039,8 +1040,8 @@ mod tests {
         r.run(200, Some(Twist::new(0.2, 0.0))).unwrap();
         r.drv.shutdown().unwrap();
         let t = r.t;
-        r.drv.transport_mut().advance(t);
-        let s = r.drv.transport().emulator().snapshot();
+        r.drv.byte_link_mut().advance(t);
+        let s = r.drv.byte_link().emulator().snapshot();
         assert_eq!(s.wheels_mm_s, (0, 0));
         assert_eq!(s.mode, OiMode::Off);
         assert_eq!(s.last_opcode, Some(opcode::STOP));
@@ -1061,7 +1062,7 @@ mod tests {
             max_wheel_speed: 0.7,
             ..Create2Config::default()
         };
-        let e = Create2::with_transport(link, cfg, Timestamp::ZERO)
+        let e = Create2::with_byte_link(link, cfg, Timestamp::ZERO)
             .err()
             .unwrap()
             .to_string();
@@ -1081,7 +1082,7 @@ mod tests {
         };
         let t = Timestamp::from_millis(5);
         let mut r = Rig {
-            drv: Create2::with_transport(link, cfg, t).unwrap(),
+            drv: Create2::with_byte_link(link, cfg, t).unwrap(),
             t,
         };
         r.run(200, None).unwrap();
@@ -1090,7 +1091,7 @@ mod tests {
         r.run(200, Some(Twist::new(0.1, 0.0))).unwrap();
         assert!(r.drv.bumpers().any_cliff());
         assert_eq!(
-            r.drv.transport().emulator().snapshot().wheels_mm_s,
+            r.drv.byte_link().emulator().snapshot().wheels_mm_s,
             (100, 100)
         );
     }

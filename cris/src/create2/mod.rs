@@ -16,7 +16,8 @@ use std::time::{Duration, Instant};
 
 use crate::error::{DeviceError, HexBytes, LinkIoError};
 use crate::link::Link;
-use crate::transport::{SerialPort, Transport};
+use crate::byte_link::ByteLink;
+use crate::serial::SerialPort;
 
 /// The packets the probe streams: bumps, voltage, current, charge, capacity, OI mode.
 pub const PROBE_STREAM: [u8; 6] = [7, 22, 23, 25, 26, 35];
@@ -142,18 +143,18 @@ pub enum ProbeError {
     },
 }
 
-/// Opens `link` and asks what answers (see [`probe_transport`]).
+/// Opens `link` and asks what answers (see [`probe_byte_link`]).
 pub fn probe(link: &Link, timeout: Duration) -> Result<ProbeReport, ProbeError> {
     let mut port = SerialPort::open(link)?;
-    probe_transport(&mut port, timeout)
+    probe_byte_link(&mut port, timeout)
 }
 
 /// Asks the robot on `t` what it is: first streams [`PROBE_STREAM`] without waking it (so a
 /// robot already in Safe or Full mode keeps its mode and reports it); if nothing valid arrives
 /// within half the timeout, sends Start and asks again. On success pauses the stream. Blocks
 /// for at most about `timeout`. Cold path.
-pub fn probe_transport<T: Transport>(
-    t: &mut T,
+pub fn probe_byte_link<L: ByteLink>(
+    t: &mut L,
     timeout: Duration,
 ) -> Result<ProbeReport, ProbeError> {
     let device = t.name().to_owned();
@@ -165,7 +166,7 @@ pub fn probe_transport<T: Transport>(
     let mut sample: Vec<u8> = Vec::new();
     let mut cmd = [0u8; 2 + PROBE_STREAM.len()];
     let n = codec::encode_stream(&mut cmd, &PROBE_STREAM).unwrap_or(0);
-    let write_all = |t: &mut T, bytes: &[u8]| -> Result<(), ProbeError> {
+    let write_all = |t: &mut L, bytes: &[u8]| -> Result<(), ProbeError> {
         let mut off = 0;
         let deadline = Instant::now() + Duration::from_millis(200);
         while off < bytes.len() {

@@ -1,4 +1,4 @@
-//! CAN: the slcan transport, CANopen and the CiA 402 base over pseudo-terminals, against
+//! CAN: slcan over a byte link, CANopen and the CiA 402 base over pseudo-terminals, against
 //! third-party peers (python-can's slcan interface, python-canopen `LocalNode`s) and the Rust
 //! drive simulator; the zero-allocation proof of CAN frame I/O; the PREEMPT_RT guest with
 //! SocketCAN (opt-in).
@@ -47,7 +47,7 @@ fn nix_io(e: Errno) -> std::io::Error {
 fn open_end() -> (OwnedFd, PathBuf) {
     let pty = nix::pty::openpty(None, None).map_err(nix_io).unwrap();
     let path = nix::unistd::ttyname(&pty.slave).map_err(nix_io).unwrap();
-    cris::transport::configure_raw(&pty.slave, 115_200).unwrap();
+    cris::serial::configure_raw(&pty.slave, 115_200).unwrap();
     fcntl(&pty.master, FcntlArg::F_SETFL(OFlag::O_NONBLOCK)).unwrap();
     // Closing our slave leaves the end absent until a program opens it.
     drop(pty.slave);

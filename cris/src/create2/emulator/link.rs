@@ -1,13 +1,13 @@
-//! An in-memory transport to an [`Emulator`], driven by test time.
+//! An in-memory byte link to an [`Emulator`], driven by test time.
 
 use std::io;
 
 use super::Emulator;
 use crate::error::{DeviceError, LinkIoError};
 use crate::time::Timestamp;
-use crate::transport::Transport;
+use crate::byte_link::ByteLink;
 
-/// A [`Transport`] whose other end is an [`Emulator`] in the same thread. Time is explicit:
+/// A [`ByteLink`] whose other end is an [`Emulator`] in the same thread. Time is explicit:
 /// call [`EmulatorLink::advance`] with the same `now` before each driver update, and the whole
 /// exchange is deterministic.
 #[derive(Debug)]
@@ -81,7 +81,7 @@ impl EmulatorLink {
     }
 }
 
-impl Transport for EmulatorLink {
+impl ByteLink for EmulatorLink {
     fn read(&mut self, buf: &mut [u8]) -> Result<usize, LinkIoError> {
         if self.unplugged {
             return Err(LinkIoError::Closed);

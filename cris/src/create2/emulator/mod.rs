@@ -15,7 +15,7 @@
 //! injected defect is counted in [`EmulatorCounters`] so tests can compare the driver's counts
 //! with what was injected. Bump, wheel-drop and cliff sensors are set on demand.
 //!
-//! Two ways to connect it: [`EmulatorLink`] is an in-memory [`Transport`](crate::Transport)
+//! Two ways to connect it: [`EmulatorLink`] is an in-memory [`ByteLink`](crate::ByteLink)
 //! driven by test time (deterministic); [`PtyEmulator`] runs it on a thread behind a
 //! pseudo-terminal, exactly as a robot behind a USB serial cable (`create2-emu` binary).
 

@@ -15,7 +15,7 @@ use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
 use super::{Emulator, EmulatorConfig, EmulatorSnapshot};
 use crate::link::Link;
 use crate::time::Timestamp;
-use crate::transport::configure_raw;
+use crate::serial::configure_raw;
 
 /// A Create 2 emulator serving the slave side of a pty pair. The driver opens
 /// [`PtyEmulator::path`] like any serial device; the emulator thread reads commands from the

@@ -1,5 +1,4 @@
-//! Byte transports: the serial tty (raw 8N1, non-blocking, via termios) behind a small trait
-//! that drivers are generic over.
+//! The serial tty: raw 8N1, non-blocking, configured through termios; a [`ByteLink`].
 
 use std::io;
 use std::os::fd::{AsFd, OwnedFd};
@@ -12,23 +11,9 @@ use nix::sys::termios::{
     self, BaudRate, ControlFlags, FlushArg, InputFlags, SetArg, SpecialCharacterIndices,
 };
 
+use crate::byte_link::ByteLink;
 use crate::error::{DeviceError, LinkIoError};
 use crate::link::Link;
-
-/// A non-blocking byte link.
-pub trait Transport: Send {
-    /// Reads what is available now into `buf`; `Ok(0)` when nothing is.
-    fn read(&mut self, buf: &mut [u8]) -> Result<usize, LinkIoError>;
-
-    /// Writes as much of `bytes` as the link takes now; may be fewer bytes (or zero).
-    fn write(&mut self, bytes: &[u8]) -> Result<usize, LinkIoError>;
-
-    /// Closes and opens the link again (after it was lost). Cold path.
-    fn reopen(&mut self) -> Result<(), DeviceError>;
-
-    /// The link string, for errors.
-    fn name(&self) -> &str;
-}
 
 /// A serial tty opened raw, 8 data bits, no parity, 1 stop bit, no flow control, non-blocking.
 #[derive(Debug)]
@@ -166,7 +151,7 @@ impl SerialPort {
     }
 }
 
-impl Transport for SerialPort {
+impl ByteLink for SerialPort {
     fn read(&mut self, buf: &mut [u8]) -> Result<usize, LinkIoError> {
         let Some(fd) = &self.fd else {
             return Err(LinkIoError::Closed);
