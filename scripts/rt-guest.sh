@@ -15,7 +15,7 @@
 #   `ldd` lists for them.
 # - Boots it with TCG (/dev/kvm here is kvm_pvm, which cannot run a stock kernel; a real KVM is
 #   tried first, with a boot timeout, and TCG is the fallback), 2 CPUs, 512 MiB, serial console
-#   on stdio. The guest's /init loads the modules, runs the binary (default: the cris crate's
+#   on stdio. The guest's /init loads the modules, runs the binary (default: the cris-sim crate's
 #   socketcan-selftest, built here), prints `OPROS-RT-GUEST-EXIT=<status>` and powers off.
 #
 # Exit status: the test binary's; 124 when the guest does not finish within the timeout
@@ -121,7 +121,7 @@ fi
 # --- the test binary -------------------------------------------------------------------------
 if [ -z "$binary" ]; then
     log "building socketcan-selftest"
-    (cd "$here" && cargo build -q -p opros-cris --bin socketcan-selftest) || die "cargo build failed"
+    (cd "$here" && cargo build -q -p opros-cris-sim --bin socketcan-selftest) || die "cargo build failed"
     binary="${CARGO_TARGET_DIR:-$here/target}/debug/socketcan-selftest"
 fi
 [ -x "$binary" ] || die "no executable $binary"

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use components::robot::{BumperSensor, Cruise, RobotProcessor};
 use cris::create2::OiMode;
-use cris::create2::emulator::{EmulatorConfig, PtyEmulator};
+use cris_sim::create2::{EmulatorConfig, PtyEmulator};
 use rt_executor::{
     ComponentSpec, Container, ContainerConfig, ExecutionMode, MigrationPolicy, PeriodicSpec,
     Request, State,

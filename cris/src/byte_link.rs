@@ -20,4 +20,3 @@ pub trait ByteLink: Send {
     /// The link string, for errors.
     fn name(&self) -> &str;
 }
-

@@ -22,6 +22,7 @@
 //! deterministic.
 
 pub mod bringup;
+pub mod byte_link;
 pub mod can;
 pub mod canopen;
 pub mod cia402;
@@ -30,23 +31,22 @@ pub mod error;
 pub mod link;
 mod open;
 pub mod rng;
+pub mod serial;
 pub mod sim;
 pub mod stats;
 pub mod time;
 pub mod traits;
-pub mod byte_link;
-pub mod serial;
 pub mod types;
 
+pub use byte_link::ByteLink;
 pub use error::{
     BaseCommandError, BaseIoError, DeviceError, Fault, FrameDecodeError, LinkIoError, RejectKind,
     RejectedFrame,
 };
 pub use link::{DeviceSpec, Link, SpecParseError};
 pub use open::{RobotConfig, open_device, open_robot};
+pub use serial::SerialPort;
 pub use stats::LinkStats;
 pub use time::Timestamp;
 pub use traits::{Battery, Bumpers, Driver, MobileBase, Robot};
-pub use byte_link::ByteLink;
-pub use serial::SerialPort;
 pub use types::{BaseLimits, BatteryState, BumperState, Odometry, Pose2D, Twist, WheelSpeeds};

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use ::cris::create2::OiMode;
 use ::cris::create2::codec::opcode;
-use ::cris::create2::emulator::{EmulatorConfig, PtyEmulator};
+use cris_sim::create2::{EmulatorConfig, PtyEmulator};
 
 fn opros() -> Command {
     Command::new(env!("CARGO_BIN_EXE_opros"))
@@ -192,8 +192,8 @@ fn cris_probe_reports_the_emulator_and_names_a_missing_device() {
     );
 }
 
-fn cia402_sim() -> ::cris::cia402::sim::SimServer {
-    use ::cris::cia402::sim::{DriveSim, DriveSimConfig, SimServer};
+fn cia402_sim() -> cris_sim::cia402::SimServer {
+    use cris_sim::cia402::{DriveSim, DriveSimConfig, SimServer};
     let drives = [2u8, 3]
         .into_iter()
         .map(|node| {
@@ -251,7 +251,7 @@ fn cris_drive_cia402_moves_the_simulated_drives_and_releases_them() {
     // the CLI wrote before it exited may still be in the pseudo-terminal when it is gone: the
     // simulator gets up to 3 s to read them.
     for node in [2, 3] {
-        let released = |s: &::cris::cia402::sim::DriveSimSnapshot| {
+        let released = |s: &cris_sim::cia402::DriveSimSnapshot| {
             s.state == State::ReadyToSwitchOn && s.nmt == NmtState::PreOperational
         };
         let t0 = std::time::Instant::now();

@@ -1,11 +1,11 @@
 //! CAN over an slcan (Lawicel) adapter on a serial tty.
 
+use crate::byte_link::ByteLink;
 use crate::can::slcan::{self, Bitrate, MAX_LINE, SlcanMessage};
 use crate::can::slcan_parser::SlcanParser;
 use crate::can::{CanBus, CanFrame, CanStats};
 use crate::error::{DeviceError, LinkIoError, RejectedFrame};
 use crate::link::Link;
-use crate::byte_link::ByteLink;
 use crate::serial::SerialPort;
 
 /// Size of the transmit queue: about 40 full-length lines.

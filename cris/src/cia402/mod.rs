@@ -1,6 +1,6 @@
 //! CiA 402 (IEC 61800-7-201) drives: the controlword/statusword state machine, profile
-//! velocity mode, a differential base over two drives ([`Cia402Base`]) and a drive simulator
-//! ([`sim`]).
+//! velocity mode and a differential base over two drives ([`Cia402Base`]). (A drive simulator
+//! written to the same specification is in the `opros-cris-sim` crate.)
 //!
 //! # The state machine
 //!
@@ -28,9 +28,6 @@
 //! 0x60FF, velocity actual 0x606C, position actual 0x6064 (all in encoder increments).
 
 mod base;
-#[cfg(test)]
-mod driver_tests;
-pub mod sim;
 
 use std::fmt;
 

@@ -1,9 +1,8 @@
-//! The iRobot Create 2: Open Interface codec, stream parser, encoder odometry, the driver, a
-//! bring-up probe and an emulator.
+//! The iRobot Create 2: Open Interface codec, stream parser, encoder odometry, the driver and a
+//! bring-up probe. (The emulator of the robot is in the `opros-cris-sim` crate.)
 
 pub mod codec;
 mod driver;
-pub mod emulator;
 pub mod odometry;
 pub mod parser;
 
@@ -14,9 +13,9 @@ pub use parser::{ParserStats, StreamLayout, StreamParser};
 
 use std::time::{Duration, Instant};
 
+use crate::byte_link::ByteLink;
 use crate::error::{DeviceError, HexBytes, LinkIoError};
 use crate::link::Link;
-use crate::byte_link::ByteLink;
 use crate::serial::SerialPort;
 
 /// The packets the probe streams: bumps, voltage, current, charge, capacity, OI mode.

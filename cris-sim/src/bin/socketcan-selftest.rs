@@ -1,5 +1,7 @@
-//! `socketcan-selftest`: the CiA 402 base over real SocketCAN, run inside the PREEMPT_RT guest
-//! of `scripts/rt-guest.sh` (see the cris README). It needs a kernel with CAN and vcan and root.
+//! `socketcan-selftest`: the CiA 402 base over real SocketCAN against the drive simulator, run
+//! inside the PREEMPT_RT guest of `scripts/rt-guest.sh` (see the cris-sim README). It needs a
+//! kernel with CAN and vcan, and root. A test binary, not a tool: it changes the network
+//! configuration of the machine it runs on.
 //!
 //! 1. Reports `uname -v` and `/sys/kernel/realtime` (the guest's kernel must be PREEMPT_RT).
 //! 2. Creates `vcan0` (`ip link add dev vcan0 type vcan`, up).
@@ -16,9 +18,9 @@ use std::process::{Command, ExitCode};
 use std::time::{Duration, Instant};
 
 use cris::can::SocketCanBus;
-use cris::cia402::sim::{DriveSim, DriveSimConfig, SimServer};
 use cris::cia402::{Cia402Base, Cia402Config, Side};
 use cris::{BaseIoError, DeviceSpec, Driver, Fault, MobileBase, Timestamp, Twist};
+use cris_sim::cia402::{DriveSim, DriveSimConfig, SimServer};
 
 type Check = Result<String, String>;
 

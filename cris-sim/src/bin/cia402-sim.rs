@@ -16,7 +16,7 @@ use std::time::Duration;
 
 use cris::bringup::{install_interrupt_flag, interrupted};
 use cris::can::SocketCanBus;
-use cris::cia402::sim::{DriveSim, DriveSimConfig, DriveSimSnapshot, SimServer};
+use cris_sim::cia402::{DriveSim, DriveSimConfig, DriveSimSnapshot, SimServer};
 
 const USAGE: &str = "usage: cia402-sim [--alias PATH | --socketcan IFACE] [--left N] [--right N] \
 [--positions L,R] [--quiet]";

@@ -1,81 +1,16 @@
-//! Integration tests of the cris crate with no robot: a pseudo-terminal pair stands in for the
-//! cable and the Create 2 emulator for the robot. One test binary for the crate.
+//! The Create 2 driver against the emulator behind a pseudo-terminal, on the wall clock: the
+//! scenarios of the in-memory tests through a real tty, the zero-allocation proof, the probe,
+//! and a cross-check of the emulator with pycreate2 (a third-party OI client).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use cris::create2::codec::opcode;
-use cris::create2::emulator::{EmulatorConfig, Injection, PtyEmulator};
-use cris::create2::{Create2, Create2Config, OiMode, ProbeError, probe};
+use cris::create2::{ControlMode, Create2, Create2Config, OiMode, ProbeError, probe};
 use cris::{
-    BaseIoError, Battery, Bumpers, Driver, Fault, Link, LinkIoError, MobileBase, RobotConfig,
-    Timestamp, Twist, open_device,
+    BaseIoError, Battery, Bumpers, Driver, Fault, Link, LinkIoError, MobileBase, Timestamp, Twist,
 };
-
-mod can;
-
-// ---------------------------------------------------------------------------------------------
-// A counting global allocator. It counts only on a thread that switched counting on, so tests
-// running in parallel (and the emulator threads) do not disturb the measurement.
-
-struct CountingAlloc;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note_allocation() {
-    let _ = COUNTING.try_with(|on| {
-        if on.get() {
-            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-        }
-    });
-}
-
-// SAFETY: every call is forwarded unchanged to the system allocator; the bookkeeping touches
-// only const-initialised thread-locals, which never allocate.
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_allocation();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
-
-/// Allocations made by this thread while running `f`.
-fn allocations_in<R>(f: impl FnOnce() -> R) -> (R, u64) {
-    ALLOCATIONS.with(|n| n.set(0));
-    COUNTING.with(|c| c.set(true));
-    let r = f();
-    COUNTING.with(|c| c.set(false));
-    (r, ALLOCATIONS.with(|n| n.get()))
-}
-
-// ---------------------------------------------------------------------------------------------
-// Helpers.
+use cris_sim::create2::{EmulatorConfig, Injection, PtyEmulator};
+use test_kit::alloc::allocations_in;
 
 /// Driver settings for tests on a loaded machine: the timeouts that are not under test are long
 /// enough that a starved test thread does not trip them.
@@ -223,7 +158,7 @@ fn pty_mode_transitions() {
     let _full = armed(
         &emu2,
         Create2Config {
-            control_mode: cris::create2::ControlMode::Full,
+            control_mode: ControlMode::Full,
             ..relaxed()
         },
     );
@@ -501,43 +436,6 @@ fn steady_state_frame_io_does_not_allocate() {
     assert_eq!(n, 1);
 }
 
-#[test]
-fn steady_state_simulation_does_not_allocate() {
-    let cfg = RobotConfig {
-        sim: cris::sim::SimConfig {
-            world: cris::sim::World::parse("rect:3,-3,3.2,3;circle:1,1.5,0.3;rect:-3,-3,-2.8,3")
-                .unwrap(),
-            ..Default::default()
-        },
-        ..Default::default()
-    };
-    let mut t = Timestamp::from_millis(0);
-    let mut robot = open_device("sim", &cfg, t).unwrap();
-    let mut step = |robot: &mut Box<dyn cris::Robot>, i: u64| {
-        t += Duration::from_millis(10);
-        let w = if (i / 300).is_multiple_of(2) {
-            0.4
-        } else {
-            -0.4
-        };
-        robot.set_twist(Twist::new(0.3, w), t).unwrap();
-        robot.update(t).unwrap();
-        std::hint::black_box((robot.odometry(), robot.bumpers(), robot.battery()));
-    };
-    for i in 0..100 {
-        step(&mut robot, i);
-    }
-    let ((), allocations) = allocations_in(|| {
-        for i in 100..10_100 {
-            step(&mut robot, i);
-        }
-    });
-    assert_eq!(
-        allocations, 0,
-        "{allocations} allocations in 10000 simulation steps"
-    );
-}
-
 // ---------------------------------------------------------------------------------------------
 // Probe.
 
@@ -607,66 +505,11 @@ fn probe_reports_what_answers_or_exactly_why_nothing_does() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// The simulated base through the generic constructor.
-
-#[test]
-fn sim_device_string_opens_a_complete_robot() {
-    let cfg = RobotConfig {
-        sim: cris::sim::SimConfig {
-            world: cris::sim::World::parse("rect:1.0,-2,1.2,2").unwrap(),
-            slip_noise: 0.0,
-            latency: Duration::ZERO,
-            ..Default::default()
-        },
-        ..Default::default()
-    };
-    let mut t = Timestamp::from_millis(0);
-    let mut robot = open_device("sim", &cfg, t).unwrap();
-    for _ in 0..600 {
-        t += Duration::from_millis(10);
-        robot.set_twist(Twist::new(0.3, 0.0), t).unwrap();
-        robot.update(t).unwrap();
-    }
-    assert!(robot.bumpers().bump_left && robot.bumpers().bump_right);
-    let x = robot.odometry().pose.x;
-    assert!((x - 0.83).abs() < 0.005, "{x}");
-    assert!(robot.battery().charge < 2.5);
-    assert_eq!(robot.link_stats().frames_ok, 0);
-}
-
-// ---------------------------------------------------------------------------------------------
 // Cross-check of the emulator with pycreate2 (a third-party OI client).
-
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("the crate lives in the workspace")
-        .to_owned()
-}
-
-/// The Python interpreter for the peers: `$OPROS_PY`, else `<repo>/.venv/bin/python`, else
-/// `venv/bin/python` next to the repository.
-fn python() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("OPROS_PY") {
-        return Some(PathBuf::from(p));
-    }
-    let root = repo_root();
-    let candidates = [
-        root.join(".venv/bin/python"),
-        root.parent()
-            .map(|p| p.join("venv/bin/python"))
-            .unwrap_or_default(),
-    ];
-    candidates.into_iter().find(|p| p.exists())
-}
 
 #[test]
 fn pycreate2_cross_check() {
-    let Some(py) = python() else {
-        println!(
-            "SKIPPED: pycreate2 cross-check: no Python found (set OPROS_PY, or create {}/.venv with scripts/requirements.txt)",
-            repo_root().display()
-        );
+    let Some(py) = test_kit::python::require("pycreate2 cross-check") else {
         return;
     };
     let emu = PtyEmulator::spawn(EmulatorConfig {
@@ -674,9 +517,7 @@ fn pycreate2_cross_check() {
         ..EmulatorConfig::default()
     })
     .unwrap();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peers/pycreate2_check.py");
-    let out = std::process::Command::new(&py)
-        .arg(&script)
+    let out = test_kit::python::command(&py, "pycreate2_check.py")
         .arg(emu.path())
         .output()
         .unwrap_or_else(|e| panic!("cannot run {}: {e}", py.display()));

@@ -1,40 +1,15 @@
-//! A Create 2 emulator written from the Open Interface specification, for tests and demos.
-//!
-//! [`Emulator`] is the robot's logic as a pure state machine: it is fed the bytes the host sends
-//! and the current time, and produces the bytes the robot would send. It tracks the OI mode
-//! (Off, Passive, Safe, Full) through Start, Safe, Full, Stop and the cleaning opcodes; applies
-//! Drive and Drive Direct in Safe and Full mode; integrates the wheel encoders and an exact
-//! ground-truth pose from the wheel speeds and time; answers Sensors (142) and Query List (149)
-//! for every packet 7–58 and the groups (including 100, all sensors); streams the requested
-//! packets (148, pause/resume 150) every 15 ms with correct checksums; reverts from Safe to
-//! Passive on a wheel drop or cliff. It accepts and ignores LEDs, songs and the other opcodes,
-//! consuming their data bytes.
-//!
-//! For bad-input tests it can be told ([`Injection`]) to put garbage before frames, corrupt
-//! checksums, truncate frames, send only garbage (a wrong baud rate) or stop streaming; every
-//! injected defect is counted in [`EmulatorCounters`] so tests can compare the driver's counts
-//! with what was injected. Bump, wheel-drop and cliff sensors are set on demand.
-//!
-//! Two ways to connect it: [`EmulatorLink`] is an in-memory [`ByteLink`](crate::ByteLink)
-//! driven by test time (deterministic); [`PtyEmulator`] runs it on a thread behind a
-//! pseudo-terminal, exactly as a robot behind a USB serial cable (`create2-emu` binary).
-
-mod link;
-mod pty;
-
-pub use link::EmulatorLink;
-pub use pty::PtyEmulator;
+//! The emulated robot: the Open Interface as a pure state machine.
 
 use std::time::Duration;
 
-use crate::create2::codec::{
+use cris::Timestamp;
+use cris::create2::codec::{
     self, MAX_FRAME_LEN, MAX_SPEED_MM_S, OiMode, SYNC, command_len, drive_wheel_speeds,
     encode_stream_frame, group_members, opcode, packet, packet_size,
 };
-use crate::create2::odometry::EncoderGeometry;
-use crate::rng::SmallRng;
-use crate::time::Timestamp;
-use crate::types::Pose2D;
+use cris::create2::odometry::EncoderGeometry;
+use cris::rng::SmallRng;
+use cris::types::{Pose2D, normalize_angle};
 
 /// Configuration of the emulated robot.
 #[derive(Clone, Debug, PartialEq)]
@@ -319,7 +294,7 @@ impl Emulator {
             let th2 = th + w * dt;
             self.truth.x += r * (th2.sin() - th.sin());
             self.truth.y -= r * (th2.cos() - th.cos());
-            self.truth.theta = crate::types::normalize_angle(th2);
+            self.truth.theta = normalize_angle(th2);
         }
         let load = (f64::from(self.wheels.0.unsigned_abs())
             + f64::from(self.wheels.1.unsigned_abs()))
@@ -568,8 +543,8 @@ impl Emulator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::create2::codec::{StreamFrame, encode_drive};
-    use crate::create2::parser::StreamParser;
+    use cris::create2::StreamParser;
+    use cris::create2::codec::{StreamFrame, encode_drive};
 
     fn t(ms: u64) -> Timestamp {
         Timestamp::from_millis(ms)

@@ -13,7 +13,7 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use cris::bringup::{install_interrupt_flag, interrupted};
-use cris::create2::emulator::{Emulator, EmulatorConfig, EmulatorSnapshot, Injection, PtyEmulator};
+use cris_sim::create2::{Emulator, EmulatorConfig, EmulatorSnapshot, Injection, PtyEmulator};
 
 const USAGE: &str = "usage: create2-emu [--alias PATH] [--period MS] [--encoders LEFT,RIGHT] \
 [--corrupt-every N] [--truncate-every N] [--garbage-every N] [--garbage-only] [--silent] [--quiet]";

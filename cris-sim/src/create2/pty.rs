@@ -8,14 +8,12 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use cris::{Link, Timestamp};
 use nix::errno::Errno;
-use nix::fcntl::{FcntlArg, OFlag, fcntl};
 use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
 
-use super::{Emulator, EmulatorConfig, EmulatorSnapshot};
-use crate::link::Link;
-use crate::time::Timestamp;
-use crate::serial::configure_raw;
+use super::emulator::{Emulator, EmulatorConfig, EmulatorSnapshot};
+use crate::pty::{open_raw, set_alias};
 
 /// A Create 2 emulator serving the slave side of a pty pair. The driver opens
 /// [`PtyEmulator::path`] like any serial device; the emulator thread reads commands from the
@@ -31,10 +29,6 @@ pub struct PtyEmulator {
     thread: Option<JoinHandle<()>>,
     slave_path: PathBuf,
     alias: Option<PathBuf>,
-}
-
-fn nix_io(e: Errno) -> io::Error {
-    io::Error::from_raw_os_error(e as i32)
 }
 
 impl PtyEmulator {
@@ -63,15 +57,11 @@ impl PtyEmulator {
     }
 
     fn plug(&mut self) -> io::Result<()> {
-        let pty = nix::pty::openpty(None, None).map_err(nix_io)?;
-        let slave_path = nix::unistd::ttyname(&pty.slave).map_err(nix_io)?;
-        // Raw mode on the slave before the host opens it: no echo of the robot's own bytes, no
-        // CR/LF mangling. The emulator keeps the slave open so the settings persist.
-        configure_raw(&pty.slave, 115_200)?;
-        fcntl(&pty.master, FcntlArg::F_SETFL(OFlag::O_NONBLOCK)).map_err(nix_io)?;
+        // Raw mode on the slave before the host opens it; the emulator keeps the slave open so
+        // the settings persist.
+        let (master, slave, slave_path) = open_raw()?;
         if let Some(alias) = &self.alias {
-            let _ = std::fs::remove_file(alias);
-            std::os::unix::fs::symlink(&slave_path, alias)?;
+            set_alias(alias, &slave_path)?;
         }
         self.slave_path = slave_path;
         self.stop = Arc::new(AtomicBool::new(false));
@@ -79,7 +69,7 @@ impl PtyEmulator {
         let stop = Arc::clone(&self.stop);
         let thread = std::thread::Builder::new()
             .name("create2-emu".into())
-            .spawn(move || serve(pty.master, pty.slave, emu, stop))?;
+            .spawn(move || serve(master, slave, emu, stop))?;
         self.thread = Some(thread);
         Ok(())
     }

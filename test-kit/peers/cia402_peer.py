@@ -2,7 +2,7 @@
 
 Usage: python cia402_peer.py <serial port> [--left 2] [--right 3] [--positions L,R]
 
-The drives follow the specification of cris::cia402::sim (the Rust simulator), written from
+The drives follow the specification of cris_sim::cia402 (the Rust simulator), written from
 CiA 301 and CiA 402:
 
 - NMT slave: boot-up, then Pre-operational; Start / Stop / Enter pre-operational; Reset node

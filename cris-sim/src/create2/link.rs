@@ -2,10 +2,9 @@
 
 use std::io;
 
-use super::Emulator;
-use crate::error::{DeviceError, LinkIoError};
-use crate::time::Timestamp;
-use crate::byte_link::ByteLink;
+use cris::{ByteLink, DeviceError, LinkIoError, Timestamp};
+
+use super::emulator::Emulator;
 
 /// A [`ByteLink`] whose other end is an [`Emulator`] in the same thread. Time is explicit:
 /// call [`EmulatorLink::advance`] with the same `now` before each driver update, and the whole

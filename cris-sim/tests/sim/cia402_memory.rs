@@ -2,14 +2,14 @@
 
 use std::time::Duration;
 
-use crate::can::{CanBus, CanFrame};
-use crate::canopen::{NmtCommand, NmtState, NodeId, encode_nmt};
-use crate::cia402::sim::{DriveSim, DriveSimConfig, SimBus};
-use crate::cia402::{Cia402Base, Cia402Config, Side, State};
-use crate::error::{BaseCommandError, BaseIoError, Fault, LinkIoError};
-use crate::time::Timestamp;
-use crate::traits::{Battery, Bumpers, Driver, MobileBase};
-use crate::types::Twist;
+use cris::can::{CanBus, CanFrame};
+use cris::canopen::{NmtCommand, NmtState, NodeId, encode_nmt};
+use cris::cia402::{Cia402Base, Cia402Config, Side, State};
+use cris::{
+    BaseCommandError, BaseIoError, Battery, Bumpers, Driver, Fault, LinkIoError, MobileBase,
+    Timestamp, Twist,
+};
+use cris_sim::cia402::{DriveSim, DriveSimConfig, DriveSimSnapshot, SimBus};
 
 const STEP_MS: u64 = 5;
 const LEFT: u8 = 2;
@@ -52,7 +52,7 @@ impl Rig {
         self.drv.bus_mut()
     }
 
-    fn snap(&self, node: u8) -> crate::cia402::sim::DriveSimSnapshot {
+    fn snap(&self, node: u8) -> DriveSimSnapshot {
         self.drv.bus().snapshot(node).unwrap()
     }
 
@@ -249,7 +249,7 @@ fn a_silent_node_is_a_lost_heartbeat_and_reconnect_brings_it_back() {
             e,
             BaseIoError::Sdo {
                 node: RIGHT,
-                error: crate::canopen::SdoError::Timeout {
+                error: cris::canopen::SdoError::Timeout {
                     index: 0x1000,
                     sub: 0
                 }
@@ -508,7 +508,7 @@ fn the_drive_faults_itself_when_the_host_stops_refreshing() {
     }
     let s = r.snap(LEFT);
     assert_eq!(s.state, State::Fault);
-    assert_eq!(s.error_code, crate::cia402::sim::EMCY_RPDO_TIMEOUT);
+    assert_eq!(s.error_code, cris_sim::cia402::EMCY_RPDO_TIMEOUT);
     assert_eq!(s.velocity, 0);
     let e = r.run(10, None).unwrap_err();
     assert!(
@@ -551,7 +551,7 @@ fn rejects_non_finite_commands_and_limits_speed() {
 
 #[test]
 fn sdo_server_of_the_simulator_answers_segmented_and_aborts_by_the_book() {
-    use crate::canopen::sdo::{SdoAbortCode, SdoClient, SdoError, SdoProgress};
+    use cris::canopen::sdo::{SdoAbortCode, SdoClient, SdoError, SdoProgress};
     let t = Timestamp::from_millis(1);
     let mut bus = SimBus::pair(LEFT, RIGHT, t);
     while bus.recv().unwrap().is_some() {}

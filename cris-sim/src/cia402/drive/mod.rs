@@ -1,0 +1,554 @@
+//! One simulated drive: its state, NMT, the 402 state machine, heartbeats, PDOs. The object
+//! dictionary and the SDO server are in the submodules.
+
+mod dictionary;
+mod sdo_server;
+
+use std::time::Duration;
+
+use cris::Timestamp;
+use cris::can::{CanFrame, CanId};
+use cris::canopen::{
+    CanOpenFrame, Emcy, NmtCommand, NmtState, NodeId, PdoEntry, classify, encode_heartbeat,
+};
+use cris::cia402::{
+    DeviceStateMachine, MODE_PROFILE_VELOCITY, SW_REMOTE, SW_TARGET_REACHED, State, object,
+};
+
+/// The longest string object (0x1008, 0x2000), in bytes.
+pub const STRING_MAX: usize = 32;
+
+/// EMCY code of an RPDO deadline miss ("RPDO timeout").
+pub const EMCY_RPDO_TIMEOUT: u16 = 0x8250;
+
+/// Configuration of a simulated drive.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct DriveSimConfig {
+    /// The node id (1..=127).
+    pub node: u8,
+    /// 0x1008, the device name (at most [`STRING_MAX`] bytes).
+    pub name: String,
+    /// 0x1000, the device type (low 16 bits: profile 402).
+    pub device_type: u32,
+    /// The position actual value at power-up.
+    pub initial_position: i32,
+    /// 0x1017 at power-up (0: no heartbeat until configured).
+    pub heartbeat_ms: u16,
+}
+
+impl Default for DriveSimConfig {
+    fn default() -> Self {
+        DriveSimConfig {
+            node: 1,
+            name: "opros simulated CiA 402 drive".into(),
+            device_type: 0x0002_0192,
+            initial_position: 0,
+            heartbeat_ms: 0,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct PdoComm {
+    cob_id: u32,
+    transmission_type: u8,
+    inhibit_time: u16,
+    event_timer: u16,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct PdoMap {
+    count: u8,
+    entries: [u32; 8],
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Pdo {
+    comm: PdoComm,
+    map: PdoMap,
+}
+
+impl Pdo {
+    fn valid(&self) -> bool {
+        self.comm.cob_id & 0x8000_0000 == 0 && self.map.count > 0
+    }
+
+    fn cob(&self) -> u16 {
+        (self.comm.cob_id & 0x7FF) as u16
+    }
+}
+
+fn default_pdos(node: NodeId, base: u16) -> [Pdo; 2] {
+    std::array::from_fn(|i| Pdo {
+        comm: PdoComm {
+            // Disabled until configured.
+            cob_id: 0x8000_0000 | u32::from(base + 0x100 * i as u16 + u16::from(node.get())),
+            transmission_type: 255,
+            inhibit_time: 0,
+            event_timer: 0,
+        },
+        map: PdoMap {
+            count: 0,
+            entries: [0; 8],
+        },
+    })
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Str {
+    bytes: [u8; STRING_MAX],
+    len: usize,
+}
+
+impl Str {
+    fn new(s: &[u8]) -> Str {
+        let len = s.len().min(STRING_MAX);
+        let mut bytes = [0u8; STRING_MAX];
+        bytes[..len].copy_from_slice(&s[..len]);
+        Str { bytes, len }
+    }
+
+    fn as_slice(&self) -> &[u8] {
+        &self.bytes[..self.len]
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Server {
+    Idle,
+    Download {
+        index: u16,
+        sub: u8,
+        buf: Str,
+        toggle: bool,
+    },
+    Upload {
+        index: u16,
+        sub: u8,
+        buf: Str,
+        pos: usize,
+        toggle: bool,
+    },
+}
+
+/// Counters of a simulated drive.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DriveSimCounters {
+    /// Frames received that were for this node (or broadcast).
+    pub frames_received: u64,
+    /// Frames sent.
+    pub frames_sent: u64,
+    /// SDO requests served.
+    pub sdo_requests: u64,
+    /// SDO aborts sent.
+    pub sdo_aborts: u64,
+    /// RPDOs applied.
+    pub rpdos: u64,
+    /// TPDOs sent.
+    pub tpdos: u64,
+    /// Heartbeats sent.
+    pub heartbeats: u64,
+    /// EMCY messages sent.
+    pub emcy: u64,
+    /// NMT commands obeyed.
+    pub nmt: u64,
+    /// Controlwords received (RPDO or SDO).
+    pub controlwords: u64,
+    /// RPDO deadline misses.
+    pub rpdo_timeouts: u64,
+}
+
+/// A copy of a simulated drive's state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DriveSimSnapshot {
+    /// The node id.
+    pub node: NodeId,
+    /// The NMT state.
+    pub nmt: NmtState,
+    /// The CiA 402 state.
+    pub state: State,
+    /// The statusword.
+    pub statusword: u16,
+    /// The last controlword.
+    pub controlword: u16,
+    /// 0x6060.
+    pub mode: i8,
+    /// 0x60FF.
+    pub target_velocity: i32,
+    /// 0x606C.
+    pub velocity: i32,
+    /// 0x6064.
+    pub position: i32,
+    /// 0x1017.
+    pub heartbeat_ms: u16,
+    /// 0x603F.
+    pub error_code: u16,
+    /// Whether the drive plays dead.
+    pub silent: bool,
+    /// Counters.
+    pub counters: DriveSimCounters,
+}
+
+/// One simulated CiA 402 drive. Time is passed in; frames go out through a callback.
+#[derive(Clone, Debug)]
+pub struct DriveSim {
+    cfg_name: Str,
+    device_type: u32,
+    node: NodeId,
+    nmt: NmtState,
+    sm: DeviceStateMachine,
+    controlword: u16,
+    mode: i8,
+    quick_stop_option: i16,
+    target_velocity: i32,
+    velocity: i32,
+    position: i32,
+    remainder: i64,
+    error_code: u16,
+    error_register: u8,
+    label: Str,
+    heartbeat_ms: u16,
+    boot_heartbeat_ms: u16,
+    rpdo: [Pdo; 2],
+    tpdo: [Pdo; 2],
+    server: Server,
+    last_step: Option<Timestamp>,
+    next_heartbeat: Timestamp,
+    next_tpdo: [Timestamp; 2],
+    last_tpdo_statusword: [Option<u16>; 2],
+    last_rpdo: Option<Timestamp>,
+    silent: bool,
+    booted: bool,
+    pending_fault: Option<u16>,
+    counters: DriveSimCounters,
+}
+
+/// Frames out of a simulated drive.
+pub type Out<'a> = &'a mut dyn FnMut(CanFrame);
+
+impl DriveSim {
+    /// A drive that has not booted yet (call [`DriveSim::boot`]). `None` if the node id is
+    /// not 1..=127.
+    pub fn new(cfg: &DriveSimConfig) -> Option<DriveSim> {
+        let node = NodeId::new(cfg.node)?;
+        Some(DriveSim {
+            cfg_name: Str::new(cfg.name.as_bytes()),
+            device_type: cfg.device_type,
+            node,
+            nmt: NmtState::BootUp,
+            sm: DeviceStateMachine::new(),
+            controlword: 0,
+            mode: 0,
+            quick_stop_option: 2,
+            target_velocity: 0,
+            velocity: 0,
+            position: cfg.initial_position,
+            remainder: 0,
+            error_code: 0,
+            error_register: 0,
+            label: Str::new(b""),
+            heartbeat_ms: cfg.heartbeat_ms,
+            boot_heartbeat_ms: cfg.heartbeat_ms,
+            rpdo: default_pdos(node, 0x200),
+            tpdo: default_pdos(node, 0x180),
+            server: Server::Idle,
+            last_step: None,
+            next_heartbeat: Timestamp::ZERO,
+            next_tpdo: [Timestamp::ZERO; 2],
+            last_tpdo_statusword: [None; 2],
+            last_rpdo: None,
+            silent: false,
+            booted: false,
+            pending_fault: None,
+            counters: DriveSimCounters::default(),
+        })
+    }
+
+    /// The node id.
+    pub fn node(&self) -> NodeId {
+        self.node
+    }
+
+    fn emit(&mut self, out: Out<'_>, f: CanFrame) {
+        if !self.silent {
+            self.counters.frames_sent += 1;
+            out(f);
+        }
+    }
+
+    /// Powers up: boot-up message, Pre-operational, the 402 machine to Switch on disabled.
+    pub fn boot(&mut self, now: Timestamp, out: Out<'_>) {
+        self.booted = true;
+        self.sm.boot();
+        self.reset_communication(now, out);
+    }
+
+    fn reset_communication(&mut self, now: Timestamp, out: Out<'_>) {
+        self.rpdo = default_pdos(self.node, 0x200);
+        self.tpdo = default_pdos(self.node, 0x180);
+        self.heartbeat_ms = self.boot_heartbeat_ms;
+        self.server = Server::Idle;
+        self.last_rpdo = None;
+        self.nmt = NmtState::PreOperational;
+        self.next_heartbeat = now + Duration::from_millis(u64::from(self.heartbeat_ms));
+        let f = encode_heartbeat(self.node, NmtState::BootUp);
+        self.emit(out, f);
+    }
+
+    /// Plays dead (sends nothing, ignores everything) or comes back.
+    pub fn set_silent(&mut self, silent: bool) {
+        self.silent = silent;
+    }
+
+    /// A copy of the state.
+    pub fn snapshot(&self) -> DriveSimSnapshot {
+        DriveSimSnapshot {
+            node: self.node,
+            nmt: self.nmt,
+            state: self.sm.state(),
+            statusword: self.statusword(),
+            controlword: self.controlword,
+            mode: self.mode,
+            target_velocity: self.target_velocity,
+            velocity: self.velocity,
+            position: self.position,
+            heartbeat_ms: self.heartbeat_ms,
+            error_code: self.error_code,
+            silent: self.silent,
+            counters: self.counters,
+        }
+    }
+
+    /// The statusword: the state's bits, remote, and target reached (velocity = target).
+    pub fn statusword(&self) -> u16 {
+        let mut sw = self.sm.state().statusword_bits() | SW_REMOTE;
+        if self.sm.state() == State::OperationEnabled && self.velocity == self.target_velocity {
+            sw |= SW_TARGET_REACHED;
+        }
+        sw
+    }
+
+    /// A fault occurs (over-current, over-temperature...): EMCY `code`, Fault reaction active,
+    /// then Fault at the next step.
+    pub fn inject_fault(&mut self, code: u16, out: Out<'_>) {
+        self.sm.fault();
+        self.error_code = code;
+        self.error_register |= 0x01
+            | match code >> 12 {
+                0x2 => 0x02,
+                0x3 => 0x04,
+                0x4 => 0x08,
+                0x8 => 0x10,
+                _ => 0,
+            };
+        self.velocity = 0;
+        let e = Emcy {
+            code,
+            register: self.error_register,
+            vendor: [0; 5],
+        };
+        self.counters.emcy += 1;
+        let f = e.encode(self.node);
+        self.emit(out, f);
+    }
+
+    /// Schedules a fault with EMCY `code` for the next [`DriveSim::step`] (a thread that does
+    /// not own the bus, e.g. a bring-up console, injects faults this way).
+    pub fn schedule_fault(&mut self, code: u16) {
+        self.pending_fault = Some(code);
+    }
+
+    /// A local quick stop input (a stop button wired to the drive): Operation enabled goes to
+    /// Quick stop active, the wheel stops, then Switch on disabled (option code 2).
+    pub fn quick_stop_input(&mut self) {
+        self.sm.quick_stop();
+        self.update_velocity();
+    }
+
+    fn apply_controlword(&mut self, cw: u16, out: Out<'_>) {
+        self.counters.controlwords += 1;
+        self.controlword = cw;
+        if self.sm.on_controlword(cw) == Some(15) {
+            self.error_code = 0;
+            self.error_register = 0;
+            let e = Emcy {
+                code: 0,
+                register: 0,
+                vendor: [0; 5],
+            };
+            self.counters.emcy += 1;
+            let f = e.encode(self.node);
+            self.emit(out, f);
+        }
+        self.update_velocity();
+    }
+
+    fn update_velocity(&mut self) {
+        self.velocity =
+            if self.sm.state() == State::OperationEnabled && self.mode == MODE_PROFILE_VELOCITY {
+                self.target_velocity
+            } else {
+                0
+            };
+    }
+
+    /// Advances the drive to `now`: integrates the position, completes fault reactions and
+    /// quick stops, checks the RPDO deadline, sends heartbeats and TPDOs.
+    pub fn step(&mut self, now: Timestamp, out: Out<'_>) {
+        if let Some(code) = self.pending_fault.take() {
+            self.inject_fault(code, out);
+        }
+        if !self.booted {
+            return;
+        }
+        let dt = match self.last_step {
+            Some(t) => now.saturating_since(t),
+            None => Duration::ZERO,
+        };
+        self.last_step = Some(now);
+        let dt_ns = i64::try_from(dt.as_nanos()).unwrap_or(i64::MAX / 4);
+        // Exact integration: increments = velocity [1/s] x time [ns] / 1e9.
+        let total = self.remainder + i64::from(self.velocity) * dt_ns.min(10_000_000_000);
+        self.position = self.position.wrapping_add((total / 1_000_000_000) as i32);
+        self.remainder = total % 1_000_000_000;
+        if self.sm.settle().is_some() {
+            self.update_velocity();
+        }
+        if self.nmt == NmtState::Operational
+            && self.sm.state() == State::OperationEnabled
+            && self.rpdo[0].valid()
+            && self.rpdo[0].comm.event_timer > 0
+            && let Some(t) = self.last_rpdo
+            && now.saturating_since(t)
+                > Duration::from_millis(u64::from(self.rpdo[0].comm.event_timer))
+        {
+            self.counters.rpdo_timeouts += 1;
+            self.last_rpdo = None;
+            self.inject_fault(EMCY_RPDO_TIMEOUT, out);
+        }
+        if self.heartbeat_ms > 0 && now >= self.next_heartbeat {
+            self.counters.heartbeats += 1;
+            let f = encode_heartbeat(self.node, self.nmt);
+            self.emit(out, f);
+            self.next_heartbeat = now + Duration::from_millis(u64::from(self.heartbeat_ms));
+        }
+        if self.nmt == NmtState::Operational {
+            let sw = self.statusword();
+            for i in 0..2 {
+                let p = self.tpdo[i];
+                if !p.valid() {
+                    continue;
+                }
+                let timer = p.comm.event_timer > 0 && now >= self.next_tpdo[i];
+                let maps_sw = p.map.entries[..usize::from(p.map.count)]
+                    .iter()
+                    .any(|e| (e >> 16) as u16 == object::STATUSWORD);
+                let changed = maps_sw && self.last_tpdo_statusword[i] != Some(sw);
+                if timer || changed {
+                    self.send_tpdo(i, out);
+                    self.last_tpdo_statusword[i] = Some(sw);
+                    self.next_tpdo[i] =
+                        now + Duration::from_millis(u64::from(p.comm.event_timer.max(1)));
+                }
+            }
+        }
+    }
+
+    fn send_tpdo(&mut self, i: usize, out: Out<'_>) {
+        let p = self.tpdo[i];
+        let mut d = [0u8; 8];
+        let mut at = 0;
+        for &e in &p.map.entries[..usize::from(p.map.count)] {
+            let entry = PdoEntry::decode(e);
+            let n = entry.bytes();
+            if let Some((v, len)) = self.mappable(entry.index, entry.sub)
+                && len == n
+                && at + n <= 8
+            {
+                d[at..at + n].copy_from_slice(&v[..n]);
+            }
+            at += n;
+        }
+        self.counters.tpdos += 1;
+        // The COB-ID is masked to 11 bits and `at` is at most 8: the frame always builds.
+        if let Ok(f) = CanFrame::new(CanId::Standard(p.cob()), &d[..at.min(8)]) {
+            self.emit(out, f);
+        }
+    }
+
+    fn on_rpdo(&mut self, i: usize, frame: &CanFrame, now: Timestamp, out: Out<'_>) {
+        let p = self.rpdo[i];
+        let data = frame.data();
+        let mut at = 0;
+        let mut cw = None;
+        for &e in &p.map.entries[..usize::from(p.map.count)] {
+            let entry = PdoEntry::decode(e);
+            let n = entry.bytes();
+            if at + n > data.len() {
+                // Shorter than the mapping: not processed (a real drive sends EMCY 0x8210).
+                return;
+            }
+            let mut b = [0u8; 4];
+            b[..n].copy_from_slice(&data[at..at + n]);
+            let v = u32::from_le_bytes(b);
+            match entry.index {
+                object::CONTROLWORD => cw = Some(v as u16),
+                object::TARGET_VELOCITY => self.target_velocity = v as i32,
+                object::MODES_OF_OPERATION => self.mode = v as u8 as i8,
+                _ => {}
+            }
+            at += n;
+        }
+        self.counters.rpdos += 1;
+        self.last_rpdo = Some(now);
+        if let Some(cw) = cw {
+            self.apply_controlword(cw, out);
+        }
+        self.update_velocity();
+    }
+
+    /// Handles a frame from the bus.
+    pub fn receive(&mut self, frame: &CanFrame, now: Timestamp, out: Out<'_>) {
+        if self.silent || !self.booted || frame.is_remote() {
+            return;
+        }
+        match classify(frame) {
+            CanOpenFrame::Nmt { command, node } if node.is_none() || node == Some(self.node) => {
+                self.counters.frames_received += 1;
+                self.counters.nmt += 1;
+                match NmtCommand::from_code(command) {
+                    Some(NmtCommand::Start) => self.nmt = NmtState::Operational,
+                    Some(NmtCommand::Stop) => self.nmt = NmtState::Stopped,
+                    Some(NmtCommand::EnterPreOperational) => self.nmt = NmtState::PreOperational,
+                    Some(NmtCommand::ResetNode) => {
+                        self.sm = DeviceStateMachine::new();
+                        self.sm.boot();
+                        self.controlword = 0;
+                        self.mode = 0;
+                        self.target_velocity = 0;
+                        self.error_code = 0;
+                        self.error_register = 0;
+                        self.update_velocity();
+                        self.reset_communication(now, out);
+                    }
+                    Some(NmtCommand::ResetCommunication) => self.reset_communication(now, out),
+                    None => {}
+                }
+                self.last_tpdo_statusword = [None; 2];
+            }
+            CanOpenFrame::SdoRequest(n) if n == self.node && self.nmt != NmtState::Stopped => {
+                self.counters.frames_received += 1;
+                self.on_sdo(frame, now, out);
+            }
+            CanOpenFrame::Rpdo(..) if self.nmt == NmtState::Operational => {
+                let cob = (frame.raw_id() & 0x7FF) as u16;
+                if let Some(i) = (0..2).find(|&i| self.rpdo[i].valid() && self.rpdo[i].cob() == cob)
+                {
+                    self.counters.frames_received += 1;
+                    self.on_rpdo(i, frame, now, out);
+                }
+            }
+            _ => {}
+        }
+    }
+}

@@ -1,0 +1,5 @@
+#![doc = include_str!("../README.md")]
+
+pub mod cia402;
+pub mod create2;
+pub mod pty;
