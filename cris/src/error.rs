@@ -9,8 +9,19 @@
 //! Every hot-path error maps to one [`Fault`] class, which a component uses to decide its
 //! lifecycle transition: any fault moves the owning component to Error, and `on_recover` calls
 //! the driver's `reconnect`.
+//!
+//! The protocol code tables the messages name (NMT states, SDO aborts, EMCY meanings, CiA 402
+//! statuswords) come from modules that import nothing of the drivers, so that every driver can
+//! import this module without a cycle.
 
 use std::fmt;
+
+use crate::canopen::emcy::code_name;
+use crate::canopen::nmt::NmtState;
+use crate::canopen::sdo::error::SdoError;
+use crate::cia402::state::Statusword;
+use crate::link::SpecParseError;
+use crate::world::WorldParseError;
 
 /// The class of a driver fault, as seen by the component lifecycle.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -96,7 +107,7 @@ pub enum BaseIoError {
         /// The node id.
         node: u8,
         /// What failed.
-        error: crate::canopen::SdoError,
+        error: SdoError,
     },
     /// CANopen: the node's device type (0x1000) is not the CiA 402 drive profile.
     WrongDevice {
@@ -147,7 +158,7 @@ impl BaseIoError {
             BaseIoError::NoValidFrame | BaseIoError::ArmTimeout => Fault::Protocol,
             BaseIoError::HeartbeatLost { .. } | BaseIoError::PdoTimeout { .. } => Fault::LinkLost,
             BaseIoError::Sdo {
-                error: crate::canopen::SdoError::Timeout { .. },
+                error: SdoError::Timeout { .. },
                 ..
             } => Fault::LinkLost,
             BaseIoError::Sdo { .. }
@@ -215,7 +226,7 @@ impl fmt::Display for BaseIoError {
                 f,
                 "{}: node {node} did not reach Operation enabled (statusword {})",
                 Fault::Protocol,
-                crate::cia402::Statusword(*statusword)
+                Statusword(*statusword)
             ),
             BaseIoError::DriveFault { node, code: 0 } => write!(
                 f,
@@ -226,33 +237,31 @@ impl fmt::Display for BaseIoError {
                 f,
                 "{}: node {node}: drive fault, EMCY 0x{code:04X} ({})",
                 Fault::SafetyStop,
-                crate::canopen::emcy::code_name(*code)
+                code_name(*code)
             ),
             BaseIoError::DriveStateLost { node, statusword } => write!(
                 f,
                 "{}: node {node} left Operation enabled (statusword {})",
                 Fault::SafetyStop,
-                crate::cia402::Statusword(*statusword)
+                Statusword(*statusword)
             ),
-            BaseIoError::NmtStateLost { node, state } => {
-                match crate::canopen::NmtState::from_code(*state) {
-                    Some(crate::canopen::NmtState::BootUp) => write!(
-                        f,
-                        "{}: node {node} rebooted (boot-up message)",
-                        Fault::SafetyStop
-                    ),
-                    Some(s) => write!(
-                        f,
-                        "{}: node {node} left NMT Operational (reports {s})",
-                        Fault::SafetyStop
-                    ),
-                    None => write!(
-                        f,
-                        "{}: node {node} left NMT Operational (reports state 0x{state:02X})",
-                        Fault::SafetyStop
-                    ),
-                }
-            }
+            BaseIoError::NmtStateLost { node, state } => match NmtState::from_code(*state) {
+                Some(NmtState::BootUp) => write!(
+                    f,
+                    "{}: node {node} rebooted (boot-up message)",
+                    Fault::SafetyStop
+                ),
+                Some(s) => write!(
+                    f,
+                    "{}: node {node} left NMT Operational (reports {s})",
+                    Fault::SafetyStop
+                ),
+                None => write!(
+                    f,
+                    "{}: node {node} left NMT Operational (reports state 0x{state:02X})",
+                    Fault::SafetyStop
+                ),
+            },
         }
     }
 }
@@ -563,10 +572,10 @@ pub enum DeviceError {
     },
     /// A device or link string could not be parsed.
     #[error(transparent)]
-    Spec(#[from] crate::link::SpecParseError),
+    Spec(#[from] SpecParseError),
     /// A world description could not be parsed.
     #[error(transparent)]
-    World(#[from] crate::sim::WorldParseError),
+    World(#[from] WorldParseError),
 }
 
 impl DeviceError {

@@ -37,6 +37,7 @@ pub mod stats;
 pub mod time;
 pub mod traits;
 pub mod types;
+pub mod world;
 
 pub use byte_link::ByteLink;
 pub use error::{

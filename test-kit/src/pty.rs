@@ -127,7 +127,8 @@ fn relay(ends: [OwnedFd; 2], stop: &AtomicBool, dropped: &AtomicU64) {
             }
         }
         // An absent end makes poll return at once (hang-up): do not spin.
-        if !moved && !(present[0] && present[1]) {
+        let both = present[0] && present[1];
+        if !moved && !both {
             std::thread::sleep(Duration::from_millis(1));
         }
     }

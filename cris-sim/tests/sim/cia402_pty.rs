@@ -259,7 +259,8 @@ fn python_canopen_drives_enable_move_stop_fault_and_recover() {
     // The last command: the instant is taken before the driver's timestamp of it, so the deadman
     // cannot trip less than 400 ms after it.
     let last_command = Instant::now();
-    drv.set_twist(Twist::new(0.1, 0.0), Timestamp::now()).unwrap();
+    drv.set_twist(Twist::new(0.1, 0.0), Timestamp::now())
+        .unwrap();
     assert_ne!(jnum(&state(&mut peer), 2, "target"), 0);
     let deadline = Instant::now() + Duration::from_secs(10);
     loop {

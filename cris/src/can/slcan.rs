@@ -21,7 +21,7 @@
 
 use std::fmt;
 
-use crate::can::{CanFrame, CanId, MAX_EXTENDED_ID, MAX_STANDARD_ID};
+use crate::can::frame::{CanFrame, CanId, MAX_EXTENDED_ID, MAX_STANDARD_ID};
 
 /// The line terminator.
 pub const CR: u8 = b'\r';

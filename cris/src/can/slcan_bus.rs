@@ -1,9 +1,10 @@
 //! CAN over an slcan (Lawicel) adapter on a serial tty.
 
 use crate::byte_link::ByteLink;
+use crate::can::bus::{CanBus, CanStats};
+use crate::can::frame::CanFrame;
 use crate::can::slcan::{self, Bitrate, MAX_LINE, SlcanMessage};
 use crate::can::slcan_parser::SlcanParser;
-use crate::can::{CanBus, CanFrame, CanStats};
 use crate::error::{DeviceError, LinkIoError, RejectedFrame};
 use crate::link::Link;
 use crate::serial::SerialPort;

@@ -265,7 +265,7 @@ impl SlcanParser {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::can::{CanFrame, CanId};
+    use crate::can::frame::{CanFrame, CanId};
     use proptest::prelude::*;
 
     fn all(p: &mut SlcanParser) -> Vec<SlcanMessage> {

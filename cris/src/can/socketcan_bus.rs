@@ -4,7 +4,8 @@ use std::io;
 
 use socketcan::{CanSocket, EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions, StandardId};
 
-use crate::can::{CanBus, CanFrame, CanId, CanStats};
+use crate::can::bus::{CanBus, CanStats};
+use crate::can::frame::{CanFrame, CanId};
 use crate::error::{DeviceError, LinkIoError};
 
 /// The size of a `struct can_frame` on the socket, counted as bytes received and sent.

@@ -2,8 +2,8 @@
 
 use std::fmt;
 
-use crate::can::CanFrame;
-use crate::canopen::{COB_EMCY, NodeId};
+use crate::can::frame::CanFrame;
+use crate::canopen::cob::{COB_EMCY, NodeId};
 
 /// One emergency message.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use crate::canopen::NmtState;
+use crate::canopen::nmt::NmtState;
 use crate::time::Timestamp;
 
 /// Watches the heartbeat of one node. It starts timing at the first heartbeat it sees (as the

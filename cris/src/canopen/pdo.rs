@@ -7,7 +7,7 @@
 
 use std::fmt;
 
-use crate::can::CanFrame;
+use crate::can::frame::CanFrame;
 
 /// One mapped object.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]

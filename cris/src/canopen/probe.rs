@@ -3,9 +3,13 @@
 use std::fmt;
 use std::time::{Duration, Instant};
 
-use crate::can::{CanBus, CanStats, open_bus};
-use crate::canopen::sdo::{SdoClient, SdoProgress, decode_response, encode_upload_initiate};
-use crate::canopen::{CanOpenFrame, Emcy, NmtState, NodeId, PROFILE_402, classify};
+use crate::can::{CanBus, CanFrame, CanStats, open_bus};
+use crate::canopen::cob::{CanOpenFrame, NodeId, PROFILE_402, classify};
+use crate::canopen::emcy::Emcy;
+use crate::canopen::nmt::NmtState;
+use crate::canopen::sdo::{
+    SdoClient, SdoProgress, SdoResponse, decode_response, encode_upload_initiate,
+};
 use crate::error::{DeviceError, HexBytes, LinkIoError};
 use crate::link::Link;
 use crate::time::Timestamp;
@@ -160,7 +164,7 @@ struct Seen {
     emcy: Option<Emcy>,
 }
 
-fn note(seen: &mut [Seen; 128], frame: &crate::can::CanFrame) {
+fn note(seen: &mut [Seen; 128], frame: &CanFrame) {
     match classify(frame) {
         CanOpenFrame::Heartbeat(n) => {
             let s = &mut seen[usize::from(n.get())];
@@ -173,7 +177,7 @@ fn note(seen: &mut [Seen; 128], frame: &crate::can::CanFrame) {
             }
         }
         CanOpenFrame::SdoResponse(n) => {
-            if let Ok(crate::canopen::sdo::SdoResponse::UploadExpedited {
+            if let Ok(SdoResponse::UploadExpedited {
                 index: 0x1000,
                 sub: 0,
                 data,

@@ -12,13 +12,11 @@
 //! apart as on a real robot. Against an obstacle the base stalls: it moves up to contact and no
 //! further, and the bumper on the side of the contact closes.
 
-mod world;
-
-pub use world::{Contact, Shape, World, WorldParseError};
+pub use crate::world::{Contact, Shape, World, WorldParseError};
 
 use std::time::Duration;
 
-use crate::error::{BaseCommandError, BaseIoError, DeviceError};
+use crate::error::{BaseCommandError, BaseIoError, DeviceError, Fault};
 use crate::rng::SmallRng;
 use crate::stats::LinkStats;
 use crate::time::Timestamp;
@@ -328,7 +326,7 @@ impl SimBase {
 
     fn raise(&mut self, e: BaseIoError) -> BaseIoError {
         self.hold_zero();
-        if matches!(e.fault(), crate::Fault::SafetyStop) {
+        if matches!(e.fault(), Fault::SafetyStop) {
             self.stats.safety_stops += 1;
         }
         self.fault = Some(e);
@@ -549,7 +547,6 @@ impl Battery for SimBase {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Fault;
 
     fn quiet() -> SimConfig {
         SimConfig {

@@ -1,11 +1,12 @@
-//! A simple 2-D world for the simulated base: axis-aligned rectangles and circles.
+//! A simple 2-D world of obstacles: axis-aligned rectangles and circles. The simulated base
+//! ([`crate::sim`]) moves in it; a simulated sensor can look into the same world.
 //!
 //! The profile carries a world as a string: items separated by `;`, each `rect:x0,y0,x1,y1`
 //! (two opposite corners, metres, any order) or `circle:x,y,r`. Whitespace around items and
 //! numbers is allowed; empty items are ignored, so an empty string is an empty world.
 //!
 //! ```
-//! let w = cris::sim::World::parse("rect:2,-1,2.1,1; circle:0,3,0.5").unwrap();
+//! let w = cris::world::World::parse("rect:2,-1,2.1,1; circle:0,3,0.5").unwrap();
 //! assert_eq!(w.shapes().len(), 2);
 //! ```
 
