@@ -31,6 +31,7 @@ pub mod error;
 pub mod link;
 mod open;
 pub mod rng;
+pub mod rx_buffer;
 pub mod serial;
 pub mod sim;
 pub mod stats;

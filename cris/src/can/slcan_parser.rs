@@ -1,7 +1,7 @@
 //! The streaming parser of slcan input: bytes in, [`SlcanMessage`]s out.
 //!
-//! Bytes go into a fixed receive buffer ([`RX_BUFFER`] bytes, compacted in place, never
-//! reallocated). [`SlcanParser::next_message`] returns the valid messages one by one;
+//! Bytes go into a fixed receive buffer ([`RX_BUFFER`] bytes, a [`RxBuffer`]: compacted in
+//! place, never reallocated). [`SlcanParser::next_message`] returns the valid messages one by one;
 //! everything else is dropped and counted:
 //!
 //! - **malformed**: a complete line (up to `\r`) that does not decode (bad hex, bad length,
@@ -18,6 +18,7 @@
 
 use crate::can::slcan::{self, BELL, CR, MAX_LINE, SlcanDecodeError, SlcanMessage};
 use crate::error::{RejectKind, RejectedFrame};
+use crate::rx_buffer::RxBuffer;
 
 /// Size of the receive buffer: room for many lines per read.
 pub const RX_BUFFER: usize = 512;
@@ -50,9 +51,7 @@ pub struct SlcanParserStats {
 /// The streaming slcan parser. See the [module documentation](self).
 #[derive(Clone)]
 pub struct SlcanParser {
-    buf: [u8; RX_BUFFER],
-    start: usize,
-    end: usize,
+    rx: RxBuffer<RX_BUFFER>,
     /// Inside an overlong line: skip to the next CR.
     skipping: bool,
     stats: SlcanParserStats,
@@ -80,9 +79,7 @@ impl SlcanParser {
     /// An empty parser.
     pub fn new() -> Self {
         SlcanParser {
-            buf: [0; RX_BUFFER],
-            start: 0,
-            end: 0,
+            rx: RxBuffer::new(),
             skipping: false,
             stats: SlcanParserStats::default(),
             last_rejected: None,
@@ -107,39 +104,31 @@ impl SlcanParser {
 
     /// Bytes buffered and not yet consumed.
     pub fn buffered(&self) -> usize {
-        self.end - self.start
+        self.rx.len()
     }
 
     /// Whether part of a line is buffered.
     pub fn has_partial(&self) -> bool {
-        self.end > self.start || self.skipping
+        !self.rx.is_empty() || self.skipping
     }
 
     /// The free tail of the buffer, to read into directly; follow with [`SlcanParser::commit`].
     /// Drain messages with [`SlcanParser::next_message`] before asking again.
     pub fn spare_mut(&mut self) -> &mut [u8] {
-        if self.start > 0 {
-            self.buf.copy_within(self.start..self.end, 0);
-            self.end -= self.start;
-            self.start = 0;
-        }
-        &mut self.buf[self.end..]
+        self.rx.spare_mut()
     }
 
     /// Marks `n` bytes of the slice returned by [`SlcanParser::spare_mut`] as received.
     pub fn commit(&mut self, n: usize) {
-        let n = n.min(RX_BUFFER - self.end);
-        self.end += n;
+        let n = self.rx.commit(n);
         self.stats.bytes_received += n as u64;
     }
 
     /// Copies `bytes` into the buffer; returns how many fitted (the rest is counted as overflow).
     /// Call [`SlcanParser::next_message`] until `None` between pushes.
     pub fn push(&mut self, bytes: &[u8]) -> usize {
-        let spare = self.spare_mut();
-        let n = bytes.len().min(spare.len());
-        spare[..n].copy_from_slice(&bytes[..n]);
-        self.commit(n);
+        let n = self.rx.push(bytes);
+        self.stats.bytes_received += n as u64;
         let lost = (bytes.len() - n) as u64;
         self.stats.rx_overflow += lost;
         self.stats.bytes_received += lost;
@@ -148,30 +137,27 @@ impl SlcanParser {
     }
 
     fn discard(&mut self, n: usize) {
-        self.start += n;
+        self.rx.consume(n);
         self.stats.bytes_discarded += n as u64;
     }
 
     fn reject(&mut self, kind: RejectKind, len: usize) {
-        self.last_rejected = Some(RejectedFrame::new(
-            kind,
-            &self.buf[self.start..self.start + len],
-        ));
+        self.last_rejected = Some(RejectedFrame::new(kind, self.rx.take(len)));
         match kind {
             RejectKind::Truncated => self.stats.truncated += 1,
             _ => self.stats.malformed += 1,
         }
-        self.discard(len);
+        self.stats.bytes_discarded += len as u64;
     }
 
     /// The next valid message, or `None` when the buffered bytes hold no complete one.
     pub fn next_message(&mut self) -> Option<SlcanMessage> {
         loop {
-            if self.start == self.end {
+            if self.rx.is_empty() {
                 return None;
             }
             if self.skipping {
-                let pending = &self.buf[self.start..self.end];
+                let pending = self.rx.pending();
                 match pending.iter().position(|&b| b == CR) {
                     Some(i) => {
                         self.discard(i + 1);
@@ -185,43 +171,40 @@ impl SlcanParser {
                     }
                 }
             }
-            let first = self.buf[self.start];
+            let first = self.rx.pending()[0];
             if first == b'\n' || first == 0 {
                 self.stats.garbage_bytes += 1;
                 self.discard(1);
                 continue;
             }
             if first == BELL {
-                self.start += 1;
+                self.rx.consume(1);
                 self.deliver(1, false);
                 return Some(SlcanMessage::Error);
             }
-            let window_end = self.end.min(self.start + MAX_LINE);
-            let window = &self.buf[self.start..window_end];
+            let pending = self.rx.pending();
+            let window = &pending[..pending.len().min(MAX_LINE)];
             match window.iter().position(|&b| b == CR || b == BELL) {
-                Some(i) if self.buf[self.start + i] == BELL => {
+                Some(i) if window[i] == BELL => {
                     // A line interrupted by an error answer: the line is lost.
                     self.reject(RejectKind::Truncated, i);
                 }
-                Some(i) => {
-                    let line = &self.buf[self.start..self.start + i];
-                    match slcan::decode(line) {
-                        Ok(msg) => {
-                            self.start += i + 1;
-                            self.deliver(i + 1, matches!(msg, SlcanMessage::Frame { .. }));
-                            return Some(msg);
-                        }
-                        Err(SlcanDecodeError::FdUnsupported) => {
-                            self.last_error = Some(SlcanDecodeError::FdUnsupported);
-                            self.stats.fd_frames += 1;
-                            self.discard(i + 1);
-                        }
-                        Err(e) => {
-                            self.last_error = Some(e);
-                            self.reject(RejectKind::Malformed, i + 1);
-                        }
+                Some(i) => match slcan::decode(&window[..i]) {
+                    Ok(msg) => {
+                        self.rx.consume(i + 1);
+                        self.deliver(i + 1, matches!(msg, SlcanMessage::Frame { .. }));
+                        return Some(msg);
                     }
-                }
+                    Err(SlcanDecodeError::FdUnsupported) => {
+                        self.last_error = Some(SlcanDecodeError::FdUnsupported);
+                        self.stats.fd_frames += 1;
+                        self.discard(i + 1);
+                    }
+                    Err(e) => {
+                        self.last_error = Some(e);
+                        self.reject(RejectKind::Malformed, i + 1);
+                    }
+                },
                 None if window.len() >= MAX_LINE => {
                     // Longer than any message: drop it and resynchronise on the next CR.
                     self.reject(RejectKind::Truncated, MAX_LINE);
@@ -257,8 +240,7 @@ impl SlcanParser {
         let n = self.buffered();
         self.discard(n);
         self.skipping = false;
-        self.start = 0;
-        self.end = 0;
+        self.rx.clear();
     }
 }
 

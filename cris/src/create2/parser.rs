@@ -1,7 +1,7 @@
 //! The streaming parser of Create 2 sensor frames.
 //!
-//! Bytes go into a fixed receive buffer ([`RX_BUFFER`] bytes, compacted in place, never
-//! reallocated); [`StreamParser::next_frame`] returns validated frames one by one, borrowed from
+//! Bytes go into a fixed receive buffer ([`RX_BUFFER`] bytes, a [`RxBuffer`]: compacted in
+//! place, never reallocated); [`StreamParser::next_frame`] returns validated frames one by one, borrowed from
 //! that buffer. Everything that is not part of a valid frame is dropped and counted:
 //!
 //! - **garbage bytes**: bytes outside any frame, skipped while looking for the header `19`
@@ -21,6 +21,7 @@ use crate::create2::codec::{
     CommandEncodeError, MAX_STREAM_PACKETS, SYNC, StreamFrame, frame_sum, packet_size,
 };
 use crate::error::{RejectKind, RejectedFrame};
+use crate::rx_buffer::RxBuffer;
 
 /// Size of the receive buffer. At least four maximal frames, so that a candidate and any frame
 /// starting inside it always fit.
@@ -109,9 +110,7 @@ enum Check {
 /// The streaming frame parser.
 #[derive(Clone)]
 pub struct StreamParser {
-    buf: [u8; RX_BUFFER],
-    start: usize,
-    end: usize,
+    rx: RxBuffer<RX_BUFFER>,
     layout: Option<StreamLayout>,
     stats: ParserStats,
     last_rejected: Option<RejectedFrame>,
@@ -120,7 +119,7 @@ pub struct StreamParser {
 impl std::fmt::Debug for StreamParser {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("StreamParser")
-            .field("buffered", &(self.end - self.start))
+            .field("buffered", &self.rx.len())
             .field("layout", &self.layout)
             .field("stats", &self.stats)
             .finish()
@@ -137,9 +136,7 @@ impl StreamParser {
     /// A parser accepting any well-formed frame (`None`) or only frames of `layout`.
     pub fn new(layout: Option<StreamLayout>) -> Self {
         StreamParser {
-            buf: [0; RX_BUFFER],
-            start: 0,
-            end: 0,
+            rx: RxBuffer::new(),
             layout,
             stats: ParserStats::default(),
             last_rejected: None,
@@ -158,7 +155,7 @@ impl StreamParser {
 
     /// Bytes buffered and not yet consumed.
     pub fn buffered(&self) -> usize {
-        self.end - self.start
+        self.rx.len()
     }
 
     /// Changes the accepted layout (pending bytes are kept and re-examined).
@@ -170,28 +167,23 @@ impl StreamParser {
     /// Compacts the buffer first. Drain frames with [`StreamParser::next_frame`] before asking
     /// again: if the buffer is full anyway, its pending bytes are dropped as a truncated frame.
     pub fn spare_mut(&mut self) -> &mut [u8] {
-        if self.start > 0 {
-            self.buf.copy_within(self.start..self.end, 0);
-            self.end -= self.start;
-            self.start = 0;
-        }
-        if self.end == RX_BUFFER {
+        while self.rx.is_full() {
+            // Each flush drops at least one byte.
             self.flush_partial();
-            return self.spare_mut();
         }
-        &mut self.buf[self.end..]
+        self.rx.spare_mut()
     }
 
     /// Marks `n` bytes of the slice returned by [`StreamParser::spare_mut`] as received.
     pub fn commit(&mut self, n: usize) {
-        let n = n.min(RX_BUFFER - self.end);
-        self.end += n;
+        let n = self.rx.commit(n);
         self.stats.bytes_received += n as u64;
     }
 
     /// Copies `bytes` into the buffer; returns how many fitted. The rest is counted as overflow.
     /// Call [`StreamParser::next_frame`] until `None` between pushes.
     pub fn push(&mut self, bytes: &[u8]) -> usize {
+        // Through `spare_mut`: a full buffer first drops its partial frame.
         let spare = self.spare_mut();
         let n = bytes.len().min(spare.len());
         spare[..n].copy_from_slice(&bytes[..n]);
@@ -257,11 +249,9 @@ impl StreamParser {
     }
 
     fn drop_bytes(&mut self, n: usize, kind: Option<RejectKind>) {
+        let dropped = self.rx.take(n);
         if let Some(kind) = kind {
-            self.last_rejected = Some(RejectedFrame::new(
-                kind,
-                &self.buf[self.start..self.start + n],
-            ));
+            self.last_rejected = Some(RejectedFrame::new(kind, dropped));
             match kind {
                 RejectKind::BadChecksum => self.stats.bad_checksum += 1,
                 RejectKind::Truncated => self.stats.truncated += 1,
@@ -271,16 +261,14 @@ impl StreamParser {
             self.stats.garbage_bytes += n as u64;
         }
         self.stats.bytes_discarded += n as u64;
-        self.start += n;
     }
 
     /// The next valid frame, or `None` when the buffered bytes hold no complete frame yet.
     pub fn next_frame(&mut self) -> Option<StreamFrame<'_>> {
         loop {
-            let d = &self.buf[self.start..self.end];
+            let d = self.rx.pending();
             if d.is_empty() {
-                self.start = 0;
-                self.end = 0;
+                self.rx.clear();
                 return None;
             }
             if d[0] != SYNC {
@@ -292,10 +280,8 @@ impl StreamParser {
                 Check::NotHeader => self.drop_bytes(1, None),
                 Check::Incomplete => return None,
                 Check::Valid(len) => {
-                    let s = self.start;
-                    self.start += len;
                     self.stats.frames_ok += 1;
-                    return Some(StreamFrame::from_validated(&self.buf[s..s + len]));
+                    return Some(StreamFrame::from_validated(self.rx.take(len)));
                 }
                 Check::Invalid { drop, kind } => {
                     let mut found = None;
@@ -333,13 +319,13 @@ impl StreamParser {
 
     /// Whether bytes of an unfinished candidate are buffered.
     pub fn has_partial(&self) -> bool {
-        self.end > self.start
+        !self.rx.is_empty()
     }
 
     /// Drops the unfinished candidate at the front as truncated (the stream went quiet before
     /// its end). Call [`StreamParser::next_frame`] afterwards: frames may start inside it.
     pub fn flush_partial(&mut self) {
-        let d = &self.buf[self.start..self.end];
+        let d = self.rx.pending();
         if d.is_empty() {
             return;
         }
@@ -360,8 +346,7 @@ impl StreamParser {
         while self.has_partial() {
             self.flush_partial();
         }
-        self.start = 0;
-        self.end = 0;
+        self.rx.clear();
     }
 }
 
