@@ -28,6 +28,7 @@ pub mod canopen;
 pub mod cia402;
 pub mod create2;
 pub mod error;
+pub mod limit;
 pub mod link;
 mod open;
 pub mod rng;

@@ -53,8 +53,9 @@ pub trait Driver {
 
 /// A differential mobile base: velocity command, odometry, wheel speeds.
 pub trait MobileBase: Driver {
-    /// Sets the velocity command, applied at the next [`Driver::update`]. The command is limited to
-    /// the wheel speed limit preserving curvature. It also feeds the deadman: when no command
+    /// Sets the velocity command, applied at the next [`Driver::update`]. Every base checks it
+    /// with [`crate::limit::check_twist`]: refused while faulted or not finite, limited to the
+    /// wheel speed limit preserving curvature. It also feeds the deadman: when no command
     /// arrives for the deadman timeout the driver stops the base itself.
     fn set_twist(&mut self, twist: Twist, now: Timestamp) -> Result<(), BaseCommandError>;
 

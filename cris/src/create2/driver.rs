@@ -10,6 +10,7 @@ use crate::create2::codec::{
 use crate::create2::odometry::{EncoderGeometry, EncoderOdometry};
 use crate::create2::parser::{StreamLayout, StreamParser};
 use crate::error::{BaseCommandError, BaseIoError, DeviceError, Fault, LinkIoError, RejectedFrame};
+use crate::limit::check_twist;
 use crate::link::Link;
 use crate::serial::SerialPort;
 use crate::stats::LinkStats;
@@ -609,18 +610,7 @@ impl<L: ByteLink> Driver for Create2<L> {
 
 impl<L: ByteLink> MobileBase for Create2<L> {
     fn set_twist(&mut self, twist: Twist, now: Timestamp) -> Result<(), BaseCommandError> {
-        if let Some(e) = self.fault {
-            self.stats.commands_rejected += 1;
-            return Err(BaseCommandError::Faulted(e.fault()));
-        }
-        if !twist.is_finite() {
-            self.stats.commands_rejected += 1;
-            return Err(BaseCommandError::NonFinite);
-        }
-        let mut w = WheelSpeeds::from_twist(twist, self.cfg.geometry.wheel_base);
-        if w.limit(self.cfg.max_wheel_speed) {
-            self.stats.commands_limited += 1;
-        }
+        let w = check_twist(twist, &self.limits(), self.fault, &mut self.stats)?;
         let mm = |v: f64| (v * 1000.0).round().clamp(-500.0, 500.0) as i16;
         self.target = (mm(w.right), mm(w.left));
         self.last_command = now;

@@ -17,6 +17,7 @@ pub use crate::world::{Contact, Shape, World, WorldParseError};
 use std::time::Duration;
 
 use crate::error::{BaseCommandError, BaseIoError, DeviceError, Fault};
+use crate::limit::check_twist;
 use crate::rng::SmallRng;
 use crate::stats::LinkStats;
 use crate::time::Timestamp;
@@ -485,18 +486,7 @@ impl Driver for SimBase {
 
 impl MobileBase for SimBase {
     fn set_twist(&mut self, twist: Twist, now: Timestamp) -> Result<(), BaseCommandError> {
-        if let Some(e) = self.fault {
-            self.stats.commands_rejected += 1;
-            return Err(BaseCommandError::Faulted(e.fault()));
-        }
-        if !twist.is_finite() {
-            self.stats.commands_rejected += 1;
-            return Err(BaseCommandError::NonFinite);
-        }
-        let mut w = WheelSpeeds::from_twist(twist, self.cfg.wheel_base);
-        if w.limit(self.cfg.max_wheel_speed) {
-            self.stats.commands_limited += 1;
-        }
+        let w = check_twist(twist, &self.limits(), self.fault, &mut self.stats)?;
         if self.delay.push(now + self.cfg.latency, w) {
             self.stats.commands_dropped += 1;
         }

@@ -14,6 +14,7 @@ use crate::cia402::drive::{Cia402Stats, Drive, DriveInfo, Stage};
 use crate::cia402::plan::{RPDO1, TPDO1, TPDO2, mapping};
 use crate::cia402::state::command;
 use crate::error::{BaseCommandError, BaseIoError, DeviceError, Fault, LinkIoError};
+use crate::limit::check_twist;
 use crate::link::Cia402Spec;
 use crate::stats::LinkStats;
 use crate::time::Timestamp;
@@ -593,19 +594,7 @@ impl<B: CanBus> Driver for Cia402Base<B> {
 
 impl<B: CanBus> MobileBase for Cia402Base<B> {
     fn set_twist(&mut self, twist: Twist, now: Timestamp) -> Result<(), BaseCommandError> {
-        if let Some(e) = self.fault {
-            self.stats.commands_rejected += 1;
-            return Err(BaseCommandError::Faulted(e.fault()));
-        }
-        if !twist.is_finite() {
-            self.stats.commands_rejected += 1;
-            return Err(BaseCommandError::NonFinite);
-        }
-        let mut w = WheelSpeeds::from_twist(twist, self.cfg.wheel_base);
-        if w.limit(self.cfg.max_wheel_speed) {
-            self.stats.commands_limited += 1;
-        }
-        self.command = w;
+        self.command = check_twist(twist, &self.limits(), self.fault, &mut self.stats)?;
         self.last_command = now;
         self.deadman_tripped = false;
         Ok(())
