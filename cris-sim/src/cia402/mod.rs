@@ -15,7 +15,7 @@
 //!   applies received RPDOs through their mapping itself. TPDOs go out every event timer
 //!   period and when the statusword changes. RPDO deadline monitoring (0x1400:5): no RPDO for
 //!   that long while in Operation enabled is a fault with EMCY 0x8250.
-//! - **CiA 402** state machine ([`DeviceStateMachine`]) driven by the controlword (by RPDO
+//! - **CiA 402** state machine ([`cris::cia402::DeviceStateMachine`]) driven by the controlword (by RPDO
 //!   or SDO); quick stop option code 2 (stop, then Switch on disabled). In profile velocity
 //!   mode (0x6060 = 3) and Operation enabled the velocity actual equals the target velocity at
 //!   once (no ramp); otherwise it is zero. The position actual integrates the velocity exactly
