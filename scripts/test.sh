@@ -2,16 +2,18 @@
 # Runs every test of the workspace, after installing what the tests need:
 #   - Debian packages: python3-venv (the robot peers' virtualenv), rt-tests (cyclictest, for the
 #     latency comparison), strace (the no-syscall checks of the port hot path), iproute2 (network
-#     namespaces for the remote-port tests), and what the PREEMPT_RT guest needs (qemu-system-x86,
+#     namespaces for the remote-port tests), opencv-data (OpenCV's Haar cascades, data only, for
+#     the face detector), and what the PREEMPT_RT guest needs (qemu-system-x86,
 #     busybox-static, can-utils, cpio, xz-utils: SocketCAN is tested in a qemu guest booting
 #     Debian's RT kernel, see scripts/rt-guest.sh);
 #   - a Python virtualenv in .venv with the robot peers the tests talk to (python-can,
-#     python-canopen, pyserial, pycreate2; see scripts/requirements.txt).
+#     python-canopen, pyserial, pycreate2) and scikit-image, whose bundled photographs the
+#     face detector is tested on (see scripts/requirements.txt).
 # Safe to run again: it installs only what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(python3-venv python3-pip rt-tests strace iproute2
+APT_PACKAGES=(python3-venv python3-pip rt-tests strace iproute2 opencv-data
               qemu-system-x86 busybox-static can-utils cpio xz-utils)
 
 missing=()
@@ -30,7 +32,7 @@ if [ ! -x .venv/bin/python ]; then
     echo "scripts/test.sh: creating .venv"
     python3 -m venv .venv
 fi
-if ! .venv/bin/python -c "import can, canopen, serial, pycreate2" 2>/dev/null; then
+if ! .venv/bin/python -c "import can, canopen, serial, pycreate2, skimage" 2>/dev/null; then
     .venv/bin/pip install -q -r scripts/requirements.txt
 fi
 export OPROS_PY="$PWD/.venv/bin/python"

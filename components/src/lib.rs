@@ -2,6 +2,7 @@
 //!
 //! * [`hello`]: the OPRoS helloworld (`HelloMaker`, `MessagePrinter`).
 //! * [`robot`]: robot components over CRIS (`RobotProcessor`, `BumperSensor`, `Cruise`).
+//! * [`vision`]: a Viola-Jones face detector over OpenCV's Haar cascades (`FaceDetector`).
 //!
 //! [`register`] adds every component type of this crate to a registry, under the names their
 //! profiles use.
@@ -10,6 +11,7 @@
 pub mod hello;
 pub mod latency;
 pub mod robot;
+pub mod vision;
 
 use rt_executor::registry::Registry;
 

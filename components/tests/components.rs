@@ -14,6 +14,8 @@ use rt_executor::{
 };
 use shm_ports::{Connection, ShmTransport};
 
+mod vision;
+
 fn namespace(tag: &str) -> String {
     format!("ct{}{tag}", std::process::id())
 }
