@@ -601,7 +601,9 @@ impl FaceDetector {
         if sw < ww || sh < wh || sw == 0 || sh == 0 {
             return;
         }
-        // The level is resized into `level` (stride `max_width`); sizes were checked.
+        // The level is resized into `level` (stride `max_width`). This cannot fail: `gray`'s
+        // layout was checked by `check_frame`, the level is no larger than the frame (scale >= 1)
+        // and so no larger than the buffers made for the largest frame.
         if self
             .resizer
             .resize(
