@@ -125,7 +125,13 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let photo = data::load(&args.photo);
+    let photo = match data::load(&args.photo) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("face_detect: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
     let frame = frame_from(&photo);
     let settings = [
         ("defaults (min size 24)", DetectParams::default()),
@@ -137,6 +143,9 @@ fn main() -> ExitCode {
             },
         ),
     ];
+    // The `expect`s below cannot fail: the parameters are OpenCV's defaults (plus a min_size,
+    // which is not validated), and every frame is a packed 640x480 one that the buffers were
+    // made for.
     let mut detectors: Vec<FaceDetector> = settings
         .iter()
         .map(|(_, p)| FaceDetector::new(&cascade, W, H, *p).expect("valid parameters"))
@@ -150,10 +159,11 @@ fn main() -> ExitCode {
         rgb_to_gray(&frame, W, H, W * 3, &mut gray, W).expect("packed frame");
         let faces = det.detect(&gray, W, H, W).expect("frame fits").to_vec();
         println!(
-            "{}: {} levels, {} windows, {} raw detections, faces {:?}",
+            "{}: {} levels, {} windows ({} past stage 0), {} raw detections, faces {:?}",
             settings[i].0,
             det.stats().levels,
             det.stats().windows,
+            det.stats().passed_stage0,
             det.stats().candidates,
             faces
         );

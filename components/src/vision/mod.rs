@@ -88,10 +88,24 @@
 //! # Speed
 //!
 //! Per-frame time (RGB→grey and detection) on a 640x480 frame holding scikit-image's astronaut
-//! photograph, release build, measured with `cargo run --release -p opros-components --example
-//! face_detect` on this project's 2-core development machine: see the figures in
-//! `components/examples/face_detect.rs`'s output (the cost is dominated by the first stages
-//! over the finest pyramid levels; `min_size` skips those).
+//! photograph (the cost is nearly all cascade evaluation over the finest pyramid levels: 32
+//! levels, 431 192 windows, 41 % of them past stage 0). Measured with `cargo run
+//! --release -p opros-components --example face_detect` under `chrt -f 10`, on the project's
+//! 2-vCPU development VM while other builds kept its load average near 9, interleaved in five
+//! pairs with OpenCV 4.12.0 (opencv-python-headless, `cv2.setNumThreads(1)`, same frame,
+//! `cvtColor` + `detectMultiScale(gray, 1.1, 3)`, `components/examples/face_detect_opencv.py`):
+//!
+//! | | median of the 5 runs' medians | spread of the run medians |
+//! |---|---|---|
+//! | this detector, defaults | 94 ms | 90–135 ms |
+//! | this detector, `min_size` 48x48 | 51 ms | 50–54 ms |
+//! | OpenCV 4.12, one thread | 204 ms | 199–210 ms |
+//!
+//! Within each pair this detector took 0.45–0.66x OpenCV's time (median 0.46x); `min_size` 48
+//! took 0.40–0.56x the time of the defaults in the same run (median 0.55x). The VM's speed
+//! varied between runs (this detector's defaults came out near 90 ms in three runs and
+//! 120–135 ms in two), hence the spreads: the ratios are the robust figures. Both find the same
+//! two boxes on this frame (the face, from 47 detections, and a false one from 4 right of it).
 
 mod cascade;
 mod detector;

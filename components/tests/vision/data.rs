@@ -139,54 +139,49 @@ fn from_channels(width: usize, height: usize, channels: usize, px: &[u8]) -> Pho
 }
 
 /// Decodes a PNG or JPEG photograph.
-pub fn load(path: &Path) -> Photo {
+pub fn load(path: &Path) -> Result<Photo, String> {
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+    let at = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
     match ext {
-        "png" => load_png(path),
-        "jpg" | "jpeg" => load_jpeg(path),
-        _ => panic!("{}: not a PNG or JPEG", path.display()),
+        "png" => load_png(path).map_err(|e| at(&e)),
+        "jpg" | "jpeg" => load_jpeg(path).map_err(|e| at(&e)),
+        _ => Err(at(&"not a .png or .jpg file")),
     }
 }
 
-fn load_png(path: &Path) -> Photo {
-    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+fn load_png(path: &Path) -> Result<Photo, String> {
+    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
     let mut dec = png::Decoder::new(std::io::BufReader::new(file));
     dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-    let mut reader = dec
-        .read_info()
-        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let size = reader
-        .output_buffer_size()
-        .unwrap_or_else(|| panic!("{}: image too large", path.display()));
+    let mut reader = dec.read_info().map_err(|e| e.to_string())?;
+    let size = reader.output_buffer_size().ok_or("image too large")?;
     let mut buf = vec![0; size];
-    let info = reader
-        .next_frame(&mut buf)
-        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let info = reader.next_frame(&mut buf).map_err(|e| e.to_string())?;
     let (w, h) = (info.width as usize, info.height as usize);
     let channels = info.color_type.samples();
-    assert_eq!(info.bit_depth, png::BitDepth::Eight, "{}", path.display());
+    if info.bit_depth != png::BitDepth::Eight {
+        return Err(format!("{:?} samples after expansion", info.bit_depth));
+    }
     let px: Vec<u8> = (0..h)
         .flat_map(|y| buf[y * info.line_size..y * info.line_size + w * channels].to_vec())
         .collect();
-    from_channels(w, h, channels, &px)
+    Ok(from_channels(w, h, channels, &px))
 }
 
-fn load_jpeg(path: &Path) -> Photo {
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+fn load_jpeg(path: &Path) -> Result<Photo, String> {
+    let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
     let opts = zune_jpeg::zune_core::options::DecoderOptions::default()
         .jpeg_set_out_colorspace(zune_jpeg::zune_core::colorspace::ColorSpace::RGB);
     let mut dec = zune_jpeg::JpegDecoder::new_with_options(
         zune_jpeg::zune_core::bytestream::ZCursor::new(&bytes),
         opts,
     );
-    let px = dec
-        .decode()
-        .unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
-    let (w, h) = dec
-        .dimensions()
-        .unwrap_or_else(|| panic!("{}: no dimensions", path.display()));
-    assert_eq!(px.len(), w * h * 3, "{}", path.display());
-    from_channels(w, h, 3, &px)
+    let px = dec.decode().map_err(|e| format!("{e:?}"))?;
+    let (w, h) = dec.dimensions().ok_or("no dimensions")?;
+    if px.len() != w * h * 3 {
+        return Err(format!("{} bytes decoded for {w}x{h} RGB", px.len()));
+    }
+    Ok(from_channels(w, h, 3, &px))
 }
 
 /// A `.npy` array of little-endian `f64`: its shape and values.

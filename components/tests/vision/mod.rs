@@ -126,7 +126,7 @@ fn with_min_neighbors(d: &FaceDetector, mn: u32) -> DetectParams {
 fn load_all(dir: &Path, names: &[&str]) -> Vec<(String, Photo)> {
     names
         .iter()
-        .map(|n| (n.to_string(), data::load(&dir.join(n))))
+        .map(|n| (n.to_string(), data::load(&dir.join(n)).unwrap()))
         .collect()
 }
 
@@ -152,7 +152,7 @@ fn vision_astronaut_has_one_face_where_opencv_finds_it() {
         return;
     };
     let cascade = Cascade::from_file(&cascade).unwrap();
-    let photo = data::load(&dir.join("astronaut.png"));
+    let photo = data::load(&dir.join("astronaut.png")).unwrap();
     let mut det =
         FaceDetector::new(&cascade, photo.width, photo.height, DetectParams::default()).unwrap();
     let faces = det
@@ -391,7 +391,7 @@ fn vision_detect_allocates_nothing() {
         return;
     };
     let cascade = Cascade::from_file(&cascade).unwrap();
-    let photo = data::load(&dir.join("astronaut.png"));
+    let photo = data::load(&dir.join("astronaut.png")).unwrap();
     let frame = astronaut_frame(&photo);
     let mut det = FaceDetector::new(&cascade, 640, 480, DetectParams::default()).unwrap();
     let mut gray = vec![0u8; 640 * 480];
