@@ -411,3 +411,20 @@ fn tree_cascades_evaluate_every_node() {
         WindowVerdict::Rejected { stage: 0 }
     );
 }
+
+#[test]
+fn face_box_overlap_and_centre() {
+    let a = FaceBox {
+        x: 0,
+        y: 0,
+        width: 10,
+        height: 10,
+        neighbors: 1,
+    };
+    let b = FaceBox { x: 5, ..a };
+    // Intersection 50, union 150.
+    assert!((a.iou(&b) - 1.0 / 3.0).abs() < 1e-12);
+    assert_eq!(a.iou(&a), 1.0);
+    assert_eq!(a.iou(&FaceBox { x: 10, ..a }), 0.0);
+    assert_eq!(b.center(), (10.0, 5.0));
+}
