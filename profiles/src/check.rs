@@ -48,7 +48,7 @@ pub(crate) struct FlatConnection {
     /// Canonical payload type, or the service type name.
     pub type_name: String,
     pub queue: Option<QueueSpec>,
-    pub transport: Transport,
+    pub route: RoutePreference,
 }
 
 /// Identity of a flattened connection: kind, source and target leaf ports.
@@ -60,9 +60,9 @@ pub struct ExportBinding {
     /// The export port's name, as seen from outside the composite.
     pub export_port: String,
     /// Its kind.
-    pub kind: PortKind,
+    pub kind: rt_executor::port::PortKind,
     /// Its direction (that of the inner port).
-    pub direction: PortDirection,
+    pub direction: rt_executor::port::PortDirection,
     /// The leaf `(instance, port)` pairs it delegates to.
     pub delegates_to: Vec<(String, String)>,
 }
@@ -195,8 +195,8 @@ impl<'a> Assembler<'a> {
             .iter()
             .map(|(name, v)| ExportBinding {
                 export_port: name.clone(),
-                kind: v.kind,
-                direction: v.direction,
+                kind: v.kind.into(),
+                direction: v.direction.into(),
                 delegates_to: v
                     .endpoints
                     .iter()
@@ -681,7 +681,7 @@ impl<'a> Assembler<'a> {
                     target: t.clone(),
                     type_name: type_name.clone(),
                     queue,
-                    transport: conn.transport,
+                    route: conn.route,
                 });
             }
         }

@@ -1,40 +1,6 @@
-//! OPRoS XML profiles: parse → check → lower.
-//!
-//! The five OPRoS profile kinds (`component_profile`, `composite_component_profile`,
-//! `service_port_type_profile`, `data_type`, `application_profile`) are read with quick-xml
-//! into a typed [`model`], checked (references, ports, directions, types, providers, names,
-//! periods, priorities, composite exports and nesting), and an application is lowered into a
-//! [`Plan`]: nodes, the executors that will form, component instances and connections.
-//!
-//! ```no_run
-//! match profiles::check_file("profiles/examples/hello/hello.xml") {
-//!     Ok(outcome) => print!("{outcome}"),
-//!     Err(e) => {
-//!         eprintln!("{e}");
-//!         std::process::exit(1);
-//!     }
-//! }
-//! ```
-//!
-//! Every problem is a [`Diagnostic`] with file, line, column and element. Real OPRoS files load:
-//! what OPRoS accepted is accepted, and its oddities are reported as warnings (see the crate's
-//! README for the list, the schema additions, the type mapping and the priority mapping).
-//!
-//! Decisions where OPRoS was silent or different:
-//! - A profile `priority` is the Linux real-time priority; the policy defaults to `SCHED_FIFO`
-//!   (OPRoS defaulted to `SCHED_OTHER`, where the priority meant nothing). FIFO and RR take
-//!   1..=99 (99 gives a warning: the deadline monitor must run above every executor); the
-//!   default priority is [`DEFAULT_PRIORITY`]. An aperiodic component without priority and
-//!   policy runs under `SCHED_OTHER`.
-//! - Periodic components of equal period, priority, policy and core selection share one
-//!   executor per node; `periodic-exclusive` ones get their own; aperiodic ones get a thread.
-//! - An input data port without queue settings is `LAST`, 1; an input event port is `FIFO`, 16;
-//!   a `FIFO`/`LIFO` policy without size has [`DEFAULT_QUEUE_SIZE`].
-//! - A required service port with no provider is a warning (OPRoS allowed it); two are an error.
-//! - Subcomponents without `node_id` run on the first declared node, or on [`DEFAULT_NODE`].
-
+#![doc = include_str!("../README.md")]
 #![forbid(unsafe_code)]
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 mod check;
 mod diag;
@@ -51,11 +17,13 @@ use std::rc::Rc;
 
 pub use check::{CompositeInstance, DEFAULT_NODE, ExportBinding};
 pub use diag::{Diagnostic, LoadError, Location, Severity};
-pub use model::{NodeSpec, Profile, ProfileKind, QueuePolicy, QueueSpec, RestartPolicy};
+pub use model::{
+    NodeSpec, Profile, ProfileKind, QueuePolicy, QueueSpec, RestartPolicy, RoutePreference,
+};
 pub use parse::{DEFAULT_PRIORITY, DEFAULT_QUEUE_SIZE, fmt_duration};
 pub use plan::{
-    ComponentInstance, ConnectionPlan, ExecutorKind, ExecutorPlan, MissingRegistration, NodePlan,
-    Plan, PortAddress, PortDecl,
+    ComponentInstance, ConnectionPlan, ExecutorKind, ExecutorPlan, MethodPlan, MissingRegistration,
+    NodePlan, Plan, PortAddress, PortDecl, Route,
 };
 pub use types::{TypeKind, TypeName};
 
@@ -211,6 +179,7 @@ pub fn check_file(path: impl AsRef<Path>) -> Result<CheckOutcome, LoadError> {
                 loaded.path.clone(),
                 &app.nodes,
                 asm,
+                &mut loader,
                 &mut diags,
             ))
         }
@@ -222,6 +191,7 @@ pub fn check_file(path: impl AsRef<Path>) -> Result<CheckOutcome, LoadError> {
                 loaded.path.clone(),
                 &[],
                 asm,
+                &mut loader,
                 &mut diags,
             ))
         }

@@ -116,7 +116,8 @@ impl Profile {
     }
 }
 
-/// The kind of a port.
+/// The kind of a port as a profile writes it (`port_type`, the `*_port` elements). The plan
+/// speaks the port layer's [`rt_executor::port::PortKind`]; [`From`] maps it, once, at lowering.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum PortKind {
     /// `data_port`: typed values, queued at the input.
@@ -184,7 +185,8 @@ impl fmt::Display for PortKind {
     }
 }
 
-/// Which way a port points.
+/// Which way a port points, as a profile writes it (`usage`, `port_dir`). The plan speaks the
+/// port layer's [`rt_executor::port::PortDirection`]; [`From`] maps it, once, at lowering.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum PortDirection {
     /// Receives data or events.
@@ -299,7 +301,27 @@ impl QueueSpec {
         size: 16,
     };
 
-    /// The input policy the port layer applies.
+    /// The queue settings of an input policy of the port layer (`LAST` holds 1).
+    pub fn from_policy(policy: rt_executor::port::InputPolicy) -> QueueSpec {
+        use rt_executor::port::InputPolicy;
+        let size = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
+        match policy {
+            InputPolicy::Fifo { size: n } => QueueSpec {
+                policy: QueuePolicy::Fifo,
+                size: size(n),
+            },
+            InputPolicy::Lifo { size: n } => QueueSpec {
+                policy: QueuePolicy::Lifo,
+                size: size(n),
+            },
+            InputPolicy::Last => QueueSpec {
+                policy: QueuePolicy::Last,
+                size: 1,
+            },
+        }
+    }
+
+    /// The input policy the port layer applies (the plan's form; mapped once, at lowering).
     pub fn to_policy(self) -> rt_executor::port::InputPolicy {
         use rt_executor::port::InputPolicy;
         let size = (self.size as usize).max(1);
@@ -702,9 +724,10 @@ impl fmt::Display for Endpoint {
     }
 }
 
-/// How a connection's data travels.
+/// Which way a connection's data should travel, as the profile asks (our `<transport>` element of
+/// a `port_connection`). The plan resolves it into a [`crate::plan::Route`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
-pub enum Transport {
+pub enum RoutePreference {
     /// Shared memory (iceoryx2) on one host, Zenoh between hosts (the default).
     #[default]
     Auto,
@@ -714,28 +737,28 @@ pub enum Transport {
     Zenoh,
 }
 
-impl Transport {
+impl RoutePreference {
     /// `auto`, `shm` or `zenoh`.
     pub fn as_str(self) -> &'static str {
         match self {
-            Transport::Auto => "auto",
-            Transport::Shm => "shm",
-            Transport::Zenoh => "zenoh",
+            RoutePreference::Auto => "auto",
+            RoutePreference::Shm => "shm",
+            RoutePreference::Zenoh => "zenoh",
         }
     }
 
     /// Parses `auto`, `shm` (or `iceoryx2`), `zenoh` (case-insensitive).
-    pub fn parse(s: &str) -> Option<Transport> {
+    pub fn parse(s: &str) -> Option<RoutePreference> {
         match s.trim().to_ascii_lowercase().as_str() {
-            "auto" => Some(Transport::Auto),
-            "shm" | "iceoryx2" => Some(Transport::Shm),
-            "zenoh" => Some(Transport::Zenoh),
+            "auto" => Some(RoutePreference::Auto),
+            "shm" | "iceoryx2" => Some(RoutePreference::Shm),
+            "zenoh" => Some(RoutePreference::Zenoh),
             _ => None,
         }
     }
 }
 
-impl fmt::Display for Transport {
+impl fmt::Display for RoutePreference {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.as_str())
     }
@@ -756,8 +779,8 @@ pub struct PortConnection {
     pub queue_size: Option<u32>,
     /// Our `policy` override.
     pub policy: Option<QueuePolicy>,
-    /// Our `transport`.
-    pub transport: Transport,
+    /// Our `transport`: the route the connection should take.
+    pub route: RoutePreference,
 }
 
 /// An `export_ports/export_port` of a composite.

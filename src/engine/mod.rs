@@ -56,20 +56,13 @@ pub mod report;
 pub mod supervisor;
 
 use rt_executor::port::{
-    InputPolicy, PayloadType, PortDecl, PortDecls, PortDirection, ServiceDecl,
+    InputPolicy, PayloadType, PortDecl, PortDecls, PortDirection, PortKind, ServiceDecl,
 };
 use rt_executor::registry::Registry;
 
 /// The payload type of a canonical type name, from the registry.
 fn payload(registry: &Registry, canonical: &str) -> Option<PayloadType> {
     registry.payload_type(canonical).cloned()
-}
-
-fn policy_of(q: Option<&profiles::QueueSpec>) -> InputPolicy {
-    match q {
-        None => InputPolicy::default(),
-        Some(q) => q.to_policy(),
-    }
 }
 
 /// The port declarations of a component instance of the plan, with payload layouts from the
@@ -81,19 +74,15 @@ pub fn port_decls(
     let mut decls = PortDecls::default();
     let mut missing = Vec::new();
     for p in &component.ports {
-        let direction: PortDirection = p.direction.into();
-        match rt_executor::port::PortKind::from(p.kind) {
-            rt_executor::port::PortKind::Service => {
-                let methods = match &p.service_profile {
-                    Some(path) => service_methods(registry, path).map_err(|e| {
-                        format!("component '{}' port '{}': {e}", component.name, p.name)
-                    })?,
-                    None => Vec::new(),
-                };
+        match p.kind {
+            PortKind::Service => {
+                let methods = service_methods(registry, p).map_err(|e| {
+                    format!("component '{}' port '{}': {e}", component.name, p.name)
+                })?;
                 decls.services.push(ServiceDecl {
                     name: p.name.clone(),
                     service_type: p.service_type.clone().unwrap_or_default(),
-                    direction,
+                    direction: p.direction,
                     methods,
                 });
             }
@@ -111,12 +100,11 @@ pub fn port_decls(
                 decls.ports.push(PortDecl {
                     name: p.name.clone(),
                     kind,
-                    direction,
+                    direction: p.direction,
                     payload,
-                    policy: if direction == PortDirection::Input {
-                        policy_of(p.queue.as_ref())
-                    } else {
-                        InputPolicy::default()
+                    policy: match p.queue {
+                        Some(q) if p.direction == PortDirection::Input => q,
+                        _ => InputPolicy::default(),
                     },
                     // A slice port's maximum comes from the code that opens it (`PortOptions`).
                     max_len: 1,
@@ -131,20 +119,11 @@ pub fn port_decls(
     }
 }
 
-/// The methods of a service port type profile: each method's parameters form its request (one
-/// parameter: its type; none: `void`; several: a struct the implementation registers, named
-/// `<type>.<method>`), its return type the response.
+/// The methods of a service port of the plan, with payload layouts from the registry.
 fn service_methods(
     registry: &Registry,
-    path: &std::path::Path,
+    port: &profiles::PortDecl,
 ) -> Result<Vec<rt_executor::port::MethodDecl>, String> {
-    let outcome = profiles::check_file(path).map_err(|e| e.to_string())?;
-    let profiles::Profile::ServicePortType(st) = outcome.profile else {
-        return Err(format!(
-            "{} is not a service port type profile",
-            path.display()
-        ));
-    };
     let void = || {
         payload(registry, "void").unwrap_or(PayloadType {
             name: "void".into(),
@@ -153,34 +132,33 @@ fn service_methods(
             slice: false,
         })
     };
+    let service_type = port.service_type.as_deref().unwrap_or_default();
     let mut out = Vec::new();
-    for m in &st.methods {
-        let request = match m.params.as_slice() {
-            [] => void(),
-            [one] => payload(registry, &one.type_name.canonical).ok_or_else(|| {
-                format!(
-                    "method '{}' parameter '{}' has type '{}' that nobody registered",
-                    m.name, one.name, one.type_name.canonical
-                )
-            })?,
-            _ => {
-                let name = format!("{}.{}", st.type_name, m.name);
-                payload(registry, &name).ok_or_else(|| {
-                    format!(
-                        "method '{}' has {} parameters: register their request struct as '{name}'",
-                        m.name,
-                        m.params.len()
-                    )
-                })?
-            }
-        };
-        let response = if m.return_type.canonical == "void" || m.return_type.canonical == "()" {
+    for m in &port.methods {
+        let request = if m.request == "void" {
             void()
         } else {
-            payload(registry, &m.return_type.canonical).ok_or_else(|| {
+            payload(registry, &m.request).ok_or_else(|| {
+                if m.request == format!("{service_type}.{}", m.name) {
+                    format!(
+                        "method '{}' has several parameters: register their request struct as '{}'",
+                        m.name, m.request
+                    )
+                } else {
+                    format!(
+                        "method '{}' takes '{}' that nobody registered",
+                        m.name, m.request
+                    )
+                }
+            })?
+        };
+        let response = if m.response == "void" {
+            void()
+        } else {
+            payload(registry, &m.response).ok_or_else(|| {
                 format!(
                     "method '{}' returns '{}' that nobody registered",
-                    m.name, m.return_type.canonical
+                    m.name, m.response
                 )
             })?
         };
@@ -189,7 +167,7 @@ fn service_methods(
             request,
             response,
             blocking: m.call_type == profiles::model::CallType::Blocking,
-            max_len: 1,
+            max_len: m.max_len,
         });
     }
     Ok(out)
@@ -204,20 +182,17 @@ pub fn connections(plan: &profiles::Plan) -> Vec<shm_ports::Connection> {
         .map(|c| {
             let from = (c.source.component.as_str(), c.source.port.as_str());
             let to = (c.target.component.as_str(), c.target.port.as_str());
-            let kind = rt_executor::port::PortKind::from(c.kind);
-            let conn = match kind {
-                rt_executor::port::PortKind::Data => shm_ports::Connection::data(from, to),
-                rt_executor::port::PortKind::Event => shm_ports::Connection::event(from, to),
-                rt_executor::port::PortKind::Service => shm_ports::Connection::service(from, to),
+            let conn = match c.kind {
+                PortKind::Data => shm_ports::Connection::data(from, to),
+                PortKind::Event => shm_ports::Connection::event(from, to),
+                PortKind::Service => shm_ports::Connection::service(from, to),
             };
-            let conn = match c.transport {
-                profiles::model::Transport::Zenoh => conn.over(shm_ports::Transport::Zenoh),
-                _ => conn,
+            let conn = match c.route {
+                profiles::Route::Zenoh => conn.over(shm_ports::Transport::Zenoh),
+                profiles::Route::Shm => conn,
             };
-            match &c.queue {
-                Some(q) if kind != rt_executor::port::PortKind::Service => {
-                    conn.with_queue(q.to_policy())
-                }
+            match c.queue {
+                Some(q) if c.kind != PortKind::Service => conn.with_queue(q),
                 _ => conn,
             }
         })
@@ -236,7 +211,7 @@ pub fn mesh(plan: &profiles::Plan, base_port: Option<u16>) -> shm_ports::Mesh {
     let mut mesh = shm_ports::Mesh::new(&plan.name, nodes, base_port);
     let node_of = |component: &str| plan.component(component).map(|c| c.node.as_str());
     for c in &plan.connections {
-        if c.transport == profiles::model::Transport::Zenoh
+        if c.route == profiles::Route::Zenoh
             && let (Some(a), Some(b)) = (node_of(&c.source.component), node_of(&c.target.component))
         {
             mesh.link(a, b);
