@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use quick_xml::events::{BytesStart, Event};
+use quick_xml::events::{BytesCData, BytesDecl, BytesRef, BytesStart, BytesText, Event};
 use quick_xml::reader::Reader;
 
 use crate::diag::{Diags, LineIndex, Location};
@@ -96,239 +96,303 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], diags: &mut Diags) -> Option<Docu
             return None;
         }
     };
-    let idx = LineIndex::new(text);
-    let loc_at = |offset: usize| idx.location(path, text, offset);
-
     let mut reader = Reader::from_str(text);
     {
         let config = reader.config_mut();
         config.check_end_names = true;
         config.trim_text(false);
     }
-
-    let mut stack: Vec<Element> = Vec::new();
-    let mut root: Option<Element> = None;
-    let mut seen_decl = false;
-    let mut seen_anything = false;
-
+    let mut tree = Tree {
+        path,
+        text,
+        idx: LineIndex::new(text),
+        stack: Vec::new(),
+        root: None,
+        seen_decl: false,
+        seen_anything: false,
+    };
     loop {
         let start = usize::try_from(reader.buffer_position()).unwrap_or(usize::MAX);
         let event = match reader.read_event() {
             Ok(ev) => ev,
             Err(e) => {
                 let pos = usize::try_from(reader.error_position()).unwrap_or(start);
-                let element = stack.last().map(|el| el.name.clone()).unwrap_or_default();
-                diags.error(&loc_at(pos), &element, format!("malformed XML: {e}"));
+                let element = tree.open_name().to_string();
+                diags.error(&tree.loc_at(pos), &element, format!("malformed XML: {e}"));
                 return None;
             }
         };
         match event {
-            Event::Decl(decl) => {
-                if seen_anything {
-                    diags.warn(
-                        &loc_at(start),
-                        "?xml",
-                        "the XML declaration is not at the start of the file",
-                    );
-                }
-                seen_decl = true;
-                if let Some(Ok(enc)) = decl.encoding() {
-                    let enc = String::from_utf8_lossy(&enc).to_ascii_lowercase();
-                    if enc != "utf-8" && enc != "utf8" && enc != "us-ascii" && enc != "ascii" {
-                        diags.warn(
-                            &loc_at(start),
-                            "?xml",
-                            format!(
-                                "the declaration names encoding '{enc}' but the content is valid UTF-8 and is read as UTF-8"
-                            ),
-                        );
-                    }
-                }
-            }
-            Event::Start(tag) => {
-                seen_anything = true;
-                if stack.len() >= MAX_DEPTH {
-                    diags.error(
-                        &loc_at(start),
-                        &tag_name(&tag),
-                        format!("elements are nested deeper than {MAX_DEPTH} levels"),
-                    );
-                    return None;
-                }
-                if stack.is_empty() && root.is_some() {
-                    diags.error(
-                        &loc_at(start),
-                        &tag_name(&tag),
-                        "a second root element; a profile has exactly one",
-                    );
-                    return None;
-                }
-                let el = open_element(&reader, &tag, start, &loc_at, diags)?;
-                stack.push(el);
-            }
-            Event::Empty(tag) => {
-                seen_anything = true;
-                if stack.is_empty() && root.is_some() {
-                    diags.error(
-                        &loc_at(start),
-                        &tag_name(&tag),
-                        "a second root element; a profile has exactly one",
-                    );
-                    return None;
-                }
-                let el = open_element(&reader, &tag, start, &loc_at, diags)?;
-                close_element(el, &mut stack, &mut root);
-            }
-            Event::End(_) => {
-                // quick-xml has checked that the name matches.
-                if let Some(el) = stack.pop() {
-                    close_element(el, &mut stack, &mut root);
-                }
-            }
-            Event::Text(t) => {
-                let raw: &[u8] = &t;
-                let content = t
-                    .xml10_content()
-                    .map(|c| c.into_owned())
-                    .unwrap_or_else(|_| String::from_utf8_lossy(raw).into_owned());
-                let first_non_ws = raw.iter().position(|b| !b.is_ascii_whitespace());
-                match stack.last_mut() {
-                    Some(el) => {
-                        if let Some(i) = first_non_ws {
-                            let loc = loc_at(start + i);
-                            if el.runs.is_empty() {
-                                el.text_loc = loc.clone();
-                            }
-                            el.runs.push(TextRun {
-                                loc,
-                                text: content.trim().to_string(),
-                                after_comment: el.last_was_comment,
-                            });
-                        }
-                        el.text.push_str(&content);
-                        el.last_was_comment = false;
-                    }
-                    None => {
-                        if let Some(i) = first_non_ws {
-                            diags.error(
-                                &loc_at(start + i),
-                                root.as_ref().map(|r| r.name.as_str()).unwrap_or(""),
-                                format!(
-                                    "text '{}' outside the root element",
-                                    shorten(content.trim())
-                                ),
-                            );
-                            return None;
-                        }
-                    }
-                }
-            }
-            Event::CData(c) => {
-                seen_anything = true;
-                let content = String::from_utf8_lossy(&c).into_owned();
-                match stack.last_mut() {
-                    Some(el) => {
-                        if el.runs.is_empty() && !content.trim().is_empty() {
-                            el.text_loc = loc_at(start);
-                        }
-                        if !content.trim().is_empty() {
-                            el.runs.push(TextRun {
-                                loc: loc_at(start),
-                                text: content.trim().to_string(),
-                                after_comment: false,
-                            });
-                        }
-                        el.text.push_str(&content);
-                        el.last_was_comment = false;
-                    }
-                    None => {
-                        diags.error(&loc_at(start), "", "CDATA outside the root element");
-                        return None;
-                    }
-                }
-            }
-            Event::GeneralRef(r) => {
-                let name = String::from_utf8_lossy(&r).into_owned();
-                let resolved: Option<String> = match r.resolve_char_ref() {
-                    Ok(Some(ch)) => Some(ch.to_string()),
-                    Ok(None) => {
-                        quick_xml::escape::resolve_predefined_entity(&name).map(str::to_string)
-                    }
-                    Err(_) => None,
-                };
-                let Some(el) = stack.last_mut() else {
-                    diags.error(
-                        &loc_at(start),
-                        "",
-                        format!("entity reference '&{name};' outside the root element"),
-                    );
-                    return None;
-                };
-                let value = match resolved {
-                    Some(v) => v,
-                    None => {
-                        diags.error(
-                            &loc_at(start),
-                            &el.name,
-                            format!("unknown entity or character reference '&{name};'"),
-                        );
-                        format!("&{name};")
-                    }
-                };
-                if el.runs.is_empty() {
-                    el.text_loc = loc_at(start);
-                }
-                el.runs.push(TextRun {
-                    loc: loc_at(start),
-                    text: value.clone(),
-                    after_comment: el.last_was_comment,
-                });
-                el.text.push_str(&value);
-                el.last_was_comment = false;
-            }
-            Event::Comment(_) => {
-                seen_anything = true;
-                if let Some(el) = stack.last_mut() {
-                    el.last_was_comment = true;
-                }
-            }
-            Event::PI(_) | Event::DocType(_) => {
-                seen_anything = true;
-            }
+            Event::Decl(decl) => tree.declaration(&decl, start, diags),
+            Event::Start(tag) => tree.start(&reader, &tag, start, diags)?,
+            Event::Empty(tag) => tree.empty(&reader, &tag, start, diags)?,
+            Event::End(_) => tree.end(),
+            Event::Text(t) => tree.text(&t, start, diags)?,
+            Event::CData(c) => tree.cdata(&c, start, diags)?,
+            Event::GeneralRef(r) => tree.reference(&r, start, diags)?,
+            Event::Comment(_) => tree.comment(),
+            Event::PI(_) | Event::DocType(_) => tree.seen_anything = true,
             Event::Eof => {
-                if let Some(open) = stack.last() {
-                    let here = loc_at(text.len());
-                    diags.error(
-                        &here,
-                        &open.name,
-                        format!(
-                            "malformed XML: the file ends before <{}> (opened at {}:{}) is closed",
-                            open.name, open.loc.line, open.loc.column
-                        ),
-                    );
-                    return None;
-                }
+                tree.eof(diags)?;
                 break;
             }
         }
     }
+    tree.finish(diags)
+}
 
-    let Some(root) = root else {
-        diags.error(
-            &Location::new(path, 1, 1),
-            "",
-            "the file contains no XML element",
-        );
-        return None;
-    };
-    if !seen_decl {
-        diags.warn(
-            &Location::new(path, 1, 1),
-            "?xml",
-            "no XML declaration (<?xml version=\"1.0\" encoding=\"UTF-8\"?>); the file is read as UTF-8",
-        );
+/// The element tree being built from quick-xml's events. A method returning `None` has
+/// reported an error that ends the parse (the document is not well-formed).
+struct Tree<'a> {
+    path: &'a Path,
+    text: &'a str,
+    idx: LineIndex,
+    /// The open elements, innermost last.
+    stack: Vec<Element>,
+    root: Option<Element>,
+    seen_decl: bool,
+    seen_anything: bool,
+}
+
+impl Tree<'_> {
+    fn loc_at(&self, offset: usize) -> Location {
+        self.idx.location(self.path, self.text, offset)
     }
-    Some(Document { root })
+
+    /// The name of the innermost open element (empty outside the root).
+    fn open_name(&self) -> &str {
+        self.stack.last().map(|el| el.name.as_str()).unwrap_or("")
+    }
+
+    fn declaration(&mut self, decl: &BytesDecl<'_>, start: usize, diags: &mut Diags) {
+        if self.seen_anything {
+            diags.warn(
+                &self.loc_at(start),
+                "?xml",
+                "the XML declaration is not at the start of the file",
+            );
+        }
+        self.seen_decl = true;
+        if let Some(Ok(enc)) = decl.encoding() {
+            let enc = String::from_utf8_lossy(&enc).to_ascii_lowercase();
+            if enc != "utf-8" && enc != "utf8" && enc != "us-ascii" && enc != "ascii" {
+                diags.warn(
+                    &self.loc_at(start),
+                    "?xml",
+                    format!(
+                        "the declaration names encoding '{enc}' but the content is valid UTF-8 and is read as UTF-8"
+                    ),
+                );
+            }
+        }
+    }
+
+    /// A second root element ends the parse.
+    fn check_single_root(
+        &self,
+        tag: &BytesStart<'_>,
+        start: usize,
+        diags: &mut Diags,
+    ) -> Option<()> {
+        if self.stack.is_empty() && self.root.is_some() {
+            diags.error(
+                &self.loc_at(start),
+                &tag_name(tag),
+                "a second root element; a profile has exactly one",
+            );
+            return None;
+        }
+        Some(())
+    }
+
+    fn start(
+        &mut self,
+        reader: &Reader<&[u8]>,
+        tag: &BytesStart<'_>,
+        start: usize,
+        diags: &mut Diags,
+    ) -> Option<()> {
+        self.seen_anything = true;
+        if self.stack.len() >= MAX_DEPTH {
+            diags.error(
+                &self.loc_at(start),
+                &tag_name(tag),
+                format!("elements are nested deeper than {MAX_DEPTH} levels"),
+            );
+            return None;
+        }
+        self.check_single_root(tag, start, diags)?;
+        let el = open_element(reader, tag, start, &|o| self.loc_at(o), diags)?;
+        self.stack.push(el);
+        Some(())
+    }
+
+    fn empty(
+        &mut self,
+        reader: &Reader<&[u8]>,
+        tag: &BytesStart<'_>,
+        start: usize,
+        diags: &mut Diags,
+    ) -> Option<()> {
+        self.seen_anything = true;
+        self.check_single_root(tag, start, diags)?;
+        let el = open_element(reader, tag, start, &|o| self.loc_at(o), diags)?;
+        close_element(el, &mut self.stack, &mut self.root);
+        Some(())
+    }
+
+    fn end(&mut self) {
+        // quick-xml has checked that the name matches.
+        if let Some(el) = self.stack.pop() {
+            close_element(el, &mut self.stack, &mut self.root);
+        }
+    }
+
+    fn text(&mut self, t: &BytesText<'_>, start: usize, diags: &mut Diags) -> Option<()> {
+        let raw: &[u8] = t;
+        let content = t
+            .xml10_content()
+            .map(|c| c.into_owned())
+            .unwrap_or_else(|_| String::from_utf8_lossy(raw).into_owned());
+        let first_non_ws = raw.iter().position(|b| !b.is_ascii_whitespace());
+        let loc = first_non_ws.map(|i| self.loc_at(start + i));
+        match self.stack.last_mut() {
+            Some(el) => {
+                if let Some(loc) = loc {
+                    if el.runs.is_empty() {
+                        el.text_loc = loc.clone();
+                    }
+                    el.runs.push(TextRun {
+                        loc,
+                        text: content.trim().to_string(),
+                        after_comment: el.last_was_comment,
+                    });
+                }
+                el.text.push_str(&content);
+                el.last_was_comment = false;
+                Some(())
+            }
+            None => match loc {
+                Some(loc) => {
+                    diags.error(
+                        &loc,
+                        self.root.as_ref().map(|r| r.name.as_str()).unwrap_or(""),
+                        format!(
+                            "text '{}' outside the root element",
+                            shorten(content.trim())
+                        ),
+                    );
+                    None
+                }
+                None => Some(()),
+            },
+        }
+    }
+
+    fn cdata(&mut self, c: &BytesCData<'_>, start: usize, diags: &mut Diags) -> Option<()> {
+        self.seen_anything = true;
+        let content = String::from_utf8_lossy(c).into_owned();
+        let loc = self.loc_at(start);
+        let Some(el) = self.stack.last_mut() else {
+            diags.error(&loc, "", "CDATA outside the root element");
+            return None;
+        };
+        if !content.trim().is_empty() {
+            if el.runs.is_empty() {
+                el.text_loc = loc.clone();
+            }
+            el.runs.push(TextRun {
+                loc,
+                text: content.trim().to_string(),
+                after_comment: false,
+            });
+        }
+        el.text.push_str(&content);
+        el.last_was_comment = false;
+        Some(())
+    }
+
+    fn reference(&mut self, r: &BytesRef<'_>, start: usize, diags: &mut Diags) -> Option<()> {
+        let name = String::from_utf8_lossy(r).into_owned();
+        let resolved: Option<String> = match r.resolve_char_ref() {
+            Ok(Some(ch)) => Some(ch.to_string()),
+            Ok(None) => quick_xml::escape::resolve_predefined_entity(&name).map(str::to_string),
+            Err(_) => None,
+        };
+        let loc = self.loc_at(start);
+        let Some(el) = self.stack.last_mut() else {
+            diags.error(
+                &loc,
+                "",
+                format!("entity reference '&{name};' outside the root element"),
+            );
+            return None;
+        };
+        let value = match resolved {
+            Some(v) => v,
+            None => {
+                diags.error(
+                    &loc,
+                    &el.name,
+                    format!("unknown entity or character reference '&{name};'"),
+                );
+                format!("&{name};")
+            }
+        };
+        if el.runs.is_empty() {
+            el.text_loc = loc.clone();
+        }
+        el.runs.push(TextRun {
+            loc,
+            text: value.clone(),
+            after_comment: el.last_was_comment,
+        });
+        el.text.push_str(&value);
+        el.last_was_comment = false;
+        Some(())
+    }
+
+    fn comment(&mut self) {
+        self.seen_anything = true;
+        if let Some(el) = self.stack.last_mut() {
+            el.last_was_comment = true;
+        }
+    }
+
+    /// The end of the file: every element must be closed.
+    fn eof(&self, diags: &mut Diags) -> Option<()> {
+        let Some(open) = self.stack.last() else {
+            return Some(());
+        };
+        diags.error(
+            &self.loc_at(self.text.len()),
+            &open.name,
+            format!(
+                "malformed XML: the file ends before <{}> (opened at {}:{}) is closed",
+                open.name, open.loc.line, open.loc.column
+            ),
+        );
+        None
+    }
+
+    fn finish(self, diags: &mut Diags) -> Option<Document> {
+        let Some(root) = self.root else {
+            diags.error(
+                &Location::new(self.path, 1, 1),
+                "",
+                "the file contains no XML element",
+            );
+            return None;
+        };
+        if !self.seen_decl {
+            diags.warn(
+                &Location::new(self.path, 1, 1),
+                "?xml",
+                "no XML declaration (<?xml version=\"1.0\" encoding=\"UTF-8\"?>); the file is read as UTF-8",
+            );
+        }
+        Some(Document { root })
+    }
 }
 
 fn tag_name(tag: &BytesStart<'_>) -> String {
