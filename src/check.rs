@@ -16,18 +16,24 @@ pub struct CheckArgs {
     pub json: bool,
 }
 
+/// The check ran but its result could not be printed.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot serialise the plan")]
+pub struct CheckError(#[source] serde_json::Error);
+
 /// Runs the check. `Ok(false)` means the profile has errors (already printed).
-pub fn run(args: CheckArgs) -> anyhow::Result<bool> {
+pub fn run(args: CheckArgs) -> Result<bool, CheckError> {
     match profiles::check_file(&args.file) {
         Ok(outcome) => {
             if args.json {
                 for d in &outcome.diagnostics {
                     eprintln!("{d}");
                 }
-                match &outcome.plan {
-                    Some(plan) => println!("{}", serde_json::to_string_pretty(plan)?),
-                    None => println!("{}", serde_json::to_string_pretty(&outcome.profile)?),
-                }
+                let json = match &outcome.plan {
+                    Some(plan) => serde_json::to_string_pretty(plan),
+                    None => serde_json::to_string_pretty(&outcome.profile),
+                };
+                println!("{}", json.map_err(CheckError)?);
             } else {
                 println!("{outcome}");
             }

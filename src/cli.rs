@@ -1,9 +1,11 @@
-//! The command line.
+//! The command line: parses the arguments, runs the command, and prints its error with every
+//! cause (`error: outer: cause`). The commands return typed errors; this is the one place that
+//! erases them (`anyhow`), for printing.
 
 use clap::{Parser, Subcommand};
 use rt_executor::registry::Registry;
 
-use crate::{check, cris_cmd, engine, latency, new};
+use crate::{check, cris_cmd, engine, new, wakeup};
 
 /// The OPRoS robot component platform.
 #[derive(Debug, Parser)]
@@ -28,7 +30,7 @@ enum Command {
     #[command(subcommand)]
     Cris(cris_cmd::CrisCommand),
     /// Measure the wakeup latency of the platform's periodic executors (a cyclictest counterpart).
-    Latency(latency::LatencyArgs),
+    Latency(wakeup::LatencyArgs),
     /// The engine process of one node (started by `opros run`).
     #[command(hide = true)]
     Engine(engine::node::EngineArgs),
@@ -44,19 +46,19 @@ pub fn main(registry: Registry) -> std::process::ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    let result = match cli.command {
-        Command::Run(a) => engine::supervisor::run(a, &registry),
-        Command::Check(a) => check::run(a),
+    let result: anyhow::Result<bool> = match cli.command {
+        Command::Run(a) => engine::supervisor::run(a, &registry).map_err(Into::into),
+        Command::Check(a) => check::run(a).map_err(Into::into),
         Command::Components => {
             for (name, t) in registry.components() {
                 println!("{name:<20} {}", t.description);
             }
             Ok(true)
         }
-        Command::New(a) => new::run(a),
-        Command::Cris(c) => cris_cmd::run(c).map(|()| true),
-        Command::Latency(a) => latency::run(a).map(|()| true),
-        Command::Engine(a) => engine::node::run(a, &registry),
+        Command::New(a) => new::run(a).map_err(Into::into),
+        Command::Cris(c) => cris_cmd::run(c).map(|()| true).map_err(Into::into),
+        Command::Latency(a) => wakeup::run(a).map(|()| true).map_err(Into::into),
+        Command::Engine(a) => engine::node::run(a, &registry).map_err(Into::into),
     };
     match result {
         Ok(true) => std::process::ExitCode::SUCCESS,

@@ -8,7 +8,6 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, anyhow, bail};
 use clap::{Subcommand, ValueEnum};
 use cris::bringup::{install_interrupt_flag, interrupted, status_line};
 use cris::cia402::{Cia402Base, Cia402Config, Side};
@@ -69,8 +68,62 @@ pub enum CrisCommand {
     },
 }
 
+/// Why an `opros cris` command failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CrisError {
+    /// The options do not fit together.
+    #[error("{0}")]
+    Usage(String),
+    /// The SIGINT handler could not be installed.
+    #[error("cannot install the SIGINT handler")]
+    Interrupt(#[source] std::io::Error),
+    /// The link or device string does not parse.
+    #[error(transparent)]
+    Spec(#[from] cris::SpecParseError),
+    /// The `--world` obstacles do not parse.
+    #[error(transparent)]
+    World(#[from] cris::sim::WorldParseError),
+    /// The device could not be opened or released.
+    #[error(transparent)]
+    Device(#[from] cris::DeviceError),
+    /// Ctrl-C before the robot was ready.
+    #[error("interrupted while {doing} {device}")]
+    Interrupted {
+        /// `arming` or `enabling`.
+        doing: &'static str,
+        /// The device.
+        device: String,
+    },
+    /// The robot did not come up; its fault report.
+    #[error("cannot {what}: {report}")]
+    BringUp {
+        /// `arm the robot` or `enable the drives`.
+        what: &'static str,
+        /// The fault report.
+        report: String,
+    },
+    /// The robot refused the command.
+    #[error("{device}: command rejected: {reason}")]
+    Rejected {
+        /// The device.
+        device: String,
+        /// Why.
+        reason: cris::BaseCommandError,
+    },
+    /// The robot failed while driving; its fault report.
+    #[error("{0}")]
+    Fault(String),
+    /// Nothing (or not what was expected) answers on the link.
+    #[error(transparent)]
+    Probe(Box<dyn std::error::Error + Send + Sync>),
+}
+
+fn usage(message: &str) -> CrisError {
+    CrisError::Usage(message.to_string())
+}
+
 /// Runs an `opros cris` command.
-pub fn run(cmd: CrisCommand) -> anyhow::Result<()> {
+pub fn run(cmd: CrisCommand) -> Result<(), CrisError> {
     match cmd {
         CrisCommand::Drive {
             base,
@@ -103,21 +156,27 @@ fn drive(
     twist: Twist,
     duration: Option<Duration>,
     world: Option<&str>,
-) -> anyhow::Result<()> {
+) -> Result<(), CrisError> {
     if !twist.is_finite() {
-        bail!("--linear and --angular must be finite numbers");
+        return Err(usage("--linear and --angular must be finite numbers"));
     }
-    if base == BaseKind::Cia402 {
-        if world.is_some() {
-            bail!("--world applies to --base sim only");
+    let sim_only = || usage("--world applies to --base sim only");
+    match base {
+        BaseKind::Cia402 => {
+            if world.is_some() {
+                return Err(sim_only());
+            }
+            install_interrupt_flag().map_err(CrisError::Interrupt)?;
+            drive_cia402(link, twist, duration)
         }
-        install_interrupt_flag().context("cannot install the SIGINT handler")?;
-        return drive_cia402(link, twist, duration);
-    }
-    let link = Link::parse(link)?;
-    install_interrupt_flag().context("cannot install the SIGINT handler")?;
-    match (base, &link) {
-        (BaseKind::Sim, Link::Sim) => {
+        BaseKind::Sim => {
+            let link = Link::parse(link)?;
+            install_interrupt_flag().map_err(CrisError::Interrupt)?;
+            if link != Link::Sim {
+                return Err(CrisError::Usage(format!(
+                    "--base sim drives the simulation: use --link sim, not `{link}`"
+                )));
+            }
             let mut cfg = SimConfig::default();
             if let Some(w) = world {
                 cfg.world = World::parse(w)?;
@@ -126,44 +185,49 @@ fn drive(
             println!("sim: simulated differential base ready");
             drive_loop(&mut sim, twist, duration)
         }
-        (BaseKind::Sim, other) => {
-            bail!("--base sim drives the simulation: use --link sim, not `{other}`")
-        }
-        (BaseKind::Create2, Link::Serial { .. }) => {
-            if world.is_some() {
-                bail!("--world applies to --base sim only");
+        BaseKind::Create2 => {
+            let link = Link::parse(link)?;
+            install_interrupt_flag().map_err(CrisError::Interrupt)?;
+            match &link {
+                Link::Serial { .. } if world.is_some() => Err(sim_only()),
+                Link::Serial { .. } => drive_create2(&link, twist, duration),
+                Link::Sim => Err(usage(
+                    "--base create2 needs a serial link: --link serial:/dev/ttyUSB0@115200",
+                )),
+                other => Err(CrisError::Device(cris::DeviceError::Unsupported {
+                    device: other.to_string(),
+                    what: "the Create 2 over a CAN link",
+                })),
             }
-            let mut robot = Create2::open(&link, Create2Config::default(), Timestamp::now())?;
-            arm(&mut robot)?;
-            println!(
-                "{}: Create 2 armed, OI mode {}",
-                robot.device(),
-                robot
-                    .oi_mode()
-                    .map_or_else(|| "?".to_owned(), |m| m.to_string())
-            );
-            drive_loop(&mut robot, twist, duration)
         }
-        (BaseKind::Create2, Link::Sim) => {
-            bail!("--base create2 needs a serial link: --link serial:/dev/ttyUSB0@115200")
-        }
-        (BaseKind::Create2, other) => Err(anyhow!(cris::DeviceError::Unsupported {
-            device: other.to_string(),
-            what: "the Create 2 over a CAN link",
-        })),
-        (BaseKind::Cia402, _) => unreachable!("handled above"),
     }
 }
 
+/// `--base create2` on a serial link.
+fn drive_create2(link: &Link, twist: Twist, duration: Option<Duration>) -> Result<(), CrisError> {
+    let mut robot = Create2::open(link, Create2Config::default(), Timestamp::now())?;
+    arm(&mut robot)?;
+    println!(
+        "{}: Create 2 armed, OI mode {}",
+        robot.device(),
+        robot
+            .oi_mode()
+            .map_or_else(|| "?".to_owned(), |m| m.to_string())
+    );
+    drive_loop(&mut robot, twist, duration)
+}
+
 /// `--base cia402`: `link` is a `cia402:` device string, with or without the prefix.
-fn drive_cia402(link: &str, twist: Twist, duration: Option<Duration>) -> anyhow::Result<()> {
+fn drive_cia402(link: &str, twist: Twist, duration: Option<Duration>) -> Result<(), CrisError> {
     let device = if link.trim_start().starts_with("cia402:") {
         link.to_owned()
     } else {
         format!("cia402:{}", link.trim())
     };
     let DeviceSpec::Cia402(spec) = DeviceSpec::parse(&device)? else {
-        bail!("--base cia402 needs a CAN link such as `cia402:slcan:/dev/ttyACM0#left=2,right=3`");
+        return Err(usage(
+            "--base cia402 needs a CAN link such as `cia402:slcan:/dev/ttyACM0#left=2,right=3`",
+        ));
     };
     let mut robot = Cia402Base::open(&spec, Cia402Config::default(), Timestamp::now())?;
     enable(&mut robot)?;
@@ -183,18 +247,24 @@ fn drive_cia402(link: &str, twist: Twist, duration: Option<Duration>) -> anyhow:
 }
 
 /// Updates the CiA 402 base until both drives are in Operation enabled (or it faults).
-fn enable(robot: &mut Cia402Base) -> anyhow::Result<()> {
+fn enable(robot: &mut Cia402Base) -> Result<(), CrisError> {
     loop {
         if interrupted() {
             let _ = robot.shutdown();
-            bail!("interrupted while enabling {}", robot.device());
+            return Err(CrisError::Interrupted {
+                doing: "enabling",
+                device: robot.device().to_string(),
+            });
         }
         if let Err(e) = robot.update(Timestamp::now()) {
             let report = robot
                 .fault_report()
                 .map_or_else(|| e.to_string(), |r| r.to_string());
             let _ = robot.shutdown();
-            bail!("cannot enable the drives: {report}");
+            return Err(CrisError::BringUp {
+                what: "enable the drives",
+                report,
+            });
         }
         if robot.is_enabled() {
             return Ok(());
@@ -204,18 +274,24 @@ fn enable(robot: &mut Cia402Base) -> anyhow::Result<()> {
 }
 
 /// Updates the Create until it confirms the commanded mode (or faults).
-fn arm(robot: &mut Create2) -> anyhow::Result<()> {
+fn arm(robot: &mut Create2) -> Result<(), CrisError> {
     loop {
         if interrupted() {
             let _ = robot.shutdown();
-            bail!("interrupted while arming {}", robot.device());
+            return Err(CrisError::Interrupted {
+                doing: "arming",
+                device: robot.device().to_string(),
+            });
         }
         if let Err(e) = robot.update(Timestamp::now()) {
             let report = robot
                 .fault_report()
                 .map_or_else(|| e.to_string(), |r| r.to_string());
             let _ = robot.shutdown();
-            bail!("cannot arm the robot: {report}");
+            return Err(CrisError::BringUp {
+                what: "arm the robot",
+                report,
+            });
         }
         if robot.is_armed() {
             return Ok(());
@@ -228,7 +304,7 @@ fn drive_loop<R: Robot>(
     robot: &mut R,
     twist: Twist,
     duration: Option<Duration>,
-) -> anyhow::Result<()> {
+) -> Result<(), CrisError> {
     let start = Instant::now();
     let mut next_print = start;
     let mut failure = None;
@@ -242,15 +318,17 @@ fn drive_loop<R: Robot>(
             break;
         }
         if let Err(e) = robot.set_twist(twist, now) {
-            failure = Some(anyhow!("{}: command rejected: {e}", robot.device()));
+            failure = Some(CrisError::Rejected {
+                device: robot.device().to_string(),
+                reason: e,
+            });
             break;
         }
         if let Err(e) = robot.update(now) {
-            failure = Some(anyhow!(
-                "{}",
+            failure = Some(CrisError::Fault(
                 robot
                     .fault_report()
-                    .map_or_else(|| format!("{}: {e}", robot.device()), |r| r.to_string())
+                    .map_or_else(|| format!("{}: {e}", robot.device()), |r| r.to_string()),
             ));
             break;
         }
@@ -279,19 +357,21 @@ fn drive_loop<R: Robot>(
     Ok(())
 }
 
-fn probe(link: &str, timeout: Duration, bitrate: u32) -> anyhow::Result<()> {
+fn probe(link: &str, timeout: Duration, bitrate: u32) -> Result<(), CrisError> {
     match Link::parse(link)? {
         Link::Sim => {
             println!("sim: the simulated base answers (it always does)");
             Ok(())
         }
         l @ Link::Serial { .. } => {
-            let report = cris::create2::probe(&l, timeout)?;
+            let report =
+                cris::create2::probe(&l, timeout).map_err(|e| CrisError::Probe(Box::new(e)))?;
             println!("{report}");
             Ok(())
         }
         l @ (Link::Slcan { .. } | Link::SocketCan { .. }) => {
-            let report = cris::canopen::probe(&l, bitrate, timeout)?;
+            let report = cris::canopen::probe(&l, bitrate, timeout)
+                .map_err(|e| CrisError::Probe(Box::new(e)))?;
             println!("{report}");
             Ok(())
         }

@@ -2,14 +2,15 @@
 //! `opros`, or a user's, with more components registered) calls [`cli::main`] with its
 //! component registry.
 #![forbid(unsafe_code)]
+#![deny(missing_docs)]
 
 pub mod check;
 pub mod cli;
 pub mod cris_cmd;
 pub mod engine;
-pub mod latency;
 pub mod netns;
 pub mod new;
+pub mod wakeup;
 
 pub use rt_executor::registry::Registry;
 

@@ -2,8 +2,6 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context as _, bail};
-
 /// Options of `opros new`.
 #[derive(Debug, clap::Args)]
 pub struct NewArgs {
@@ -51,8 +49,33 @@ fn snake(camel: &str) -> String {
 /// The files of a new crate, relative to its directory.
 pub fn skeleton(name: &str, component: &str, platform: &Path) -> Vec<(PathBuf, String)> {
     let module = snake(component);
-    let platform = platform.display();
-    let cargo = format!(
+    let platform = platform.display().to_string();
+    vec![
+        (PathBuf::from("Cargo.toml"), cargo_toml(name, &platform)),
+        (
+            PathBuf::from("src/main.rs"),
+            main_rs(name, &module, component),
+        ),
+        (
+            PathBuf::from(format!("src/{module}.rs")),
+            component_rs(component),
+        ),
+        (
+            PathBuf::from(format!("profiles/{component}.xml")),
+            component_profile(component),
+        ),
+        (
+            PathBuf::from("profiles/app.xml"),
+            app_profile(name, component),
+        ),
+        (PathBuf::from("README.md"), readme(name, &module, component)),
+        (PathBuf::from(".gitignore"), "/target\n".to_string()),
+    ]
+}
+
+/// `Cargo.toml`: the crate with the platform as path dependencies.
+fn cargo_toml(name: &str, platform: &str) -> String {
+    format!(
         r#"[package]
 name = "{name}"
 version = "0.1.0"
@@ -70,8 +93,12 @@ opt-level = 1
 [profile.release]
 debug = 1
 "#
-    );
-    let main = format!(
+    )
+}
+
+/// `src/main.rs`: the host binary, the platform's registry plus the new component.
+fn main_rs(name: &str, module: &str, component: &str) -> String {
+    format!(
         r#"//! The host binary of `{name}`: the platform's components plus this crate's.
 //!
 //! `cargo run --release -- run profiles/app.xml --for 5s` runs the application; every `opros`
@@ -87,8 +114,12 @@ fn main() -> std::process::ExitCode {{
     opros::cli::main(registry)
 }}
 "#
-    );
-    let comp = format!(
+    )
+}
+
+/// The component with every lifecycle callback.
+fn component_rs(component: &str) -> String {
+    format!(
         r#"//! `{component}`: a periodic component with one data input and one data output.
 
 use rt_executor::port::{{InputPort, OutputPort}};
@@ -166,8 +197,12 @@ impl Component for {component} {{
     }}
 }}
 "#
-    );
-    let profile = format!(
+    )
+}
+
+/// The component's profile.
+fn component_profile(component: &str) -> String {
+    format!(
         r#"<?xml version="1.0" encoding="UTF-8"?>
 <component_profile>
 	<name>{component}</name>
@@ -198,8 +233,12 @@ impl Component for {component} {{
 	</ports>
 </component_profile>
 "#
-    );
-    let app = format!(
+    )
+}
+
+/// An application of two instances on two nodes.
+fn app_profile(name: &str, component: &str) -> String {
+    format!(
         r#"<?xml version="1.0" encoding="UTF-8"?>
 <!-- Two {component}s in a chain, on two nodes (two engine processes). -->
 <application_profile>
@@ -225,53 +264,82 @@ impl Component for {component} {{
 	</port_connections>
 </application_profile>
 "#
-    );
-    let readme = format!(
+    )
+}
+
+/// `README.md`.
+fn readme(name: &str, module: &str, component: &str) -> String {
+    format!(
         "# {name}\n\nA component crate for the OPRoS platform, made by `opros new`.\n\n\
          - `src/{module}.rs`: the `{component}` component (every lifecycle callback).\n\
          - `src/main.rs`: the host binary: the platform's components plus `{component}`.\n\
          - `profiles/{component}.xml`: its component profile; `profiles/app.xml`: an application.\n\n\
          ```sh\ncargo run --release -- check profiles/app.xml\n\
          cargo run --release -- run profiles/app.xml --for 5s --report report.json\n```\n"
-    );
-    vec![
-        (PathBuf::from("Cargo.toml"), cargo),
-        (PathBuf::from("src/main.rs"), main),
-        (PathBuf::from(format!("src/{module}.rs")), comp),
-        (PathBuf::from(format!("profiles/{component}.xml")), profile),
-        (PathBuf::from("profiles/app.xml"), app),
-        (PathBuf::from("README.md"), readme),
-        (PathBuf::from(".gitignore"), "/target\n".to_string()),
-    ]
+    )
+}
+
+/// Why `opros new` made no crate.
+#[derive(Debug, thiserror::Error)]
+pub enum NewError {
+    /// The crate name is not one.
+    #[error(
+        "'{0}' is not a crate name: use lower case letters, digits, '_' or '-', starting with a letter"
+    )]
+    CrateName(String),
+    /// The component type name is not one.
+    #[error("'{0}' is not a component type name: use CamelCase letters and digits")]
+    ComponentName(String),
+    /// This binary was not built from the platform's source and `--platform` is missing.
+    #[error("pass --platform with the path of the OPRoS platform's source")]
+    NoPlatform,
+    /// The platform path does not exist.
+    #[error("platform path {}", path.display())]
+    Platform {
+        /// The path given.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The target directory has files.
+    #[error("{} exists and is not empty", .0.display())]
+    NotEmpty(PathBuf),
+    /// A directory or file could not be written.
+    #[error("cannot {what} {}", path.display())]
+    Write {
+        /// `create` (a directory) or `write` (a file).
+        what: &'static str,
+        /// The path.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
 }
 
 /// Writes the crate.
-pub fn run(args: NewArgs) -> anyhow::Result<bool> {
+pub fn run(args: NewArgs) -> Result<bool, NewError> {
     if !valid_ident(&args.name, false) {
-        bail!(
-            "'{}' is not a crate name: use lower case letters, digits, '_' or '-', starting with a letter",
-            args.name
-        );
+        return Err(NewError::CrateName(args.name));
     }
     if !valid_ident(&args.component, true) {
-        bail!(
-            "'{}' is not a component type name: use CamelCase letters and digits",
-            args.component
-        );
+        return Err(NewError::ComponentName(args.component));
     }
     let platform = match args.platform {
         Some(p) => p,
         None => {
             let built = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
             if !built.join("rt-executor").is_dir() {
-                bail!("pass --platform with the path of the OPRoS platform's source");
+                return Err(NewError::NoPlatform);
             }
             built
         }
     };
     let platform = platform
         .canonicalize()
-        .with_context(|| format!("platform path {}", platform.display()))?;
+        .map_err(|source| NewError::Platform {
+            path: platform.clone(),
+            source,
+        })?;
     let dir = args.path.unwrap_or_else(|| PathBuf::from(&args.name));
     if dir.exists()
         && dir
@@ -279,15 +347,22 @@ pub fn run(args: NewArgs) -> anyhow::Result<bool> {
             .map(|mut d| d.next().is_some())
             .unwrap_or(true)
     {
-        bail!("{} exists and is not empty", dir.display());
+        return Err(NewError::NotEmpty(dir));
     }
     for (rel, text) in skeleton(&args.name, &args.component, &platform) {
         let path = dir.join(rel);
         if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent)
-                .with_context(|| format!("cannot create {}", parent.display()))?;
+            std::fs::create_dir_all(parent).map_err(|source| NewError::Write {
+                what: "create",
+                path: parent.to_path_buf(),
+                source,
+            })?;
         }
-        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+        std::fs::write(&path, text).map_err(|source| NewError::Write {
+            what: "write",
+            path: path.clone(),
+            source,
+        })?;
         println!("created {}", path.display());
     }
     Ok(true)

@@ -2,11 +2,14 @@
 //!
 //! # Process model
 //!
-//! `opros run app.xml` loads and checks the application profile, then starts one engine process
-//! per `node_id` — the same host binary, re-executed with the hidden `engine` subcommand, so that
-//! it has the same component registry. Every engine builds the shared-memory transport from the
-//! application's whole connection table, instantiates the components of its node, and talks to
-//! the supervisor over a Unix socket with a line protocol ([`protocol`]):
+//! `opros run app.xml` loads, checks and lowers the application profile into a plan, writes the
+//! plan as JSON, then starts one engine process per `node_id` — the same host binary,
+//! re-executed with the hidden `engine` subcommand, so that it has the same component registry.
+//! An engine reads only that plan and the registry, never a profile: the plan carries the
+//! components, their ports with payload types by canonical name, the service methods and the
+//! connection table ([`profiles::Plan`]). Every engine builds its ports from the application's
+//! whole connection table ([`connections`]), instantiates the components of its node, and
+//! talks to the supervisor over a Unix socket with a line protocol ([`protocol`]):
 //!
 //! ```text
 //! engine → supervisor   hello <node> <pid> | ready | started | failed <reason> | stopped
@@ -44,199 +47,37 @@
 //!
 //! # Supervision
 //!
-//! The supervisor waits on every engine process (`waitpid` in a thread per child), so it learns
+//! The supervisor ([`supervisor::run`]) decides what runs here, spawns the engines, watches them
+//! and reports. It waits on every engine process (`waitpid` in a thread per child), so it learns
 //! of a crash at once. A crashed engine is restarted per its node's restart policy (`never`, or
 //! `on-failure` with a backoff and a limit); its components go through initialise and start
 //! again, and every other node keeps running untouched. An engine whose supervisor dies sees the
 //! socket close and stops its components.
 
+//!
+//! # Errors
+//!
+//! Every step returns a typed error naming what failed ([`supervisor::RunError`],
+//! [`node::EngineError`], [`DeclError`]); the command line prints them with their causes.
+
+mod decls;
 pub mod node;
 pub mod protocol;
 pub mod report;
+mod routes;
 pub mod supervisor;
 
-use rt_executor::port::{
-    InputPolicy, PayloadType, PortDecl, PortDecls, PortDirection, PortKind, ServiceDecl,
-};
-use rt_executor::registry::Registry;
+pub use decls::{DeclError, port_decls};
+pub use routes::{connections, host_is_here, mesh};
 
-/// The payload type of a canonical type name, from the registry.
-fn payload(registry: &Registry, canonical: &str) -> Option<PayloadType> {
-    registry.payload_type(canonical).cloned()
-}
-
-/// The port declarations of a component instance of the plan, with payload layouts from the
-/// registry. Ports whose type nobody registered are reported in the error.
-pub fn port_decls(
-    registry: &Registry,
-    component: &profiles::ComponentInstance,
-) -> Result<PortDecls, String> {
-    let mut decls = PortDecls::default();
-    let mut missing = Vec::new();
-    for p in &component.ports {
-        match p.kind {
-            PortKind::Service => {
-                let methods = service_methods(registry, p).map_err(|e| {
-                    format!("component '{}' port '{}': {e}", component.name, p.name)
-                })?;
-                decls.services.push(ServiceDecl {
-                    name: p.name.clone(),
-                    service_type: p.service_type.clone().unwrap_or_default(),
-                    direction: p.direction,
-                    methods,
-                });
-            }
-            kind => {
-                let Some(t) = &p.data_type else {
-                    continue;
-                };
-                let Some(payload) = payload(registry, &t.canonical) else {
-                    missing.push(format!(
-                        "component '{}' port '{}' needs Rust type '{}' (from '{}') that nobody registered",
-                        component.name, p.name, t.canonical, t.original
-                    ));
-                    continue;
-                };
-                decls.ports.push(PortDecl {
-                    name: p.name.clone(),
-                    kind,
-                    direction: p.direction,
-                    payload,
-                    policy: match p.queue {
-                        Some(q) if p.direction == PortDirection::Input => q,
-                        _ => InputPolicy::default(),
-                    },
-                    // A slice port's maximum comes from the code that opens it (`PortOptions`).
-                    max_len: 1,
-                });
-            }
-        }
+/// An error and its causes on one line, `outer: cause: cause` (the form `opros` prints).
+pub fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut out = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        out.push_str(": ");
+        out.push_str(&s.to_string());
+        source = s.source();
     }
-    if missing.is_empty() {
-        Ok(decls)
-    } else {
-        Err(missing.join("\n"))
-    }
-}
-
-/// The methods of a service port of the plan, with payload layouts from the registry.
-fn service_methods(
-    registry: &Registry,
-    port: &profiles::PortDecl,
-) -> Result<Vec<rt_executor::port::MethodDecl>, String> {
-    let void = || {
-        payload(registry, "void").unwrap_or(PayloadType {
-            name: "void".into(),
-            element_size: 0,
-            element_align: 1,
-            slice: false,
-        })
-    };
-    let service_type = port.service_type.as_deref().unwrap_or_default();
-    let mut out = Vec::new();
-    for m in &port.methods {
-        let request = if m.request == "void" {
-            void()
-        } else {
-            payload(registry, &m.request).ok_or_else(|| {
-                if m.request == format!("{service_type}.{}", m.name) {
-                    format!(
-                        "method '{}' has several parameters: register their request struct as '{}'",
-                        m.name, m.request
-                    )
-                } else {
-                    format!(
-                        "method '{}' takes '{}' that nobody registered",
-                        m.name, m.request
-                    )
-                }
-            })?
-        };
-        let response = if m.response == "void" {
-            void()
-        } else {
-            payload(registry, &m.response).ok_or_else(|| {
-                format!(
-                    "method '{}' returns '{}' that nobody registered",
-                    m.name, m.response
-                )
-            })?
-        };
-        out.push(rt_executor::port::MethodDecl {
-            name: m.name.clone(),
-            request,
-            response,
-            blocking: m.call_type == profiles::model::CallType::Blocking,
-            max_len: m.max_len,
-        });
-    }
-    Ok(out)
-}
-
-/// The transport's connection table from the plan (every connection of the application, so
-/// that every engine sees the same table), each with the transport the plan chose for it
-/// (shared memory on one host, Zenoh between hosts or when the profile asks for it).
-pub fn connections(plan: &profiles::Plan) -> Vec<shm_ports::Connection> {
-    plan.connections
-        .iter()
-        .map(|c| {
-            let from = (c.source.component.as_str(), c.source.port.as_str());
-            let to = (c.target.component.as_str(), c.target.port.as_str());
-            let conn = match c.kind {
-                PortKind::Data => shm_ports::Connection::data(from, to),
-                PortKind::Event => shm_ports::Connection::event(from, to),
-                PortKind::Service => shm_ports::Connection::service(from, to),
-            };
-            let conn = match c.route {
-                profiles::Route::Zenoh => conn.over(shm_ports::Transport::Zenoh),
-                profiles::Route::Shm => conn,
-            };
-            match c.queue {
-                Some(q) if c.kind != PortKind::Service => conn.with_queue(q),
-                _ => conn,
-            }
-        })
-        .collect()
-}
-
-/// The Zenoh endpoints of every engine of the plan (see [`shm_ports::Mesh`]): node ports from
-/// the application name (or `base_port`), one link per pair of nodes that a Zenoh connection
-/// joins. Every host computes the same.
-pub fn mesh(plan: &profiles::Plan, base_port: Option<u16>) -> shm_ports::Mesh {
-    let nodes = plan
-        .nodes
-        .iter()
-        .map(|n| shm_ports::MeshNode::new(n.id(), n.spec.host.as_deref()))
-        .collect();
-    let mut mesh = shm_ports::Mesh::new(&plan.name, nodes, base_port);
-    let node_of = |component: &str| plan.component(component).map(|c| c.node.as_str());
-    for c in &plan.connections {
-        if c.route == profiles::Route::Zenoh
-            && let (Some(a), Some(b)) = (node_of(&c.source.component), node_of(&c.target.component))
-        {
-            mesh.link(a, b);
-        }
-    }
-    mesh
-}
-
-/// Whether `host` names this machine: `localhost` and the loopback addresses, this machine's
-/// host name (`/proc/sys/kernel/hostname`), or a name or address that resolves to an address
-/// of one of this machine's interfaces other than loopback (one it can bind a socket to;
-/// every machine can bind loopback addresses, so a name that resolves to one says nothing).
-pub fn host_is_here(host: &str) -> bool {
-    if matches!(host, "" | "localhost" | "127.0.0.1" | "::1") {
-        return true;
-    }
-    let own = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
-    if own.trim() == host {
-        return true;
-    }
-    use std::net::ToSocketAddrs;
-    match (host, 0).to_socket_addrs() {
-        Ok(addrs) => addrs
-            .into_iter()
-            .any(|a| !a.ip().is_loopback() && std::net::TcpListener::bind((a.ip(), 0)).is_ok()),
-        Err(_) => false,
-    }
+    out
 }

@@ -1,18 +1,27 @@
 //! `opros engine`: the engine process of one node (started by `opros run`, not by hand).
+//!
+//! It reads the plan the supervisor wrote and nothing else (no profile): the components of its
+//! node, their ports and the connection table; payload layouts and component factories come
+//! from the host binary's registry. Then: ports, container, `ready`; `start` → `started`;
+//! `stop` (or SIGTERM, or the supervisor gone) → stop, destroy, report, `stopped`.
 
 use std::collections::BTreeMap;
 use std::os::unix::net::UnixStream;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::Duration;
 
-use anyhow::{Context as _, anyhow, bail};
+use rt_executor::port::PortDecls;
 use rt_executor::registry::{Instance, Registry};
-use rt_executor::{ComponentSpec, Container, ContainerConfig, Properties};
+use rt_executor::{
+    ComponentError, ComponentSpec, Container, ContainerConfig, ContainerError, Properties,
+};
 
 use super::protocol::{self, EngineMsg, SupervisorCmd};
+use super::report::{EngineReport, ZenohReport};
+use super::{DeclError, error_chain};
 
 /// Options of the hidden `opros engine` subcommand.
 #[derive(Debug, Clone, clap::Args)]
@@ -42,51 +51,174 @@ pub struct EngineArgs {
     pub zenoh_port: Option<u16>,
 }
 
+/// Why an engine process failed.
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    /// The supervisor's socket cannot be reached.
+    #[error("cannot reach the supervisor at {}", path.display())]
+    Connect {
+        /// The socket.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Talking to the supervisor failed.
+    #[error("the supervisor's socket failed")]
+    Socket(#[source] std::io::Error),
+    /// A signal handler or the control thread could not be set up.
+    #[error("cannot set up {what}")]
+    Setup {
+        /// What.
+        what: &'static str,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The plan cannot be read.
+    #[error("cannot read the plan {}", path.display())]
+    ReadPlan {
+        /// The plan file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The plan file holds no plan.
+    #[error("{} is not a plan", path.display())]
+    ParsePlan {
+        /// The plan file.
+        path: PathBuf,
+        /// Why.
+        source: serde_json::Error,
+    },
+    /// The plan has no such node.
+    #[error("the plan has no node '{0}'")]
+    UnknownNode(String),
+    /// Payload types the plan names are not registered (one line each).
+    #[error("{}", .0.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("\n"))]
+    Declarations(Vec<DeclError>),
+    /// Two nodes joined by Zenoh connections have no address to meet at.
+    #[error("nodes {0:?} exchange over Zenoh but neither can reach the other: give them a host")]
+    Unreachable(Vec<(String, String)>),
+    /// The ports could not be set up.
+    #[error("cannot set up the ports")]
+    Ports(#[source] shm_ports::RoutedTransportError),
+    /// A component could not be created.
+    #[error(transparent)]
+    Component(ComponentError),
+    /// The container refused a component, or a lifecycle step failed.
+    #[error(transparent)]
+    Container(#[from] ContainerError),
+    /// The report could not be written.
+    #[error("cannot write {}", path.display())]
+    WriteReport {
+        /// The report file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The report could not be serialised.
+    #[error("cannot serialise the report")]
+    SerializeReport(#[source] serde_json::Error),
+}
+
 /// Runs the engine of one node. Returns whether it ended cleanly.
-pub fn run(args: EngineArgs, registry: &Registry) -> anyhow::Result<bool> {
-    let mut sock = UnixStream::connect(&args.socket)
-        .with_context(|| format!("cannot reach the supervisor at {}", args.socket.display()))?;
-    protocol::send_line(
-        &mut sock,
-        &EngineMsg::Hello {
-            node: args.node.clone(),
-            pid: std::process::id(),
-        }
-        .encode(),
-    )?;
+pub fn run(args: EngineArgs, registry: &Registry) -> Result<bool, EngineError> {
+    let mut sock = UnixStream::connect(&args.socket).map_err(|source| EngineError::Connect {
+        path: args.socket.clone(),
+        source,
+    })?;
+    let hello = EngineMsg::Hello {
+        node: args.node.clone(),
+        pid: std::process::id(),
+    };
+    protocol::send_line(&mut sock, &hello.encode()).map_err(EngineError::Socket)?;
     match engine(&args, registry, &mut sock) {
         Ok(()) => {
             let _ = protocol::send_line(&mut sock, &EngineMsg::Stopped.encode());
             Ok(true)
         }
         Err(e) => {
-            let msg = format!("{e:#}");
-            let _ = protocol::send_line(&mut sock, &EngineMsg::Failed(msg.clone()).encode());
-            Err(anyhow!(msg))
+            let _ = protocol::send_line(&mut sock, &EngineMsg::Failed(error_chain(&e)).encode());
+            Err(e)
         }
     }
 }
 
-enum Wake {
-    Cmd(SupervisorCmd),
-    SupervisorGone,
-}
-
-fn engine(args: &EngineArgs, registry: &Registry, sock: &mut UnixStream) -> anyhow::Result<()> {
+/// The engine's life: plan → ports → components → initialise, start, run, stop → report.
+fn engine(
+    args: &EngineArgs,
+    registry: &Registry,
+    sock: &mut UnixStream,
+) -> Result<(), EngineError> {
     // SIGINT goes to the whole process group on Ctrl-C: the supervisor coordinates the stop, so
     // the engine does not act on it. SIGTERM sent to the engine itself stops it cleanly.
+    let terminated = install_signal_flags()?;
+    let plan = read_plan(&args.plan)?;
+    let decls = declarations(registry, &plan)?;
+    let ports = open_ports(args, &plan, &decls)?;
+    let mut container = Container::new(ContainerConfig {
+        auto_core_offset: args.core_offset,
+        ..ContainerConfig::default()
+    });
+    container.set_port_provider(ports.clone());
+    add_components(&mut container, registry, &plan, &args.node, &decls)?;
+    let control = Control::start(sock, terminated)?;
+
+    if let Err(e) = container.initialize() {
+        let _ = container.destroy();
+        return Err(e.into());
+    }
+    protocol::send_line(sock, &EngineMsg::Ready.encode()).map_err(EngineError::Socket)?;
+    if control.wait_for(SupervisorCmd::Start) == Some(SupervisorCmd::Start) {
+        container.start()?;
+        protocol::send_line(sock, &EngineMsg::Started.encode()).map_err(EngineError::Socket)?;
+        // Runs until the supervisor says stop, goes away, or SIGTERM.
+        let _ = control.wait_for(SupervisorCmd::Stop);
+    }
+    let stopped = container.stop();
+    let destroyed = container.destroy();
+    let report = EngineReport {
+        container: container.report(),
+        zenoh: ports.zenoh().map(ZenohReport::of),
+    };
+    write_report(&args.report, &report)?;
+    drop(container);
+    ports.stop();
+    stopped?;
+    destroyed?;
+    Ok(())
+}
+
+/// Ignores SIGINT (the supervisor coordinates a Ctrl-C) and returns the flag SIGTERM raises.
+fn install_signal_flags() -> Result<Arc<AtomicBool>, EngineError> {
+    let setup = |source| EngineError::Setup {
+        what: "the signal handlers",
+        source,
+    };
     let interrupted = Arc::new(AtomicBool::new(false));
     let terminated = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, interrupted)?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, terminated.clone())?;
+    signal_hook::flag::register(signal_hook::consts::SIGINT, interrupted).map_err(setup)?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, terminated.clone()).map_err(setup)?;
+    Ok(terminated)
+}
 
-    let text = std::fs::read_to_string(&args.plan)
-        .with_context(|| format!("cannot read the plan {}", args.plan.display()))?;
-    let plan: profiles::Plan = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a plan", args.plan.display()))?;
-    let Some(node) = plan.node(&args.node) else {
-        bail!("the plan has no node '{}'", args.node);
-    };
+/// The plan the supervisor wrote.
+pub fn read_plan(path: &Path) -> Result<profiles::Plan, EngineError> {
+    let text = std::fs::read_to_string(path).map_err(|source| EngineError::ReadPlan {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|source| EngineError::ParsePlan {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// The port declarations of every component of the application (the ports need all of them to
+/// check both ends of each connection), by instance name.
+fn declarations(
+    registry: &Registry,
+    plan: &profiles::Plan,
+) -> Result<BTreeMap<String, PortDecls>, EngineError> {
     let mut decls = BTreeMap::new();
     let mut errors = Vec::new();
     for c in &plan.components {
@@ -94,17 +226,77 @@ fn engine(args: &EngineArgs, registry: &Registry, sock: &mut UnixStream) -> anyh
             Ok(d) => {
                 decls.insert(c.name.clone(), d);
             }
-            Err(e) => errors.push(e),
+            Err(e) => errors.extend(e),
         }
     }
-    if !errors.is_empty() {
-        bail!("{}", errors.join("\n"));
+    if errors.is_empty() {
+        Ok(decls)
+    } else {
+        Err(EngineError::Declarations(errors))
     }
-    // The port service thread runs on_event, on_request and passive components: realtime, at
-    // the highest priority of the node's realtime executors (events are handled at once, beside
-    // the cycles rather than behind them), unpinned.
-    let service_thread = node
-        .executors
+}
+
+/// The ports of this node: same-host connections over iceoryx2, the others over Zenoh.
+fn open_ports(
+    args: &EngineArgs,
+    plan: &profiles::Plan,
+    decls: &BTreeMap<String, PortDecls>,
+) -> Result<Arc<shm_ports::RoutedTransport>, EngineError> {
+    let node = plan
+        .node(&args.node)
+        .ok_or_else(|| EngineError::UnknownNode(args.node.clone()))?;
+    let service_thread = service_thread(node);
+    let shm = shm_ports::ShmTransport::builder()
+        .namespace(&args.namespace)
+        .service_thread(service_thread.clone())
+        .node_name(&format!("{}-{}", sanitize(&args.node), std::process::id()));
+    let mut builder = shm_ports::RoutedTransport::builder()
+        .shm(shm)
+        .zenoh(zenoh_ports(args, plan, service_thread)?)
+        .connections(super::connections(plan))
+        .local_components(plan.components_on(&args.node).map(|c| c.name.clone()));
+    for (name, d) in decls {
+        builder = builder.declarations(name, d.clone());
+    }
+    let ports = Arc::new(builder.create().map_err(EngineError::Ports)?);
+    if let Some(z) = ports.zenoh() {
+        tracing::info!(
+            "node {}: Zenoh peer {} listening on {:?}, connecting to {:?}",
+            args.node,
+            z.zid(),
+            z.listen_endpoints(),
+            z.connect_endpoints()
+        );
+    }
+    Ok(ports)
+}
+
+/// The Zenoh side of the ports: a peer session with the endpoints of this node in the
+/// application's mesh (no scouting), keys scoped by the application name.
+fn zenoh_ports(
+    args: &EngineArgs,
+    plan: &profiles::Plan,
+    service_thread: shm_ports::ServiceThreadConfig,
+) -> Result<shm_ports::ZenohTransportBuilder, EngineError> {
+    let mesh = super::mesh(plan, args.zenoh_port);
+    let unreachable = mesh.unreachable_pairs();
+    if !unreachable.is_empty() {
+        return Err(EngineError::Unreachable(unreachable));
+    }
+    let endpoints = mesh.endpoints(&args.node);
+    Ok(shm_ports::ZenohTransport::builder()
+        .application(&plan.name)
+        .node_name(&args.node)
+        .listen(endpoints.listen)
+        .connect(endpoints.connect)
+        .service_thread(service_thread))
+}
+
+/// The port service thread runs on_event, on_request and passive components: realtime, at the
+/// highest priority of the node's realtime executors (events are handled at once, beside the
+/// cycles rather than behind them), unpinned.
+fn service_thread(node: &profiles::NodePlan) -> shm_ports::ServiceThreadConfig {
+    node.executors
         .iter()
         .filter(|e| e.policy != rt_executor::SchedPolicy::Other)
         .map(|e| (e.policy, e.priority))
@@ -114,54 +306,18 @@ fn engine(args: &EngineArgs, registry: &Registry, sock: &mut UnixStream) -> anyh
             priority,
             ..Default::default()
         })
-        .unwrap_or_default();
-    // Same-host connections over iceoryx2, the others over Zenoh: a peer session with the
-    // endpoints of this node in the application's mesh (no scouting), keys scoped by the
-    // application name.
-    let mesh = super::mesh(&plan, args.zenoh_port);
-    let unreachable = mesh.unreachable_pairs();
-    if !unreachable.is_empty() {
-        bail!(
-            "nodes {unreachable:?} exchange over Zenoh but neither can reach the other: give \
-             them a host"
-        );
-    }
-    let endpoints = mesh.endpoints(&args.node);
-    let shm = shm_ports::ShmTransport::builder()
-        .namespace(&args.namespace)
-        .service_thread(service_thread.clone())
-        .node_name(&format!("{}-{}", sanitize(&args.node), std::process::id()));
-    let zenoh = shm_ports::ZenohTransport::builder()
-        .application(&plan.name)
-        .node_name(&args.node)
-        .listen(endpoints.listen.clone())
-        .connect(endpoints.connect.clone())
-        .service_thread(service_thread);
-    let mut builder = shm_ports::RoutedTransport::builder()
-        .shm(shm)
-        .zenoh(zenoh)
-        .connections(super::connections(&plan))
-        .local_components(plan.components_on(&args.node).map(|c| c.name.clone()));
-    for (name, d) in &decls {
-        builder = builder.declarations(name, d.clone());
-    }
-    let transport = Arc::new(builder.create().context("cannot set up the ports")?);
-    if let Some(z) = transport.zenoh() {
-        tracing::info!(
-            "node {}: Zenoh peer {} listening on {:?}, connecting to {:?}",
-            args.node,
-            z.zid(),
-            z.listen_endpoints(),
-            z.connect_endpoints()
-        );
-    }
+        .unwrap_or_default()
+}
 
-    let mut container = Container::new(ContainerConfig {
-        auto_core_offset: args.core_offset,
-        ..ContainerConfig::default()
-    });
-    container.set_port_provider(transport.clone());
-    for c in plan.components.iter().filter(|c| c.node == args.node) {
+/// Creates the components of `node` from the registry and adds them with their plan.
+fn add_components(
+    container: &mut Container,
+    registry: &Registry,
+    plan: &profiles::Plan,
+    node: &str,
+    decls: &BTreeMap<String, PortDecls>,
+) -> Result<(), EngineError> {
+    for c in plan.components_on(node) {
         let properties: Properties = c
             .properties
             .iter()
@@ -180,74 +336,73 @@ fn engine(args: &EngineArgs, registry: &Registry, sock: &mut UnixStream) -> anyh
                     device: c.cris_device.as_deref(),
                 },
             )
-            .map_err(|e| anyhow!("{e}"))?;
+            .map_err(EngineError::Component)?;
         let mut spec = ComponentSpec::new(&c.name, c.execution).with_properties(properties);
         if let Some(d) = decls.get(&c.name) {
             spec = spec.with_ports(d.clone());
         }
         container.add(spec, component)?;
     }
+    Ok(())
+}
 
-    let (tx, rx) = mpsc::channel::<Wake>();
-    let reader = sock.try_clone()?;
-    std::thread::Builder::new()
-        .name("engine-control".into())
-        .spawn(move || {
-            protocol::read_lines(reader, |l| {
-                if let Some(c) = SupervisorCmd::decode(l) {
-                    let _ = tx.send(Wake::Cmd(c));
-                }
-            });
-            let _ = tx.send(Wake::SupervisorGone);
-        })?;
-    let wait = |want: SupervisorCmd| -> Option<SupervisorCmd> {
+enum Wake {
+    Cmd(SupervisorCmd),
+    SupervisorGone,
+}
+
+/// The supervisor's commands, read on a thread of their own, and SIGTERM.
+struct Control {
+    rx: mpsc::Receiver<Wake>,
+    terminated: Arc<AtomicBool>,
+}
+
+impl Control {
+    fn start(sock: &UnixStream, terminated: Arc<AtomicBool>) -> Result<Control, EngineError> {
+        let (tx, rx) = mpsc::channel::<Wake>();
+        let setup = |source| EngineError::Setup {
+            what: "the control thread",
+            source,
+        };
+        let reader = sock.try_clone().map_err(setup)?;
+        std::thread::Builder::new()
+            .name("engine-control".into())
+            .spawn(move || {
+                protocol::read_lines(reader, |l| {
+                    if let Some(c) = SupervisorCmd::decode(l) {
+                        let _ = tx.send(Wake::Cmd(c));
+                    }
+                });
+                let _ = tx.send(Wake::SupervisorGone);
+            })
+            .map_err(setup)?;
+        Ok(Control { rx, terminated })
+    }
+
+    /// Waits for `want` or `stop` (SIGTERM counts as `stop`); `None` if the supervisor went
+    /// away.
+    fn wait_for(&self, want: SupervisorCmd) -> Option<SupervisorCmd> {
         loop {
-            if terminated.load(Ordering::Acquire) {
+            if self.terminated.load(Ordering::Acquire) {
                 return Some(SupervisorCmd::Stop);
             }
-            match rx.recv_timeout(Duration::from_millis(50)) {
+            match self.rx.recv_timeout(Duration::from_millis(50)) {
                 Ok(Wake::Cmd(c)) if c == want || c == SupervisorCmd::Stop => return Some(c),
-                Ok(Wake::Cmd(_)) => {}
+                Ok(Wake::Cmd(_)) | Err(mpsc::RecvTimeoutError::Timeout) => {}
                 Ok(Wake::SupervisorGone) | Err(mpsc::RecvTimeoutError::Disconnected) => {
                     return None;
                 }
-                Err(mpsc::RecvTimeoutError::Timeout) => {}
             }
         }
-    };
+    }
+}
 
-    let init = container.initialize();
-    if let Err(e) = init {
-        let _ = container.destroy();
-        bail!("{e}");
-    }
-    protocol::send_line(sock, &EngineMsg::Ready.encode())?;
-    let started = match wait(SupervisorCmd::Start) {
-        Some(SupervisorCmd::Start) => {
-            container.start()?;
-            protocol::send_line(sock, &EngineMsg::Started.encode())?;
-            true
-        }
-        _ => false,
-    };
-    if started {
-        // Runs until the supervisor says stop, goes away, or SIGTERM.
-        let _ = wait(SupervisorCmd::Stop);
-    }
-    let stopped = container.stop();
-    let destroyed = container.destroy();
-    let report = super::report::EngineReport {
-        container: container.report(),
-        zenoh: transport.zenoh().map(super::report::ZenohReport::of),
-    };
-    let json = serde_json::to_vec_pretty(&report)?;
-    std::fs::write(&args.report, json)
-        .with_context(|| format!("cannot write {}", args.report.display()))?;
-    drop(container);
-    transport.stop();
-    stopped?;
-    destroyed?;
-    Ok(())
+fn write_report(path: &Path, report: &EngineReport) -> Result<(), EngineError> {
+    let json = serde_json::to_vec_pretty(report).map_err(EngineError::SerializeReport)?;
+    std::fs::write(path, json).map_err(|source| EngineError::WriteReport {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// A node id as an iceoryx2 node name.

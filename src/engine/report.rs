@@ -16,6 +16,8 @@
 //! | `remote_nodes[]` | the nodes of the application that run on other hosts (started by their own supervisor): `node`, `host` |
 //! | `supervision[]` | every supervision event: `at_s` (since the run started), `node`, `event` (`started`, `crashed`, `restarting`, `gave_up`, `stopped`), `detail` |
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
 use rt_executor::realtime::HostReport;
@@ -158,4 +160,114 @@ pub struct SupervisionEvent {
     pub event: String,
     /// Details (pid, exit status, reason).
     pub detail: String,
+}
+
+/// Prints the run report's summary on stderr: host, nodes, engines, executors, components.
+pub fn print_summary(r: &RunReport) {
+    let mut by_node: BTreeMap<&str, &NodeReport> = BTreeMap::new();
+    for n in &r.nodes {
+        by_node.insert(&n.node, n);
+    }
+    let h = &r.host;
+    eprintln!(
+        "opros: '{}' ran {:.1} s; {} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | preemption: {} | RT throttling: {}",
+        r.application,
+        r.duration_s,
+        h.cpu,
+        h.online_cores,
+        h.allowed_cores,
+        h.kernel,
+        if h.preempt_rt { "yes" } else { "no" },
+        h.preemption.as_deref().unwrap_or("unknown"),
+        h.rt_throttling
+            .map_or("off".to_string(), |s| format!("{:.0} %", s * 100.0)),
+    );
+    for n in &r.remote_nodes {
+        eprintln!(
+            "  node {} on host {}: run by that host's supervisor",
+            n.node, n.host
+        );
+    }
+    for n in &r.nodes {
+        eprintln!(
+            "  node {}: {} start(s), {} restart(s), last exit: {}{}",
+            n.node,
+            n.starts,
+            n.restarts,
+            n.exit.as_deref().unwrap_or("-"),
+            if n.gave_up { " (gave up)" } else { "" }
+        );
+        if let Some(z) = &n.zenoh {
+            let peers: Vec<String> = z
+                .peers
+                .iter()
+                .map(|p| {
+                    format!(
+                        "{} ({}, joined {}×, left {}×)",
+                        p.node,
+                        if p.alive { "alive" } else { "gone" },
+                        p.joined,
+                        p.left
+                    )
+                })
+                .collect();
+            eprintln!(
+                "    zenoh {}: listen {:?}, connect {:?}; peers: {}{}",
+                z.zid,
+                z.listen,
+                z.connect,
+                if peers.is_empty() {
+                    "none seen".to_string()
+                } else {
+                    peers.join(", ")
+                },
+                if z.incompatible_peers > 0 {
+                    format!("; {} peer ports of another type", z.incompatible_peers)
+                } else {
+                    String::new()
+                }
+            );
+        }
+        let Some(rep) = &n.report else {
+            eprintln!("    no report (the engine did not stop cleanly)");
+            continue;
+        };
+        eprintln!(
+            "    engine: mlockall {}, CPU latency request {}",
+            if rep.host.memory_locked { "yes" } else { "no" },
+            rep.host
+                .cpu_latency_us
+                .map_or("none".to_string(), |us| format!("{us} µs"))
+        );
+        for e in &rep.executors {
+            let ob = e
+                .obtained
+                .as_ref()
+                .map(|o| format!("{} {} core {:?}", o.policy, o.priority, o.core))
+                .unwrap_or_else(|| "-".into());
+            eprintln!(
+                "    executor {} ({} ms, {ob}): {} cycles, wakeup p50 {:.1} p99 {:.1} max {:.1} µs, {} overruns",
+                e.name,
+                e.period_ms,
+                e.cycles,
+                e.wakeup.p50_us,
+                e.wakeup.p99_us,
+                e.wakeup.max_us,
+                e.overruns
+            );
+        }
+        for c in &rep.components {
+            let drops: u64 = c.ports.iter().map(|p| p.counters.dropped).sum();
+            eprintln!(
+                "    component {} [{}]: {} executions, {} misses, {} events, {} requests, {} dropped",
+                c.name,
+                c.state,
+                c.counters.executions,
+                c.counters.deadline_misses,
+                c.counters.events,
+                c.counters.requests,
+                drops
+            );
+        }
+    }
 }

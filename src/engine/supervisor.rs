@@ -1,6 +1,12 @@
 //! `opros run`: starts, watches and stops the engine processes of an application.
+//!
+//! [`run`] reads as its four steps: [`decide`] what runs here (load and lower the profile,
+//! check the registry, pick this host's nodes), [`spawn`] the engines (write the plan they
+//! read, open the control socket, start one process per node), [`watch`] them (start them all
+//! once every one is ready, restart crashed ones per their policy, stop them in reverse order
+//! at the end), and [`report`] (merge the engines' reports, print the summary, write the run
+//! report, clean up).
 
-use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Read};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::os::unix::process::ExitStatusExt;
@@ -11,11 +17,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context as _, bail};
 use rt_executor::registry::Registry;
 
 use super::protocol::{self, EngineMsg, SupervisorCmd};
-use super::report::{EngineReport, NodeReport, RemoteNode, RunReport, SupervisionEvent};
+use super::report::{
+    EngineReport, NodeReport, RemoteNode, RunReport, SupervisionEvent, print_summary,
+};
+use super::{DeclError, error_chain};
 
 /// Options of `opros run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -93,7 +101,7 @@ struct NodeState {
     core_offset: usize,
 }
 
-struct Supervisor<'a> {
+struct Supervisor {
     exe: PathBuf,
     zenoh_port: Option<u16>,
     plan_path: PathBuf,
@@ -105,7 +113,6 @@ struct Supervisor<'a> {
     rx: Receiver<Event>,
     t0: Instant,
     events: Vec<SupervisionEvent>,
-    _registry: &'a Registry,
 }
 
 fn describe(status: &std::io::Result<ExitStatus>) -> String {
@@ -119,7 +126,7 @@ fn describe(status: &std::io::Result<ExitStatus>) -> String {
     }
 }
 
-impl Supervisor<'_> {
+impl Supervisor {
     fn record(&mut self, node: &str, event: &str, detail: String) {
         let at_s = self.t0.elapsed().as_secs_f64();
         eprintln!("opros: [{at_s:8.3} s] node {node}: {event} {detail}");
@@ -140,7 +147,7 @@ impl Supervisor<'_> {
             .join(format!("report-{}.json", node.replace('/', "_")))
     }
 
-    fn spawn(&mut self, idx: usize) -> anyhow::Result<()> {
+    fn spawn(&mut self, idx: usize) -> Result<(), RunError> {
         let id = self.nodes[idx].id.clone();
         let report = self.report_path(&id);
         let _ = std::fs::remove_file(&report);
@@ -167,7 +174,10 @@ impl Supervisor<'_> {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
-            .with_context(|| format!("cannot start the engine of node {id}"))?;
+            .map_err(|source| RunError::Spawn {
+                node: id.clone(),
+                source,
+            })?;
         let pid = child.id();
         for (stream, to_err) in [
             (
@@ -327,6 +337,22 @@ impl Supervisor<'_> {
         }
     }
 
+    /// Starts again the crashed nodes whose backoff is over (they start once ready).
+    fn restart_due(&mut self) {
+        let now = Instant::now();
+        for i in 0..self.nodes.len() {
+            if self.nodes[i].restart_at.is_some_and(|t| now >= t) {
+                self.nodes[i].restart_at = None;
+                self.nodes[i].autostart = true;
+                if let Err(e) = self.spawn(i) {
+                    let id = self.nodes[i].id.clone();
+                    self.record(&id, "failed", error_chain(&e));
+                }
+            }
+        }
+    }
+
+    /// Stops the nodes one by one in reverse order; kills one that does not stop in 15 s.
     fn stop_all(&mut self) {
         for idx in (0..self.nodes.len()).rev() {
             let id = self.nodes[idx].id.clone();
@@ -409,13 +435,88 @@ fn namespace() -> String {
     format!("run{}x{:x}", std::process::id(), nanos)
 }
 
+/// Why `opros run` could not run an application. (Problems in the profiles are diagnostics:
+/// `run` prints them and returns `Ok(false)`.)
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// Payload types the plan names are not registered (one line each).
+    #[error("{}", .0.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("\n"))]
+    Declarations(Vec<DeclError>),
+    /// No node of the application runs on this host.
+    #[error(
+        "no node of '{application}' runs on {here}: {elsewhere}; start `opros run` on those hosts, or choose one with --host NAME"
+    )]
+    NoLocalNode {
+        /// The application.
+        application: String,
+        /// `this host` or `host NAME`.
+        here: String,
+        /// The nodes and their hosts.
+        elsewhere: String,
+    },
+    /// A file or socket of the run could not be made.
+    #[error("cannot {what} {}", path.display())]
+    File {
+        /// What was tried (`create`, `write`, `listen on`).
+        what: &'static str,
+        /// The path.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The plan or the report could not be serialised.
+    #[error("cannot serialise the {what}")]
+    Serialize {
+        /// `plan` or `report`.
+        what: &'static str,
+        /// Why.
+        source: serde_json::Error,
+    },
+    /// The signal handlers could not be installed.
+    #[error("cannot install the signal handlers")]
+    Signals(#[source] std::io::Error),
+    /// The host binary (re-executed as the engines) cannot be found.
+    #[error("cannot find the host binary")]
+    HostBinary(#[source] std::io::Error),
+    /// An engine process could not be started.
+    #[error("cannot start the engine of node {node}")]
+    Spawn {
+        /// The node.
+        node: String,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
 /// Runs an application. Returns whether everything ran and stopped cleanly.
-pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
+pub fn run(args: RunArgs, registry: &Registry) -> Result<bool, RunError> {
+    let Some(decision) = decide(&args, registry)? else {
+        return Ok(false);
+    };
+    let (mut sup, stop) = spawn(&args, &decision)?;
+    let watched = watch(&mut sup, &args, &stop);
+    report(&args, &decision, sup, watched)
+}
+
+/// What this supervisor runs: the plan, the nodes of this host, and the others'.
+pub struct Decision {
+    /// The application's plan (what the engines read).
+    pub plan: profiles::Plan,
+    /// The nodes of this host, in the plan's order.
+    pub local: Vec<profiles::NodePlan>,
+    /// The nodes other hosts' supervisors run.
+    pub remote: Vec<RemoteNode>,
+}
+
+/// Loads, checks and lowers the profile, checks that the host binary registers everything it
+/// names, and picks the nodes of this host. `Ok(None)`: the profile or the registrations have
+/// problems (printed).
+pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, RunError> {
     let (plan, warnings) = match profiles::load_plan(&args.file) {
         Ok(x) => x,
         Err(e) => {
             eprintln!("{e}");
-            return Ok(false);
+            return Ok(None);
         }
     };
     for w in &warnings {
@@ -434,10 +535,16 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
             "registered component types: {}",
             registry.component_names().join(", ")
         );
-        return Ok(false);
+        return Ok(None);
     }
+    let mut undeclared = Vec::new();
     for c in &plan.components {
-        super::port_decls(registry, c).map_err(|e| anyhow::anyhow!(e))?;
+        if let Err(e) = super::port_decls(registry, c) {
+            undeclared.extend(e);
+        }
+    }
+    if !undeclared.is_empty() {
+        return Err(RunError::Declarations(undeclared));
     }
     // The nodes of this host; the others are run by their hosts' supervisors.
     let is_local = |n: &profiles::NodePlan| -> bool {
@@ -453,8 +560,9 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
             (None, Some(h)) => super::host_is_here(h),
         }
     };
-    let local: Vec<&profiles::NodePlan> = plan.nodes.iter().filter(|n| is_local(n)).collect();
-    let remote_nodes: Vec<RemoteNode> = plan
+    let local: Vec<profiles::NodePlan> =
+        plan.nodes.iter().filter(|n| is_local(n)).cloned().collect();
+    let remote: Vec<RemoteNode> = plan
         .nodes
         .iter()
         .filter(|n| !is_local(n))
@@ -464,82 +572,83 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
         })
         .collect();
     if local.is_empty() {
-        let hosts: Vec<String> = remote_nodes
+        let hosts: Vec<String> = remote
             .iter()
             .map(|r| format!("{} on {}", r.node, r.host))
             .collect();
-        bail!(
-            "no node of '{}' runs on {}: {}; start `opros run` on those hosts, or choose one \
-             with --host NAME",
-            plan.name,
-            args.host
+        return Err(RunError::NoLocalNode {
+            application: plan.name.clone(),
+            here: args
+                .host
                 .as_deref()
                 .map_or("this host".to_string(), |h| format!("host {h}")),
-            hosts.join(", ")
-        );
+            elsewhere: hosts.join(", "),
+        });
     }
+    Ok(Some(Decision {
+        plan,
+        local,
+        remote,
+    }))
+}
 
+/// Writes the plan, opens the control socket and starts one engine per node of this host.
+/// Returns the supervisor and the flag SIGINT/SIGTERM raise.
+fn spawn(args: &RunArgs, d: &Decision) -> Result<(Supervisor, Arc<AtomicBool>), RunError> {
     let ns = namespace();
     let dir = std::env::temp_dir().join(format!("opros-{ns}"));
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::create_dir_all(&dir).map_err(|source| RunError::File {
+        what: "create",
+        path: dir.clone(),
+        source,
+    })?;
     let plan_path = dir.join("plan.json");
-    std::fs::write(&plan_path, serde_json::to_vec(&plan)?)?;
+    let json = serde_json::to_vec(&d.plan).map_err(|source| RunError::Serialize {
+        what: "plan",
+        source,
+    })?;
+    std::fs::write(&plan_path, json).map_err(|source| RunError::File {
+        what: "write",
+        path: plan_path.clone(),
+        source,
+    })?;
     let socket = dir.join("control.sock");
-    let listener = UnixListener::bind(&socket)
-        .with_context(|| format!("cannot listen on {}", socket.display()))?;
+    let listener = UnixListener::bind(&socket).map_err(|source| RunError::File {
+        what: "listen on",
+        path: socket.clone(),
+        source,
+    })?;
     let (tx, rx) = mpsc::channel();
     {
         let tx = tx.clone();
         std::thread::spawn(move || accept_loop(listener, tx));
     }
     let stop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
+    signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())
+        .map_err(RunError::Signals)?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())
+        .map_err(RunError::Signals)?;
 
     let mut sup = Supervisor {
-        exe: std::env::current_exe().context("cannot find the host binary")?,
+        exe: std::env::current_exe().map_err(RunError::HostBinary)?,
         zenoh_port: args.zenoh_port,
         plan_path,
         socket,
-        dir: dir.clone(),
+        dir,
         namespace: ns.clone(),
-        nodes: local
-            .iter()
-            .scan(0usize, |offset, n| {
-                let o = *offset;
-                *offset += n.executors.len();
-                Some((o, n))
-            })
-            .map(|(core_offset, n)| NodeState {
-                core_offset,
-                id: n.spec.id.clone(),
-                spec: n.spec.clone(),
-                phase: Phase::Dead,
-                pid: None,
-                writer: None,
-                starts: 0,
-                restarts: 0,
-                pids: Vec::new(),
-                exit: None,
-                gave_up: false,
-                restart_at: None,
-                autostart: false,
-                failure: None,
-            })
-            .collect(),
+        nodes: node_states(&d.local),
         tx,
         rx,
         t0: Instant::now(),
         events: Vec::new(),
-        _registry: registry,
     };
     eprintln!(
         "opros: running '{}' ({} components on {} nodes, namespace {ns})",
-        plan.name,
-        plan.components.len(),
-        plan.nodes.len()
+        d.plan.name,
+        d.plan.components.len(),
+        d.plan.nodes.len()
     );
-    for r in &remote_nodes {
+    for r in &d.remote {
         eprintln!(
             "opros: node {} runs on host {} (started by the supervisor there)",
             r.node, r.host
@@ -548,6 +657,49 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
     for i in 0..sup.nodes.len() {
         sup.spawn(i)?;
     }
+    Ok((sup, stop))
+}
+
+/// The supervision state of each node, with where its executors start on the cores (after
+/// those of the nodes before it).
+fn node_states(local: &[profiles::NodePlan]) -> Vec<NodeState> {
+    local
+        .iter()
+        .scan(0usize, |offset, n| {
+            let o = *offset;
+            *offset += n.executors.len();
+            Some((o, n))
+        })
+        .map(|(core_offset, n)| NodeState {
+            core_offset,
+            id: n.spec.id.clone(),
+            spec: n.spec.clone(),
+            phase: Phase::Dead,
+            pid: None,
+            writer: None,
+            starts: 0,
+            restarts: 0,
+            pids: Vec::new(),
+            exit: None,
+            gave_up: false,
+            restart_at: None,
+            autostart: false,
+            failure: None,
+        })
+        .collect()
+}
+
+/// How the run went: whether every node came up, and how long it ran.
+pub struct Watched {
+    /// Every node reached Running.
+    pub ok: bool,
+    /// From the start of the components to the stop.
+    pub duration: Duration,
+}
+
+/// Starts every node once all are ready, then watches them (restarting crashed ones) until
+/// SIGINT/SIGTERM or the end of `--for`, and stops them all.
+fn watch(sup: &mut Supervisor, args: &RunArgs, stop: &AtomicBool) -> Watched {
     let mut ok = sup.wait_all(Phase::Ready, args.init_timeout);
     let mut started_at = Instant::now();
     if ok {
@@ -569,28 +721,24 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
     } else {
         eprintln!("opros: all {} nodes running", sup.nodes.len());
         let deadline = args.for_.map(|d| started_at + d);
-        loop {
-            if stop.load(Ordering::Acquire) || deadline.is_some_and(|d| Instant::now() >= d) {
-                break;
-            }
+        while !stop.load(Ordering::Acquire) && deadline.is_none_or(|d| Instant::now() < d) {
             sup.pump(Duration::from_millis(20), true);
-            // Restarts that are due.
-            let now = Instant::now();
-            for i in 0..sup.nodes.len() {
-                if sup.nodes[i].restart_at.is_some_and(|t| now >= t) {
-                    sup.nodes[i].restart_at = None;
-                    sup.nodes[i].autostart = true;
-                    if let Err(e) = sup.spawn(i) {
-                        let id = sup.nodes[i].id.clone();
-                        sup.record(&id, "failed", format!("{e:#}"));
-                    }
-                }
-            }
+            sup.restart_due();
         }
     }
     let duration = started_at.elapsed();
     sup.stop_all();
+    Watched { ok, duration }
+}
 
+/// Merges the engines' reports into the run report, prints the summary, writes the report
+/// (`--report`) and removes the run's namespace and files. Returns whether the run was clean.
+fn report(
+    args: &RunArgs,
+    d: &Decision,
+    mut sup: Supervisor,
+    watched: Watched,
+) -> Result<bool, RunError> {
     let nodes = sup
         .nodes
         .iter()
@@ -614,138 +762,39 @@ pub fn run(args: RunArgs, registry: &Registry) -> anyhow::Result<bool> {
             }
         })
         .collect::<Vec<_>>();
-    let clean = ok && nodes.iter().all(|n| !n.gave_up && n.report.is_some());
+    let clean = watched.ok && nodes.iter().all(|n| !n.gave_up && n.report.is_some());
     let report = RunReport {
-        application: plan.name.clone(),
+        application: d.plan.name.clone(),
         profile: args.file.display().to_string(),
-        namespace: ns.clone(),
-        duration_s: duration.as_secs_f64(),
+        namespace: sup.namespace.clone(),
+        duration_s: watched.duration.as_secs_f64(),
         host: rt_executor::realtime::setup_process(false),
         host_name: args.host.clone(),
         nodes,
-        remote_nodes,
+        remote_nodes: d.remote.clone(),
         supervision: std::mem::take(&mut sup.events),
     };
     print_summary(&report);
-    if let Some(path) = &args.report {
-        write_report(path, &report)?;
-        eprintln!("opros: report written to {}", path.display());
-    }
-    let _ = shm_ports::remove_namespace(&ns);
-    let _ = std::fs::remove_dir_all(&dir);
+    let written = match &args.report {
+        Some(path) => write_report(path, &report).map(|()| {
+            eprintln!("opros: report written to {}", path.display());
+        }),
+        None => Ok(()),
+    };
+    let _ = shm_ports::remove_namespace(&sup.namespace);
+    let _ = std::fs::remove_dir_all(&sup.dir);
+    written?;
     Ok(clean)
 }
 
-fn write_report(path: &Path, report: &RunReport) -> anyhow::Result<()> {
-    std::fs::write(path, serde_json::to_vec_pretty(report)?)
-        .with_context(|| format!("cannot write {}", path.display()))
-}
-
-fn print_summary(r: &RunReport) {
-    let mut by_node: BTreeMap<&str, &NodeReport> = BTreeMap::new();
-    for n in &r.nodes {
-        by_node.insert(&n.node, n);
-    }
-    let h = &r.host;
-    eprintln!(
-        "opros: '{}' ran {:.1} s; {} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | preemption: {} | RT throttling: {}",
-        r.application,
-        r.duration_s,
-        h.cpu,
-        h.online_cores,
-        h.allowed_cores,
-        h.kernel,
-        if h.preempt_rt { "yes" } else { "no" },
-        h.preemption.as_deref().unwrap_or("unknown"),
-        h.rt_throttling
-            .map_or("off".to_string(), |s| format!("{:.0} %", s * 100.0)),
-    );
-    for n in &r.remote_nodes {
-        eprintln!(
-            "  node {} on host {}: run by that host's supervisor",
-            n.node, n.host
-        );
-    }
-    for n in &r.nodes {
-        eprintln!(
-            "  node {}: {} start(s), {} restart(s), last exit: {}{}",
-            n.node,
-            n.starts,
-            n.restarts,
-            n.exit.as_deref().unwrap_or("-"),
-            if n.gave_up { " (gave up)" } else { "" }
-        );
-        if let Some(z) = &n.zenoh {
-            let peers: Vec<String> = z
-                .peers
-                .iter()
-                .map(|p| {
-                    format!(
-                        "{} ({}, joined {}×, left {}×)",
-                        p.node,
-                        if p.alive { "alive" } else { "gone" },
-                        p.joined,
-                        p.left
-                    )
-                })
-                .collect();
-            eprintln!(
-                "    zenoh {}: listen {:?}, connect {:?}; peers: {}{}",
-                z.zid,
-                z.listen,
-                z.connect,
-                if peers.is_empty() {
-                    "none seen".to_string()
-                } else {
-                    peers.join(", ")
-                },
-                if z.incompatible_peers > 0 {
-                    format!("; {} peer ports of another type", z.incompatible_peers)
-                } else {
-                    String::new()
-                }
-            );
-        }
-        let Some(rep) = &n.report else {
-            eprintln!("    no report (the engine did not stop cleanly)");
-            continue;
-        };
-        eprintln!(
-            "    engine: mlockall {}, CPU latency request {}",
-            if rep.host.memory_locked { "yes" } else { "no" },
-            rep.host
-                .cpu_latency_us
-                .map_or("none".to_string(), |us| format!("{us} µs"))
-        );
-        for e in &rep.executors {
-            let ob = e
-                .obtained
-                .as_ref()
-                .map(|o| format!("{} {} core {:?}", o.policy, o.priority, o.core))
-                .unwrap_or_else(|| "-".into());
-            eprintln!(
-                "    executor {} ({} ms, {ob}): {} cycles, wakeup p50 {:.1} p99 {:.1} max {:.1} µs, {} overruns",
-                e.name,
-                e.period_ms,
-                e.cycles,
-                e.wakeup.p50_us,
-                e.wakeup.p99_us,
-                e.wakeup.max_us,
-                e.overruns
-            );
-        }
-        for c in &rep.components {
-            let drops: u64 = c.ports.iter().map(|p| p.counters.dropped).sum();
-            eprintln!(
-                "    component {} [{}]: {} executions, {} misses, {} events, {} requests, {} dropped",
-                c.name,
-                c.state,
-                c.counters.executions,
-                c.counters.deadline_misses,
-                c.counters.events,
-                c.counters.requests,
-                drops
-            );
-        }
-    }
+fn write_report(path: &Path, report: &RunReport) -> Result<(), RunError> {
+    let json = serde_json::to_vec_pretty(report).map_err(|source| RunError::Serialize {
+        what: "report",
+        source,
+    })?;
+    std::fs::write(path, json).map_err(|source| RunError::File {
+        what: "write",
+        path: path.to_path_buf(),
+        source,
+    })
 }

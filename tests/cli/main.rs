@@ -2,6 +2,7 @@
 
 mod check;
 mod cris;
+mod engine;
 mod latency;
 mod new;
 mod remote;

@@ -1,4 +1,7 @@
-//! `opros latency`: the platform's counterpart of cyclictest.
+//! `opros latency`: the executors' wakeup latency, the platform's counterpart of cyclictest.
+//!
+//! (The module is named for what it measures: the wakeup latency of an executor's release, not
+//! the port latencies of the `latency-tests` benchmark.)
 //!
 //! One empty periodic executor per allowed core (or per chosen core), each pinned to its core with
 //! the requested policy and priority, running the platform's real cycle (absolute release,
@@ -9,11 +12,11 @@
 
 use std::time::Duration;
 
-use anyhow::{Context as _, bail};
-use rt_executor::stats::LatencySummary;
+use rt_executor::report::ContainerReport;
+use rt_executor::stats::{ExecutorHistograms, LatencySummary};
 use rt_executor::{
-    Component, ComponentResult, ComponentSpec, Container, ContainerConfig, Context, CoreSelection,
-    ExecutionMode, PeriodicSpec, SchedPolicy,
+    Component, ComponentResult, ComponentSpec, Container, ContainerConfig, ContainerError, Context,
+    CoreSelection, ExecutionMode, PeriodicSpec, SchedPolicy,
 };
 use serde::Serialize;
 
@@ -86,41 +89,86 @@ struct LatencyOutput {
     overall: CoreFigures,
 }
 
+/// Why the measurement could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum WakeupError {
+    /// A bad option.
+    #[error("{0}")]
+    Usage(String),
+    /// The executors could not be set up, started or stopped.
+    #[error(transparent)]
+    Container(#[from] ContainerError),
+    /// The JSON output could not be written.
+    #[error("cannot serialise the figures")]
+    Json(#[source] serde_json::Error),
+}
+
 /// Runs the measurement and prints it.
-pub fn run(args: LatencyArgs) -> anyhow::Result<()> {
-    if args.interval == 0 {
-        bail!("--interval must be greater than 0 µs");
-    }
-    let policy = SchedPolicy::parse(&args.policy)
-        .with_context(|| format!("unknown policy '{}' (fifo, rr, other)", args.policy))?;
-    let (policy, priority) = if args.priority == 0 {
-        (SchedPolicy::Other, 0)
-    } else {
-        if !policy.priority_range().contains(&args.priority) {
-            bail!("priority {} is outside 1..=99", args.priority);
-        }
-        (policy, args.priority)
-    };
+pub fn run(args: LatencyArgs) -> Result<(), WakeupError> {
+    let (policy, priority) = scheduling(&args)?;
     let cores = if args.cores.is_empty() {
         rt_executor::os::allowed_cores()
     } else {
         args.cores.clone()
     };
+    let (report, hists) = measure(&args, &cores, policy, priority)?;
+    let out = figures(&args, policy, priority, &report, &hists);
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&out).map_err(WakeupError::Json)?
+        );
+    } else {
+        print_table(&out, &report);
+    }
+    Ok(())
+}
+
+/// The policy and priority to measure under (priority 0: `SCHED_OTHER`).
+fn scheduling(args: &LatencyArgs) -> Result<(SchedPolicy, u8), WakeupError> {
+    if args.interval == 0 {
+        return Err(WakeupError::Usage(
+            "--interval must be greater than 0 µs".into(),
+        ));
+    }
+    let policy = SchedPolicy::parse(&args.policy).ok_or_else(|| {
+        WakeupError::Usage(format!(
+            "unknown policy '{}' (fifo, rr, other)",
+            args.policy
+        ))
+    })?;
+    if args.priority == 0 {
+        return Ok((SchedPolicy::Other, 0));
+    }
+    if !policy.priority_range().contains(&args.priority) {
+        return Err(WakeupError::Usage(format!(
+            "priority {} is outside 1..=99",
+            args.priority
+        )));
+    }
+    Ok((policy, args.priority))
+}
+
+/// One empty exclusive periodic executor per core, run for the duration.
+fn measure(
+    args: &LatencyArgs,
+    cores: &[usize],
+    policy: SchedPolicy,
+    priority: u8,
+) -> Result<(ContainerReport, Vec<(String, ExecutorHistograms)>), WakeupError> {
     let mut container = Container::new(ContainerConfig {
         lock_memory: !args.no_mlock,
         ..ContainerConfig::default()
     });
-    for &core in &cores {
+    for &core in cores {
         let mut spec = PeriodicSpec::new(Duration::from_micros(args.interval), priority);
         spec.policy = policy;
         spec.exclusive = true;
         spec.core = CoreSelection::Pinned(core);
-        container
-            .add(
-                ComponentSpec::new(&format!("core{core}"), ExecutionMode::Periodic(spec)),
-                Box::new(Empty),
-            )
-            .map_err(anyhow::Error::from)?;
+        container.add(
+            ComponentSpec::new(&format!("core{core}"), ExecutionMode::Periodic(spec)),
+            Box::new(Empty),
+        )?;
     }
     container.initialize()?;
     if !args.json {
@@ -133,8 +181,17 @@ pub fn run(args: LatencyArgs) -> anyhow::Result<()> {
     container.start()?;
     std::thread::sleep(args.duration);
     container.stop()?;
-    let report = container.report();
-    let hists = container.executor_histograms();
+    Ok((container.report(), container.executor_histograms()))
+}
+
+/// The figures per core and overall, with what the host granted.
+fn figures(
+    args: &LatencyArgs,
+    policy: SchedPolicy,
+    priority: u8,
+    report: &ContainerReport,
+    hists: &[(String, ExecutorHistograms)],
+) -> LatencyOutput {
     let figures = |name: &str, s: &LatencySummary| {
         let e = report.executors.iter().find(|e| e.name == name);
         let ob = e.and_then(|e| e.obtained.clone());
@@ -158,14 +215,14 @@ pub fn run(args: LatencyArgs) -> anyhow::Result<()> {
         .map(|(name, h)| figures(name, &LatencySummary::of(&h.wakeup)))
         .collect();
     let mut all = rt_executor::stats::new_histogram();
-    for (_, h) in &hists {
+    for (_, h) in hists {
         let _ = all.add(&h.wakeup);
     }
     let mut overall = figures("", &LatencySummary::of(&all));
     overall.executor = "all".into();
     overall.policy = per_core.first().map_or("-".into(), |c| c.policy.clone());
     overall.priority = per_core.first().map_or(0, |c| c.priority);
-    let out = LatencyOutput {
+    LatencyOutput {
         interval_us: args.interval,
         duration_s: args.duration.as_secs_f64(),
         requested_policy: policy.to_string(),
@@ -196,11 +253,11 @@ pub fn run(args: LatencyArgs) -> anyhow::Result<()> {
             }),
         cores: per_core,
         overall,
-    };
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
-        return Ok(());
     }
+}
+
+/// The figures as a table, cyclictest's columns.
+fn print_table(out: &LatencyOutput, report: &ContainerReport) {
     println!("{}", report.host.summary());
     println!(
         "{:<6} {:>7} {:>11} {:>3} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
@@ -227,5 +284,4 @@ pub fn run(args: LatencyArgs) -> anyhow::Result<()> {
     }
     row(&out.overall, "all".into());
     println!("(wakeup latency in µs: actual start of the cycle − its absolute release)");
-    Ok(())
 }
