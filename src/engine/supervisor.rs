@@ -1,10 +1,10 @@
 //! `opros run`: starts, watches and stops the engine processes of an application.
 //!
 //! [`run`] reads as its four steps: [`decide`] what runs here (load and lower the profile,
-//! check the registry, pick this host's nodes), [`spawn`] the engines (write the plan they
-//! read, open the control socket, start one process per node), [`watch`] them (start them all
+//! check the registry, pick this host's nodes), `spawn` the engines (write the plan they
+//! read, open the control socket, start one process per node), `watch` them (start them all
 //! once every one is ready, restart crashed ones per their policy, stop them in reverse order
-//! at the end), and [`report`] (merge the engines' reports, print the summary, write the run
+//! at the end), and `report` (merge the engines' reports, print the summary, write the run
 //! report, clean up).
 
 use std::io::{BufRead, BufReader, Read};
@@ -690,11 +690,11 @@ fn node_states(local: &[profiles::NodePlan]) -> Vec<NodeState> {
 }
 
 /// How the run went: whether every node came up, and how long it ran.
-pub struct Watched {
+struct Watched {
     /// Every node reached Running.
-    pub ok: bool,
+    ok: bool,
     /// From the start of the components to the stop.
-    pub duration: Duration,
+    duration: Duration,
 }
 
 /// Starts every node once all are ready, then watches them (restarting crashed ones) until
