@@ -118,8 +118,8 @@ impl {component} {{
 impl Component for {component} {{
     /// Created → Ready: open ports and allocate everything the cycle needs.
     fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {{
-        self.input = Some(ctx.data_input::<f64>("input")?);
-        self.output = Some(ctx.data_output::<f64>("output")?);
+        self.input = Some(ctx.data_input::<f64>("input").open()?);
+        self.output = Some(ctx.data_output::<f64>("output").open()?);
         self.processed = ctx.counter("processed");
         Ok(())
     }}

@@ -10,7 +10,7 @@ use rt_executor::port::{
     Event, InputPort, MethodId, OutputPort, PendingCall, PortId, RequiredPort, ServiceMethod,
 };
 use rt_executor::stats::Counter;
-use rt_executor::{Component, ComponentResult, Context, PortOptions, ServiceRequest};
+use rt_executor::{Component, ComponentResult, Context, ServiceRequest};
 
 /// Longest message, in bytes.
 pub const MAX_MESSAGE: usize = 256;
@@ -30,11 +30,6 @@ impl ServiceMethod for Print {
 pub fn message_print(port: &str) -> rt_executor::port::ServiceDecl {
     rt_executor::port::ServiceDecl::new(port, "MessagePrint").method::<Print>()
 }
-
-const STR_PORT: PortOptions = PortOptions {
-    policy: rt_executor::port::InputPolicy::Fifo { size: 16 },
-    max_len: MAX_MESSAGE,
-};
 
 /// Formats into a fixed buffer; returns the text written (truncated to the buffer).
 fn format_into<'a>(buf: &'a mut [u8; MAX_MESSAGE], args: std::fmt::Arguments<'_>) -> &'a str {
@@ -86,9 +81,19 @@ impl Component for HelloMaker {
         if let Some(m) = ctx.properties().get("message") {
             self.message = m.to_string();
         }
-        self.data = Some(ctx.data_output_with::<str>("DataOut", STR_PORT)?);
-        self.event = Some(ctx.event_output_with::<str>("EventOut", STR_PORT)?);
-        let port = ctx.service_required(&message_print("MessagePrint"))?;
+        self.data = Some(
+            ctx.data_output::<str>("DataOut")
+                .max_len(MAX_MESSAGE)
+                .open()?,
+        );
+        self.event = Some(
+            ctx.event_output::<str>("EventOut")
+                .max_len(MAX_MESSAGE)
+                .open()?,
+        );
+        let port = ctx
+            .service_required(&message_print("MessagePrint"))
+            .open()?;
         let m = port.method::<Print>()?;
         self.print = Some((port, m));
         self.answered = ctx.counter("answered");
@@ -149,9 +154,20 @@ pub struct MessagePrinter {
 
 impl Component for MessagePrinter {
     fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {
-        self.data = Some(ctx.data_input_with::<str>("DataIn", STR_PORT)?);
-        self.event = Some(ctx.event_input_with::<str>("EventIn", STR_PORT)?);
-        self.service = Some(ctx.service_provided(&message_print("MessagePrint"))?);
+        self.data = Some(
+            ctx.data_input::<str>("DataIn")
+                .max_len(MAX_MESSAGE)
+                .open()?,
+        );
+        self.event = Some(
+            ctx.event_input::<str>("EventIn")
+                .max_len(MAX_MESSAGE)
+                .open()?,
+        );
+        self.service = Some(
+            ctx.service_provided(&message_print("MessagePrint"))
+                .open()?,
+        );
         self.printed = [
             ctx.counter("data"),
             ctx.counter("events"),

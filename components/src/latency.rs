@@ -66,8 +66,7 @@ use rt_executor::port::{
 };
 use rt_executor::registry::Registry;
 use rt_executor::{
-    ComponentError, ComponentResult, Context, MonoTime, PortOptions, ServiceRequest,
-    port::InputPolicy,
+    ComponentError, ComponentResult, Context, MonoTime, ServiceRequest, port::InputPolicy,
 };
 
 /// Elements of the large payload.
@@ -384,13 +383,11 @@ impl Common {
     }
 }
 
-fn opts(payload: Payload, policy: InputPolicy) -> PortOptions {
-    PortOptions {
-        policy,
-        max_len: match payload {
-            Payload::Int => 1,
-            Payload::Million => MILLION,
-        },
+/// Elements of one message of `payload`.
+fn max_len(payload: Payload) -> usize {
+    match payload {
+        Payload::Int => 1,
+        Payload::Million => MILLION,
     }
 }
 
@@ -479,23 +476,27 @@ impl rt_executor::Component for LatencySender {
         }
         self.call_timeout = Duration::from_micros(p.parse_or::<u64>("call_timeout_us", 100_000)?);
         self.call_spin = Duration::from_micros(p.parse_or::<u64>("call_spin_us", 20)?);
-        let o = opts(common.payload, InputPolicy::default());
+        let n = max_len(common.payload);
         self.port = Some(match (common.kind, common.payload) {
-            (Kind::Data, Payload::Int) => SendPort::Int(ctx.data_output_with::<i32>("out", o)?),
-            (Kind::Data, Payload::Million) => {
-                SendPort::Big(ctx.data_output_with::<[i32]>("out", o)?)
+            (Kind::Data, Payload::Int) => {
+                SendPort::Int(ctx.data_output::<i32>("out").max_len(n).open()?)
             }
-            (Kind::Event, Payload::Int) => SendPort::Int(ctx.event_output_with::<i32>("out", o)?),
+            (Kind::Data, Payload::Million) => {
+                SendPort::Big(ctx.data_output::<[i32]>("out").max_len(n).open()?)
+            }
+            (Kind::Event, Payload::Int) => {
+                SendPort::Int(ctx.event_output::<i32>("out").max_len(n).open()?)
+            }
             (Kind::Event, Payload::Million) => {
-                SendPort::Big(ctx.event_output_with::<[i32]>("out", o)?)
+                SendPort::Big(ctx.event_output::<[i32]>("out").max_len(n).open()?)
             }
             (Kind::Service, Payload::Int) => {
-                let port = ctx.service_required(&probe_service("probe"))?;
+                let port = ctx.service_required(&probe_service("probe")).open()?;
                 let m = port.method::<Probe>()?;
                 SendPort::Call(port, m)
             }
             (Kind::Service, Payload::Million) => {
-                let port = ctx.service_required(&probe_big_service("probe"))?;
+                let port = ctx.service_required(&probe_big_service("probe")).open()?;
                 let m = port.method::<ProbeBig>()?;
                 SendPort::CallBig(port, m)
             }
@@ -743,19 +744,34 @@ impl rt_executor::Component for LatencyReceiver {
     fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {
         let common = Common::read(ctx)?;
         self.spin_yield = ctx.properties().parse_or::<bool>("spin_yield", false)?;
-        let o = opts(common.payload, InputPolicy::Fifo { size: 16 });
+        let (n, fifo) = (max_len(common.payload), InputPolicy::Fifo { size: 16 });
         self.port = Some(match (common.kind, common.payload) {
-            (Kind::Data, Payload::Int) => RecvPort::Int(ctx.data_input_with::<i32>("in", o)?),
-            (Kind::Data, Payload::Million) => RecvPort::Big(ctx.data_input_with::<[i32]>("in", o)?),
-            (Kind::Event, Payload::Int) => RecvPort::Event(ctx.event_input_with::<i32>("in", o)?),
-            (Kind::Event, Payload::Million) => {
-                RecvPort::Event(ctx.event_input_with::<[i32]>("in", o)?)
+            (Kind::Data, Payload::Int) => {
+                RecvPort::Int(ctx.data_input::<i32>("in").policy(fifo).max_len(n).open()?)
             }
+            (Kind::Data, Payload::Million) => RecvPort::Big(
+                ctx.data_input::<[i32]>("in")
+                    .policy(fifo)
+                    .max_len(n)
+                    .open()?,
+            ),
+            (Kind::Event, Payload::Int) => RecvPort::Event(
+                ctx.event_input::<i32>("in")
+                    .policy(fifo)
+                    .max_len(n)
+                    .open()?,
+            ),
+            (Kind::Event, Payload::Million) => RecvPort::Event(
+                ctx.event_input::<[i32]>("in")
+                    .policy(fifo)
+                    .max_len(n)
+                    .open()?,
+            ),
             (Kind::Service, Payload::Int) => {
-                RecvPort::Service(ctx.service_provided(&probe_service("probe"))?)
+                RecvPort::Service(ctx.service_provided(&probe_service("probe")).open()?)
             }
             (Kind::Service, Payload::Million) => {
-                RecvPort::Service(ctx.service_provided(&probe_big_service("probe"))?)
+                RecvPort::Service(ctx.service_provided(&probe_big_service("probe")).open()?)
             }
         });
         self.log = LatencyLog::with_capacity(common.capacity);

@@ -236,10 +236,13 @@ impl RobotProcessor {
 
 impl Component for RobotProcessor {
     fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {
-        self.odometry = Some(ctx.data_output::<OdometryMsg>("odometry")?);
-        self.sensors = Some(ctx.data_output::<SensorMsg>("sensors")?);
-        self.bumper = Some(ctx.event_output::<BumperEvent>("bumper")?);
-        self.control = Some(ctx.service_provided(&wheel_control("WheelControl"))?);
+        self.odometry = Some(ctx.data_output::<OdometryMsg>("odometry").open()?);
+        self.sensors = Some(ctx.data_output::<SensorMsg>("sensors").open()?);
+        self.bumper = Some(ctx.event_output::<BumperEvent>("bumper").open()?);
+        self.control = Some(
+            ctx.service_provided(&wheel_control("WheelControl"))
+                .open()?,
+        );
         self.emergency_stops = ctx.counter("emergency_stops");
         self.refused = ctx.counter("refused");
         self.open(ctx)
@@ -412,8 +415,10 @@ impl BumperSensor {
 
 impl Component for BumperSensor {
     fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {
-        self.bumper = Some(ctx.event_input::<BumperEvent>("bumper")?);
-        let port = ctx.service_required(&wheel_control("WheelControl"))?;
+        self.bumper = Some(ctx.event_input::<BumperEvent>("bumper").open()?);
+        let port = ctx
+            .service_required(&wheel_control("WheelControl"))
+            .open()?;
         let stop = port.method::<EmergencyStop>()?;
         let release = port.method::<Release>()?;
         self.control = Some((port, stop, release));
@@ -504,7 +509,9 @@ impl Component for Cruise {
     fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {
         self.twist.linear = ctx.properties().parse_or("linear", self.twist.linear)?;
         self.twist.angular = ctx.properties().parse_or("angular", self.twist.angular)?;
-        let port = ctx.service_required(&wheel_control("WheelControl"))?;
+        let port = ctx
+            .service_required(&wheel_control("WheelControl"))
+            .open()?;
         let m = port.method::<SetTwist>()?;
         self.control = Some((port, m));
         self.accepted = ctx.counter("accepted");

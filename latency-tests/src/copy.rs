@@ -34,7 +34,7 @@ pub fn run(warmup: usize, samples: usize, period: Duration) -> (Summary, String)
             let p = period.as_nanos() as u64;
             let first = MonoTime::now().as_nanos() / p + 1;
             for i in 0..warmup + samples {
-                rt_executor::os::sleep_until(MonoTime::from_nanos((first + i as u64) * p));
+                rt_executor::os::sleep_until_ns((first + i as u64) * p);
                 let t0 = MonoTime::now();
                 dst.copy_from_slice(&src);
                 std::hint::black_box(&mut dst);

@@ -354,7 +354,7 @@ pub fn peer(a: &PeerArgs) -> anyhow::Result<()> {
                 let mut data: Vec<i32> = (0..MILLION as i32).collect();
                 for k in 0..a.rounds {
                     let round = first + k;
-                    rt_executor::os::sleep_until(MonoTime::from_nanos(round * period));
+                    rt_executor::os::sleep_until_ns(round * period);
                     let key = key(0, round);
                     let t = MonoTime::now();
                     let sent = if copy_in {
@@ -406,7 +406,7 @@ pub fn peer(a: &PeerArgs) -> anyhow::Result<()> {
                     .map_err(ioe("publisher"))?;
                 for k in 0..a.rounds {
                     let round = first + k;
-                    rt_executor::os::sleep_until(MonoTime::from_nanos(round * period));
+                    rt_executor::os::sleep_until_ns(round * period);
                     let key = key(0, round);
                     let t = MonoTime::now();
                     let sent = publisher

@@ -19,7 +19,8 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use crate::component::{Component, Context};
+use crate::component::Component;
+use crate::context::Context;
 use crate::executor::{self, ExecutorConfig, Member};
 use crate::lifecycle::{LifecycleError, Request, State};
 use crate::monitor::{self, MonitorHandle, Registry, lock};

@@ -29,7 +29,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::component::CycleInfo;
+use crate::context::CycleInfo;
 use crate::lifecycle::{Callback, State};
 use crate::realtime::{self, RtObtained, ThreadRtRequest};
 use crate::slot::{ClaimError, OwnerId, Slot};
@@ -519,7 +519,7 @@ fn periodic_main(
     loop {
         let release = MonoTime::from_nanos(t0.as_nanos() + k * period_ns);
         shared.next_cycle.store(k, Ordering::Release);
-        crate::os::sleep_until(release);
+        crate::os::sleep_until_ns(release.as_nanos());
         if shared.stop.load(Ordering::Acquire) {
             break;
         }

@@ -14,6 +14,7 @@
 
 pub mod component;
 pub mod container;
+pub mod context;
 pub mod executor;
 pub mod handoff;
 pub mod lifecycle;
@@ -29,10 +30,9 @@ pub mod spec;
 pub mod stats;
 pub mod time;
 
-pub use component::{
-    Component, ComponentError, ComponentResult, Context, CycleInfo, Fault, PortOptions,
-};
+pub use component::{Component, ComponentError, ComponentResult, Fault};
 pub use container::{ComponentSpec, Container, ContainerConfig, ContainerError, ExecutorPlan};
+pub use context::{Context, CycleInfo, PortOptions};
 pub use lifecycle::{Callback, LifecycleError, Request, State};
 pub use port::{Event, PortData, PortPayload, ServiceMethod, ServiceRequest};
 pub use properties::Properties;

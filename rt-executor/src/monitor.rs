@@ -352,7 +352,7 @@ impl Monitor {
                     wake = candidate;
                 }
             }
-            crate::os::sleep_until(wake);
+            crate::os::sleep_until_ns(wake.as_nanos());
         }
     }
 

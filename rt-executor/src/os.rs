@@ -6,7 +6,6 @@
 use std::time::Duration;
 
 use crate::spec::SchedPolicy;
-use crate::time::MonoTime;
 
 /// An operating-system call failed with this errno.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -44,21 +43,22 @@ impl std::fmt::Display for OsError {
 
 impl std::error::Error for OsError {}
 
-/// Reads `CLOCK_MONOTONIC` (served by the vDSO: no system call).
-pub fn monotonic_now() -> MonoTime {
+/// Reads `CLOCK_MONOTONIC`, in nanoseconds (served by the vDSO: no system call). Typed as
+/// [`MonoTime::now`](crate::time::MonoTime::now).
+pub fn monotonic_ns() -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
     // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    MonoTime::from_nanos(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// Sleeps until the absolute `CLOCK_MONOTONIC` time `t` (`clock_nanosleep` with `TIMER_ABSTIME`).
-/// Interruptions by signals are resumed; returns at once if `t` has passed.
-pub fn sleep_until(t: MonoTime) {
-    let ns = t.as_nanos();
+/// Sleeps until the absolute `CLOCK_MONOTONIC` time `ns` nanoseconds (`clock_nanosleep` with
+/// `TIMER_ABSTIME`; a [`MonoTime`](crate::time::MonoTime) gives them with `as_nanos`).
+/// Interruptions by signals are resumed; returns at once if `ns` has passed.
+pub fn sleep_until_ns(ns: u64) {
     let ts = libc::timespec {
         tv_sec: (ns / 1_000_000_000) as libc::time_t,
         tv_nsec: (ns % 1_000_000_000) as libc::c_long,
@@ -81,7 +81,8 @@ pub fn sleep_until(t: MonoTime) {
 
 /// Sleeps for a relative duration on `CLOCK_MONOTONIC`.
 pub fn sleep_for(d: Duration) {
-    sleep_until(monotonic_now() + d);
+    let d = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);
+    sleep_until_ns(monotonic_ns().saturating_add(d));
 }
 
 fn sched_param(policy: SchedPolicy, priority: u8) -> (libc::c_int, libc::sched_param) {
@@ -412,10 +413,10 @@ mod tests {
 
     #[test]
     fn clock_is_monotonic_and_sleep_until_reaches_target() {
-        let a = monotonic_now();
-        let target = a + Duration::from_millis(2);
-        sleep_until(target);
-        let b = monotonic_now();
+        let a = monotonic_ns();
+        let target = a + 2_000_000;
+        sleep_until_ns(target);
+        let b = monotonic_ns();
         assert!(b >= target);
     }
 

@@ -7,9 +7,13 @@ use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
-use crate::component::{Component, ComponentError, ComponentResult, Context, Fault};
+use crate::component::{Component, ComponentError, ComponentResult, Fault};
+use crate::context::Context;
 use crate::lifecycle::{Callback, LifecycleError, Request, State, transition};
-use crate::port::{Wake, WakeTarget};
+use crate::port::{
+    Event, InputPolicy, PayloadType, PortCounterRegistry, PortCounters, PortDecl, PortDirection,
+    PortKind, ServiceDecl, ServiceRequest, Wake, WakeTarget,
+};
 use crate::spec::ExecutionMode;
 use crate::stats::{self, ComponentCounters, ComponentHistograms, Reader, Recorder};
 use crate::time::MonoTime;
@@ -35,6 +39,139 @@ pub(crate) fn guarded(f: impl FnOnce() -> ComponentResult) -> Result<(), (Compon
     }
 }
 
+/// Hands every pending event to `on_event` (when `deliver`), stopping delivery at the first
+/// failure; what is not delivered is drained and counted as dropped. Allocates nothing.
+fn dispatch_events(
+    ctx: &mut Context,
+    component: &mut dyn Component,
+    mut deliver: bool,
+) -> Option<(ComponentError, bool)> {
+    let mut fault = None;
+    for i in 0..ctx.event_inputs.len() {
+        let Some(mut raw) = ctx.event_inputs[i].raw.take() else {
+            continue;
+        };
+        let decl = std::mem::replace(&mut ctx.event_inputs[i].decl, placeholder_port());
+        let id = ctx.event_inputs[i].id;
+        loop {
+            let sample = match raw.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(_) => {
+                    PortCounters::bump(&raw.counters().malformed);
+                    continue;
+                }
+            };
+            if !deliver {
+                stats::bump(&ctx.counters.events_dropped);
+                raw.release(sample);
+                continue;
+            }
+            // SAFETY: the transport guarantees `bytes` readable bytes at `ptr` until release.
+            let bytes = unsafe { std::slice::from_raw_parts(sample.ptr.as_ptr(), sample.bytes) };
+            let event = Event::new(id, &decl.name, &decl.payload, bytes);
+            let outcome = guarded(|| component.on_event(ctx, &event));
+            stats::bump(&ctx.counters.events);
+            raw.release(sample);
+            if let Err(f) = outcome {
+                deliver = false;
+                fault = Some(f);
+            }
+        }
+        ctx.event_inputs[i].decl = decl;
+        ctx.event_inputs[i].raw = Some(raw);
+    }
+    fault
+}
+
+/// Hands every pending service request to `on_request` (when `deliver`) and sends the
+/// responses; requests not delivered are rejected (the caller gets an error) and counted.
+fn dispatch_requests(
+    ctx: &mut Context,
+    component: &mut dyn Component,
+    mut deliver: bool,
+) -> Option<(ComponentError, bool)> {
+    let mut fault = None;
+    for i in 0..ctx.servers.len() {
+        let Some(mut raw) = ctx.servers[i].raw.take() else {
+            continue;
+        };
+        let mut response = std::mem::take(&mut ctx.servers[i].response);
+        let decl = std::mem::replace(&mut ctx.servers[i].decl, placeholder_service());
+        let id = ctx.servers[i].id;
+        loop {
+            let req = match raw.receive() {
+                Ok(Some(r)) => r,
+                Ok(None) => break,
+                Err(_) => {
+                    PortCounters::bump(&raw.counters().malformed);
+                    continue;
+                }
+            };
+            if !deliver || usize::from(req.method) >= decl.methods.len() {
+                stats::bump(&ctx.counters.requests_rejected);
+                raw.reject(req);
+                continue;
+            }
+            // SAFETY: the transport guarantees `bytes` readable bytes at `ptr` until answered.
+            let bytes = unsafe { std::slice::from_raw_parts(req.ptr.as_ptr(), req.bytes) };
+            let mut call =
+                ServiceRequest::new(id, &decl.name, &decl, req.method, bytes, &mut response);
+            let outcome = guarded(|| component.on_request(ctx, &mut call));
+            let answered = call.responded();
+            stats::bump(&ctx.counters.requests);
+            match (outcome, answered) {
+                (Ok(()), Some(n)) => {
+                    if raw.respond(req, &response[..n]).is_err() {
+                        PortCounters::bump(&raw.counters().send_failures);
+                    }
+                }
+                (Ok(()), None) => {
+                    stats::bump(&ctx.counters.requests_rejected);
+                    raw.reject(req);
+                }
+                (Err(f), _) => {
+                    stats::bump(&ctx.counters.requests_rejected);
+                    raw.reject(req);
+                    deliver = false;
+                    fault = Some(f);
+                }
+            }
+        }
+        ctx.servers[i].response = response;
+        ctx.servers[i].decl = decl;
+        ctx.servers[i].raw = Some(raw);
+    }
+    fault
+}
+
+/// An empty declaration, held while the real one is lent to a callback.
+fn placeholder_port() -> PortDecl {
+    PortDecl {
+        name: String::new(),
+        kind: PortKind::Event,
+        direction: PortDirection::Input,
+        payload: PayloadType {
+            name: String::new(),
+            element_size: 0,
+            element_align: 1,
+            slice: false,
+        },
+        policy: InputPolicy::Last,
+        max_len: 0,
+    }
+}
+
+/// An empty declaration, held while the real one is lent to a callback.
+fn placeholder_service() -> ServiceDecl {
+    ServiceDecl {
+        name: String::new(),
+        service_type: String::new(),
+        direction: PortDirection::Provided,
+        methods: Vec::new(),
+    }
+}
+
 pub(crate) struct SlotInner {
     pub(crate) component: Box<dyn Component>,
     pub(crate) ctx: Context,
@@ -56,7 +193,7 @@ pub struct Slot {
     last_fault: Mutex<Option<Fault>>,
     /// Set by the deadline monitor under the `stop` overrun policy: fail when the callback returns.
     pub(crate) overrun_stop: AtomicBool,
-    port_counters: crate::port::PortCounterRegistry,
+    port_counters: PortCounterRegistry,
     user_counters: crate::stats::CounterRegistry,
 }
 
@@ -181,7 +318,7 @@ impl Slot {
     }
 
     /// Counters of the ports the component opened.
-    pub fn port_counters(&self) -> Vec<(String, Arc<crate::port::PortCounters>)> {
+    pub fn port_counters(&self) -> Vec<(String, Arc<PortCounters>)> {
         match self.port_counters.lock() {
             Ok(g) => g.clone(),
             Err(p) => p.into_inner().clone(),
@@ -254,13 +391,13 @@ impl Slot {
         let inner = unsafe { &mut *self.inner.get() };
         let active = self.state() == State::Active;
         let SlotInner { component, ctx, .. } = &mut *inner;
-        if let Some((e, panicked)) = ctx.dispatch_events(component.as_mut(), active) {
+        if let Some((e, panicked)) = dispatch_events(ctx, component.as_mut(), active) {
             self.fail(inner, Callback::Event, e, panicked);
             return;
         }
         let SlotInner { component, ctx, .. } = &mut *inner;
         let active = self.state() == State::Active;
-        if let Some((e, panicked)) = ctx.dispatch_requests(component.as_mut(), active) {
+        if let Some((e, panicked)) = dispatch_requests(ctx, component.as_mut(), active) {
             self.fail(inner, Callback::Request, e, panicked);
             return;
         }

@@ -22,7 +22,7 @@ impl MonoTime {
     /// Reads the clock now.
     #[inline]
     pub fn now() -> MonoTime {
-        crate::os::monotonic_now()
+        MonoTime(crate::os::monotonic_ns())
     }
 
     /// A time from a nanosecond count.

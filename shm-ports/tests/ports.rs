@@ -1377,9 +1377,11 @@ mod components {
 
     impl Component for Cli {
         fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {
-            self.kick = Some(ctx.event_output::<u64>("kick")?);
-            self.echo = Some(ctx.data_input::<u64>("echo")?);
-            let calc = ctx.service_required(&calc("calc", PortDirection::Required))?;
+            self.kick = Some(ctx.event_output::<u64>("kick").open()?);
+            self.echo = Some(ctx.data_input::<u64>("echo").open()?);
+            let calc = ctx
+                .service_required(&calc("calc", PortDirection::Required))
+                .open()?;
             self.add = Some(calc.method::<Add>()?);
             self.calc = Some(calc);
             Ok(())

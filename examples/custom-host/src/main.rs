@@ -4,7 +4,7 @@
 
 use rt_executor::port::{InputPort, OutputPort};
 use rt_executor::stats::Counter;
-use rt_executor::{Component, ComponentResult, Context, PortOptions};
+use rt_executor::{Component, ComponentResult, Context};
 
 /// Toggles an LED state every period and publishes it on `led` (1: on).
 struct Blinker {
@@ -14,7 +14,7 @@ struct Blinker {
 
 impl Component for Blinker {
     fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {
-        self.led = Some(ctx.data_output::<u8>("led")?);
+        self.led = Some(ctx.data_output::<u8>("led").open()?);
         Ok(())
     }
 
@@ -37,7 +37,7 @@ struct BlinkCounter {
 
 impl Component for BlinkCounter {
     fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {
-        self.led = Some(ctx.data_input_with::<u8>("led", PortOptions::default())?);
+        self.led = Some(ctx.data_input::<u8>("led").open()?);
         self.rising = ctx.counter("rising_edges");
         Ok(())
     }
