@@ -67,7 +67,9 @@ fn raw_node(c: &iceoryx2::config::Config) -> Node<ipc::Service> {
         .expect("node")
 }
 
-fn pubsub(c: &mut Criterion) {
+/// The port layer beside raw iceoryx2: two transports (the writer's and the reader's) and two
+/// raw nodes, shared by the groups.
+fn ports(c: &mut Criterion) {
     let ns = format!("bench-{}", std::process::id());
     let conns = [
         Connection::data(("w", "small"), ("r", "small")).with_queue(InputPolicy::Fifo { size: 1 }),
@@ -85,6 +87,22 @@ fn pubsub(c: &mut Criterion) {
         )
     };
     let (tw, tr) = (make(), make());
+    let config = raw_config("ps");
+    let (nw, nr) = (raw_node(&config), raw_node(&config));
+    pubsub(c, &tw, &tr, &nw, &nr);
+    call(c, &tw, &tr, &nw, &nr);
+    drop((tw, tr));
+    let _ = remove_namespace(&ns);
+}
+
+/// Group `pubsub`: one `u64` and 4 MiB, loaned, sent, received, read and released.
+fn pubsub(
+    c: &mut Criterion,
+    tw: &ShmTransport,
+    tr: &ShmTransport,
+    nw: &Node<ipc::Service>,
+    nr: &Node<ipc::Service>,
+) {
     let u64t = <u64 as PortPayload>::payload_type();
     let bytes = <[u8] as PortPayload>::payload_type();
     let mut small = tw
@@ -101,8 +119,6 @@ fn pubsub(c: &mut Criterion) {
         .unwrap();
 
     // Raw iceoryx2, sized the same way (1 publisher, 1 subscriber, queue 1).
-    let config = raw_config("ps");
-    let (nw, nr) = (raw_node(&config), raw_node(&config));
     let svc = |n: &Node<ipc::Service>, name: &str| {
         n.service_builder(&name.try_into().unwrap())
             .publish_subscribe::<[Line]>()
@@ -113,8 +129,8 @@ fn pubsub(c: &mut Criterion) {
             .open_or_create()
             .unwrap()
     };
-    let small_w = svc(&nw, "b/small");
-    let small_r = svc(&nr, "b/small");
+    let small_w = svc(nw, "b/small");
+    let small_r = svc(nr, "b/small");
     let raw_small = small_w
         .publisher_builder()
         .initial_max_slice_len(1)
@@ -122,8 +138,8 @@ fn pubsub(c: &mut Criterion) {
         .create()
         .unwrap();
     let raw_small_in = small_r.subscriber_builder().create().unwrap();
-    let big_w = svc(&nw, "b/big");
-    let big_r = svc(&nr, "b/big");
+    let big_w = svc(nw, "b/big");
+    let big_r = svc(nr, "b/big");
     let raw_big = big_w
         .publisher_builder()
         .initial_max_slice_len(BIG / 64)
@@ -197,7 +213,18 @@ fn pubsub(c: &mut Criterion) {
     });
     g.finish();
 
-    // Service call round trip.
+    drop((small, small_in, big, big_in));
+}
+
+/// Group `call`: a service call round trip.
+fn call(
+    c: &mut Criterion,
+    tw: &ShmTransport,
+    tr: &ShmTransport,
+    nw: &Node<ipc::Service>,
+    nr: &Node<ipc::Service>,
+) {
+    let mut i = 0u64;
     let calc = |dir| {
         let mut d = ServiceDecl::new("calc", "Calc").method::<Add>();
         d.direction = dir;
@@ -259,10 +286,8 @@ fn pubsub(c: &mut Criterion) {
         })
     });
     g.finish();
-    drop((small, small_in, big, big_in, server, client));
-    drop((tw, tr));
-    let _ = remove_namespace(&ns);
+    drop((server, client));
 }
 
-criterion_group!(benches, pubsub);
+criterion_group!(benches, ports);
 criterion_main!(benches);

@@ -8,7 +8,6 @@
 #![forbid(unsafe_code)]
 
 pub mod hello;
-pub mod latency;
 pub mod robot;
 
 use rt_executor::registry::Registry;
@@ -28,6 +27,5 @@ pub fn register(r: &mut Registry) {
         "OPRoS helloworld: prints what arrives on its data, event and service ports",
         |_| Ok(Box::new(hello::MessagePrinter::default())),
     );
-    latency::register(r);
     robot::register(r);
 }

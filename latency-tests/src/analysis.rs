@@ -21,8 +21,8 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use anyhow::{Context as _, bail};
-use components::latency::{Record, Tag, split_key};
 use hdrhistogram::Histogram;
+use latency_tests::probes::{Record, Tag, split_key};
 use serde::{Deserialize, Serialize};
 
 /// One parsed log file.
@@ -44,7 +44,7 @@ impl Log {
     }
 }
 
-/// Reads a log written by `components::latency`.
+/// Reads a log written by a probe ([`latency_tests::probes::ProbeLog`]).
 pub fn read_log(path: &Path) -> anyhow::Result<Log> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read the latency log {}", path.display()))?;
@@ -226,7 +226,7 @@ pub fn rounds(senders: &[Log], receivers: &[Log], warmup: usize, services: bool)
         let mut last = Some(first);
         'receivers: for rv in &recv {
             for (i, _) in senders.iter().enumerate() {
-                let key = components::latency::key(i as u32, u64::from(r));
+                let key = latency_tests::probes::key(i as u32, u64::from(r));
                 match rv.get(&key) {
                     Some(&t) => last = last.map(|l| l.max(t)),
                     None => {
@@ -265,7 +265,7 @@ pub fn rounds(senders: &[Log], receivers: &[Log], warmup: usize, services: bool)
 #[cfg(test)]
 mod tests {
     use super::*;
-    use components::latency::key;
+    use latency_tests::probes::key;
 
     fn log(records: &[(Tag, i32, u64)]) -> Log {
         Log {
@@ -279,7 +279,7 @@ mod tests {
 
     #[test]
     fn parses_what_the_components_write() {
-        let text = "# opros-latency-log 1\n# component=S0 role=sender kind=data payload=int\n\
+        let text = "# opros-probe-log 1\n# component=S0 role=sender kind=data payload=int\n\
                     # counters records=2 overflow=0 send_failures=3\nS 5 100\nD 5 300\n";
         let l = parse_log(text).unwrap();
         assert_eq!(l.meta["role"], "sender");

@@ -7,7 +7,7 @@
 
 use std::time::Duration;
 
-use components::latency::MILLION;
+use latency_tests::probes::MILLION;
 use rt_executor::MonoTime;
 use rt_executor::realtime::{ThreadRtRequest, apply_to_current_thread};
 use rt_executor::spec::SchedPolicy;

@@ -85,7 +85,7 @@ fn main() -> ExitCode {
         first.as_deref(),
         Some("engine" | "run" | "check" | "components")
     ) {
-        return opros::cli::main(opros::default_registry());
+        return opros::cli::main(registry());
     }
     let cli = Cli::parse();
     if let Some(Cmd::RawPeer(a)) = &cli.command {
@@ -116,6 +116,13 @@ fn main() -> ExitCode {
     }
 }
 
+/// The component types this binary's engines instantiate: the platform's, and the probes.
+fn registry() -> rt_executor::registry::Registry {
+    let mut r = opros::default_registry();
+    latency_tests::probes::register(&mut r);
+    r
+}
+
 fn render(file: &std::path::Path, out: Option<&std::path::Path>) -> anyhow::Result<()> {
     use anyhow::Context as _;
     let bytes = std::fs::read(file).with_context(|| format!("cannot read {}", file.display()))?;
@@ -137,19 +144,7 @@ fn render(file: &std::path::Path, out: Option<&std::path::Path>) -> anyhow::Resu
 fn bench(cli: &Cli) -> anyhow::Result<bool> {
     let started = Instant::now();
     let exe = std::env::current_exe()?;
-    let timing = if cli.quick {
-        run::Timing {
-            warmup: Duration::from_millis(50),
-            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(0.2)),
-            min_rounds: 3,
-        }
-    } else {
-        run::Timing {
-            warmup: Duration::from_millis(500),
-            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(8.0)),
-            min_rounds: 20,
-        }
-    };
+    let timing = timing(cli);
     let partial = cli.quick || cli.only.is_some();
     let temp = std::env::temp_dir().join(format!("latency-tests-{}", std::process::id()));
     let work = cli.work.clone().unwrap_or_else(|| temp.join("work"));
@@ -172,71 +167,14 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
         .into_iter()
         .filter(|r| selected(&r.id()))
         .collect();
-    // The remote rows' two hosts: network namespaces (root only); without them the remote
-    // cells are skipped, with the reason.
-    let mut remote_off = None;
-    let net = if runs.iter().any(|r| r.placement == cells::Placement::Remote) {
-        match netns::create() {
-            Ok(n) => Some(n),
-            Err(e) => {
-                let why = format!(
-                    "not measured: the remote rows need two network namespaces (`ip netns`, \
-                     as root) and could not create them: {e}"
-                );
-                eprintln!("warning: {why}");
-                runs.retain(|r| r.placement == cells::Placement::Local);
-                remote_off = Some(why);
-                None
-            }
-        }
-    } else {
-        None
-    };
+    let (net, remote_off) = remote_hosts(&mut runs);
     let raws: Vec<raw::RawCase> = raw::RawCase::all()
         .into_iter()
         .filter(|c| selected(&c.id()))
         .collect();
 
-    let pb = ProgressBar::new((runs.len() + raws.len() + 1) as u64);
-    if cli.no_progress {
-        pb.set_draw_target(ProgressDrawTarget::hidden());
-    }
-    pb.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:40.cyan/blue} {pos}/{len} (eta {eta}) {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    pb.enable_steady_tick(Duration::from_millis(200));
-
-    // Each raw iceoryx2 case runs right after the platform cell it is compared with, so that
-    // the two see the same state of this (shared, drifting) machine.
-    let mut outcomes = Vec::new();
-    let mut raw_outcomes = Vec::new();
-    let run_raw = |case: &raw::RawCase, raw_outcomes: &mut Vec<raw::RawOutcome>| {
-        pb.set_message(case.id());
-        let o = raw::run(&exe, case, &work, &timing);
-        if let Some(e) = &o.error {
-            pb.println(format!("{} failed: {e}", case.id()));
-        }
-        raw_outcomes.push(o);
-        pb.inc(1);
-    };
-    for spec in &runs {
-        pb.set_message(spec.id());
-        let o = run::run(&exe, spec, &work, &timing, net.as_ref());
-        if let Some(e) = &o.error {
-            pb.println(format!("run {} failed: {e}", spec.id()));
-        }
-        outcomes.push(o);
-        pb.inc(1);
-        for case in raws.iter().filter(|c| c.platform_run() == *spec) {
-            run_raw(case, &mut raw_outcomes);
-        }
-    }
-    for case in raws.iter().filter(|c| !runs.contains(&c.platform_run())) {
-        run_raw(case, &mut raw_outcomes);
-    }
+    let pb = progress_bar((runs.len() + raws.len() + 1) as u64, cli.no_progress);
+    let (outcomes, raw_outcomes) = measure(&exe, &runs, &raws, &work, &timing, net.as_ref(), &pb);
     pb.set_message("copy benchmark");
     let copy_period = Duration::from_millis(2);
     let copy_samples = ((timing.measure.as_nanos() / copy_period.as_nanos()) as usize).max(20);
@@ -244,8 +182,8 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
     let (copy, copy_obtained) = copy::run(copy_warmup.max(5), copy_samples, copy_period);
     pb.inc(1);
     pb.finish_and_clear();
-
     drop(net);
+
     let all_cells = results::build_cells(
         &outcomes,
         &|s: &cells::RunSpec| selected(&s.id()),
@@ -300,8 +238,111 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
         raw_iceoryx2: raw_rows,
         targets,
     };
-    print!("{}", output::text(&results));
-    output::write_all(&results, &out_dir)?;
+    report(cli, &results, &out_dir, &work)
+}
+
+/// Warm-up and measuring time of every run.
+fn timing(cli: &Cli) -> run::Timing {
+    if cli.quick {
+        run::Timing {
+            warmup: Duration::from_millis(50),
+            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(0.2)),
+            min_rounds: 3,
+        }
+    } else {
+        run::Timing {
+            warmup: Duration::from_millis(500),
+            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(8.0)),
+            min_rounds: 20,
+        }
+    }
+}
+
+/// The remote rows' two hosts: network namespaces (root only). Without them the remote runs are
+/// dropped from `runs` and the reason returned, so that their cells are reported as skipped.
+fn remote_hosts(runs: &mut Vec<cells::RunSpec>) -> (Option<netns::NetPair>, Option<String>) {
+    if !runs.iter().any(|r| r.placement == cells::Placement::Remote) {
+        return (None, None);
+    }
+    match netns::create() {
+        Ok(n) => (Some(n), None),
+        Err(e) => {
+            let why = format!(
+                "not measured: the remote rows need two network namespaces (`ip netns`, as \
+                 root) and could not create them: {e}"
+            );
+            eprintln!("warning: {why}");
+            runs.retain(|r| r.placement == cells::Placement::Local);
+            (None, Some(why))
+        }
+    }
+}
+
+fn progress_bar(len: u64, hidden: bool) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    if hidden {
+        pb.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40.cyan/blue} {pos}/{len} (eta {eta}) {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb.enable_steady_tick(Duration::from_millis(200));
+    pb
+}
+
+/// Runs every platform run and every raw iceoryx2 case. Each raw case runs right after the
+/// platform run it is compared with, so that the two see the same state of this (shared,
+/// drifting) machine.
+fn measure(
+    exe: &std::path::Path,
+    runs: &[cells::RunSpec],
+    raws: &[raw::RawCase],
+    work: &std::path::Path,
+    timing: &run::Timing,
+    net: Option<&netns::NetPair>,
+    pb: &ProgressBar,
+) -> (Vec<run::RunOutcome>, Vec<raw::RawOutcome>) {
+    let mut outcomes = Vec::new();
+    let mut raw_outcomes = Vec::new();
+    let run_raw = |case: &raw::RawCase, raw_outcomes: &mut Vec<raw::RawOutcome>| {
+        pb.set_message(case.id());
+        let o = raw::run(exe, case, work, timing);
+        if let Some(e) = &o.error {
+            pb.println(format!("{} failed: {e}", case.id()));
+        }
+        raw_outcomes.push(o);
+        pb.inc(1);
+    };
+    for spec in runs {
+        pb.set_message(spec.id());
+        let o = run::run(exe, spec, work, timing, net);
+        if let Some(e) = &o.error {
+            pb.println(format!("run {} failed: {e}", spec.id()));
+        }
+        outcomes.push(o);
+        pb.inc(1);
+        for case in raws.iter().filter(|c| c.platform_run() == *spec) {
+            run_raw(case, &mut raw_outcomes);
+        }
+    }
+    for case in raws.iter().filter(|c| !runs.contains(&c.platform_run())) {
+        run_raw(case, &mut raw_outcomes);
+    }
+    (outcomes, raw_outcomes)
+}
+
+/// Prints and writes the results, keeps or removes the work directory; false if a cell failed.
+fn report(
+    cli: &Cli,
+    results: &Results,
+    out_dir: &std::path::Path,
+    work: &std::path::Path,
+) -> anyhow::Result<bool> {
+    print!("{}", output::text(results));
+    output::write_all(results, out_dir)?;
     println!("\nresults written to {}", out_dir.display());
 
     let failed = results
@@ -320,7 +361,7 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
             work.display()
         );
     } else if cli.work.is_none() {
-        let _ = std::fs::remove_dir_all(&work);
+        let _ = std::fs::remove_dir_all(work);
     }
     if failed > 0 {
         eprintln!("{failed} cell(s) failed; see the notes above");

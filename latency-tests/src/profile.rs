@@ -191,7 +191,7 @@ pub fn generate(
             props.push(("call_timeout_us", timeout_us.to_string()));
         }
         let xml = format!(
-            "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<component_profile>\n\t<name>{name}</name>\n\t<implementation>LatencySender</implementation>\n\t<description>Latency test sender {i} of {id}</description>\n\t<execution_semantics>\n\t\t<type>periodic</type>\n\t\t<period>{}</period>\n\t\t<priority>{SENDER_PRIORITY}</priority>\n\t\t<policy>SCHED_FIFO</policy>\n\t\t<core>{SENDER_CORE}</core>\n\t\t<overrun_policy>ignore</overrun_policy>\n\t</execution_semantics>\n{}\t<ports>\n{}\t</ports>\n</component_profile>\n",
+            "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<component_profile>\n\t<name>{name}</name>\n\t<implementation>ProbeSender</implementation>\n\t<description>Latency test sender {i} of {id}</description>\n\t<execution_semantics>\n\t\t<type>periodic</type>\n\t\t<period>{}</period>\n\t\t<priority>{SENDER_PRIORITY}</priority>\n\t\t<policy>SCHED_FIFO</policy>\n\t\t<core>{SENDER_CORE}</core>\n\t\t<overrun_policy>ignore</overrun_policy>\n\t</execution_semantics>\n{}\t<ports>\n{}\t</ports>\n</component_profile>\n",
             ms(period),
             properties(&props),
             port(spec, true),
@@ -227,7 +227,7 @@ pub fn generate(
             }
         };
         let xml = format!(
-            "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<component_profile>\n\t<name>{name}</name>\n\t<implementation>LatencyReceiver</implementation>\n\t<description>Latency test receiver {j} of {id}</description>\n{semantics}{}\t<ports>\n{}\t</ports>\n</component_profile>\n",
+            "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<component_profile>\n\t<name>{name}</name>\n\t<implementation>ProbeReceiver</implementation>\n\t<description>Latency test receiver {j} of {id}</description>\n{semantics}{}\t<ports>\n{}\t</ports>\n</component_profile>\n",
             properties(&props),
             port(spec, false),
             id = spec.id(),
@@ -337,7 +337,7 @@ mod tests {
                 plan.connections.len(),
                 spec.topology.senders() * spec.topology.receivers()
             );
-            let registry = opros::default_registry();
+            let registry = crate::registry();
             let missing = plan.missing_registrations(
                 |c| registry.component_type(c).is_some(),
                 |t| registry.payload_type(t).is_some(),

@@ -5,12 +5,12 @@
 //!
 //! * sender process: `SCHED_FIFO` 80 on core 0, `mlockall`, releases on absolute multiples of
 //!   the period (`clock_nanosleep` `TIMER_ABSTIME`), timestamp, loan, write, send (then
-//!   notify, for a woken receiver) — as `LatencySender` on its periodic executor;
+//!   notify, for a woken receiver) — as `ProbeSender` on its periodic executor;
 //! * receiver process: spinning — `SCHED_FIFO` 70 on core 1 polling `receive()`; woken — a
 //!   WaitSet on a listener, on a `SCHED_OTHER` unpinned thread, as the engine's port service
 //!   thread that runs a passive receiver.
 //!
-//! Both log `(key, time)` with `components::latency::LatencyLog`, and the logs are analysed like
+//! Both log `(key, time)` with `latency_tests::probes::ProbeLog`, and the logs are analysed like
 //! the platform's.
 
 use std::io::{BufRead, BufReader, Read as _};
@@ -22,8 +22,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
-use components::latency::{LatencyLog, MILLION, Tag, key};
 use iceoryx2::prelude::*;
+use latency_tests::probes::{MILLION, ProbeLog, Tag, key};
 use rt_executor::MonoTime;
 use rt_executor::realtime::{ThreadRtRequest, apply_to_current_thread, setup_process};
 use rt_executor::spec::SchedPolicy;
@@ -179,6 +179,61 @@ fn ioe<T: std::fmt::Debug>(what: &'static str) -> impl FnOnce(T) -> E {
     move |e| anyhow::anyhow!("{what}: {e:?}")
 }
 
+/// What both roles of a raw peer share.
+struct Peer<'a> {
+    args: &'a PeerArgs,
+    node: Node<ipc::Service>,
+    name: ServiceName,
+    /// The event service a woken receiver waits on (and the sender notifies).
+    events: Option<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>>,
+    memory_locked: bool,
+}
+
+impl Peer<'_> {
+    /// The publish-subscribe service of the case, carrying `[i32]` (a million ints).
+    fn big_service(
+        &self,
+    ) -> anyhow::Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [i32], ()>,
+    > {
+        self.node
+            .service_builder(&self.name)
+            .publish_subscribe::<[i32]>()
+            .max_publishers(1)
+            .max_subscribers(1)
+            .subscriber_max_buffer_size(self.args.queue)
+            .subscriber_max_borrowed_samples(1)
+            .history_size(0)
+            .open_or_create()
+            .map_err(ioe("data service"))
+    }
+
+    /// The publish-subscribe service of the case, carrying one `i32`.
+    fn int_service(
+        &self,
+    ) -> anyhow::Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, i32, ()>,
+    > {
+        self.node
+            .service_builder(&self.name)
+            .publish_subscribe::<i32>()
+            .max_publishers(1)
+            .max_subscribers(1)
+            .subscriber_max_buffer_size(self.args.queue)
+            .subscriber_max_borrowed_samples(1)
+            .history_size(0)
+            .open_or_create()
+            .map_err(ioe("data service"))
+    }
+
+    /// Tells the parent that this process is ready, with what it obtained.
+    fn ready(&self, got: &str) {
+        println!("ready {got} | mlockall: {}", self.memory_locked);
+        use std::io::Write as _;
+        let _ = std::io::stdout().flush();
+    }
+}
+
 /// Runs one process of a raw case (the hidden `raw-peer` subcommand).
 pub fn peer(a: &PeerArgs) -> anyhow::Result<()> {
     let big = match a.payload.as_str() {
@@ -191,12 +246,10 @@ pub fn peer(a: &PeerArgs) -> anyhow::Result<()> {
         "woken" => true,
         other => bail!("unknown receiver '{other}'"),
     };
-    let copy_in = a.fill == "copy-in";
     let host = setup_process(true);
     let node = node(&a.prefix)?;
     let name: ServiceName = SERVICE.try_into().map_err(ioe("service name"))?;
-    let queue = a.queue;
-    let ev = if woken {
+    let events = if woken {
         Some(
             node.service_builder(&name)
                 .event()
@@ -208,230 +261,216 @@ pub fn peer(a: &PeerArgs) -> anyhow::Result<()> {
     } else {
         None
     };
+    let p = Peer {
+        args: a,
+        node,
+        name,
+        events,
+        memory_locked: host.memory_locked,
+    };
     match a.role.as_str() {
-        "receiver" => {
-            // The parent closes our stdin to stop us. Spawned before this thread takes its
-            // realtime settings, which a new thread would inherit (a SCHED_FIFO watcher pinned
-            // beside the spinning receiver would never run).
-            let stop = Arc::new(AtomicBool::new(false));
-            {
-                let stop = stop.clone();
-                std::thread::spawn(move || {
-                    let mut sink = Vec::new();
-                    let _ = std::io::stdin().read_to_end(&mut sink);
-                    stop.store(true, Ordering::Release);
-                });
-            }
-            let req = if woken {
-                ThreadRtRequest {
-                    policy: SchedPolicy::Other,
-                    priority: 0,
-                    core: None,
-                    prefault_stack: 256 * 1024,
-                }
-            } else {
-                ThreadRtRequest {
-                    policy: SchedPolicy::Fifo,
-                    priority: SPIN_PRIORITY,
-                    core: Some(SPIN_CORE),
-                    prefault_stack: 256 * 1024,
-                }
-            };
-            let got = obtained("receiver", &req);
-            let mut log = LatencyLog::with_capacity(a.rounds as usize + 1000);
-            let listener = match &ev {
-                Some(ev) => Some(ev.listener_builder().create().map_err(ioe("listener"))?),
-                None => None,
-            };
-            let ready = |got: &str| {
-                println!("ready {got} | mlockall: {}", host.memory_locked);
-                use std::io::Write as _;
-                let _ = std::io::stdout().flush();
-            };
-            if big {
-                let svc = node
-                    .service_builder(&name)
-                    .publish_subscribe::<[i32]>()
-                    .max_publishers(1)
-                    .max_subscribers(1)
-                    .subscriber_max_buffer_size(queue)
-                    .subscriber_max_borrowed_samples(1)
-                    .history_size(0)
-                    .open_or_create()
-                    .map_err(ioe("data service"))?;
-                let sub = svc
-                    .subscriber_builder()
-                    .buffer_size(queue)
-                    .create()
-                    .map_err(ioe("subscriber"))?;
-                ready(&got);
-                let mut drain = |log: &mut LatencyLog| {
-                    while let Ok(Some(s)) = sub.receive() {
-                        let t = MonoTime::now();
-                        let p = s.payload();
-                        let (f, l) = (p[0], p[p.len() - 1]);
-                        drop(s);
-                        if f != l {
-                            log.counters.mismatches += 1;
-                        }
-                        log.record(Tag::Receive, f, t);
-                    }
-                };
-                receive_loop(&stop, listener.as_ref(), &mut log, &mut drain)?;
-            } else {
-                let svc = node
-                    .service_builder(&name)
-                    .publish_subscribe::<i32>()
-                    .max_publishers(1)
-                    .max_subscribers(1)
-                    .subscriber_max_buffer_size(queue)
-                    .subscriber_max_borrowed_samples(1)
-                    .history_size(0)
-                    .open_or_create()
-                    .map_err(ioe("data service"))?;
-                let sub = svc
-                    .subscriber_builder()
-                    .buffer_size(queue)
-                    .create()
-                    .map_err(ioe("subscriber"))?;
-                ready(&got);
-                let mut drain = |log: &mut LatencyLog| {
-                    while let Ok(Some(s)) = sub.receive() {
-                        let t = MonoTime::now();
-                        let k = *s.payload();
-                        drop(s);
-                        log.record(Tag::Receive, k, t);
-                    }
-                };
-                receive_loop(&stop, listener.as_ref(), &mut log, &mut drain)?;
-            }
-            log.write_to(&a.log, "component=raw-receiver role=receiver")?;
-            Ok(())
-        }
-        "sender" => {
-            let got = obtained(
-                "sender",
-                &ThreadRtRequest {
-                    policy: SchedPolicy::Fifo,
-                    priority: SENDER_PRIORITY,
-                    core: Some(SENDER_CORE),
-                    prefault_stack: 256 * 1024,
-                },
-            );
-            println!("ready {got} | mlockall: {}", host.memory_locked);
-            let notifier = match &ev {
-                Some(ev) => Some(ev.notifier_builder().create().map_err(ioe("notifier"))?),
-                None => None,
-            };
-            let mut log = LatencyLog::with_capacity(a.rounds as usize + 16);
-            let period = a.period_us.max(1) * 1000;
-            let first = a
-                .start_ns
-                .div_ceil(period)
-                .max(MonoTime::now().as_nanos() / period + 1);
-            let notify = || {
-                if let Some(n) = &notifier {
-                    let _ = n.notify();
-                }
-            };
-            if big {
-                let svc = node
-                    .service_builder(&name)
-                    .publish_subscribe::<[i32]>()
-                    .max_publishers(1)
-                    .max_subscribers(1)
-                    .subscriber_max_buffer_size(queue)
-                    .subscriber_max_borrowed_samples(1)
-                    .history_size(0)
-                    .open_or_create()
-                    .map_err(ioe("data service"))?;
-                let publisher = svc
-                    .publisher_builder()
-                    .initial_max_slice_len(MILLION)
-                    .max_loaned_samples(2)
-                    .create()
-                    .map_err(ioe("publisher"))?;
-                let mut data: Vec<i32> = (0..MILLION as i32).collect();
-                for k in 0..a.rounds {
-                    let round = first + k;
-                    rt_executor::os::sleep_until_ns(round * period);
-                    let key = key(0, round);
-                    let t = MonoTime::now();
-                    let sent = if copy_in {
-                        data[0] = key;
-                        data[MILLION - 1] = key;
-                        publisher
-                            .loan_slice_uninit(MILLION)
-                            .map_err(ioe("loan"))
-                            .and_then(|s| s.write_from_slice(&data).send().map_err(ioe("send")))
-                    } else {
-                        publisher
-                            .loan_slice_uninit(MILLION)
-                            .map_err(ioe("loan"))
-                            .and_then(|mut s| {
-                                let p = s.payload_mut();
-                                p[0] = MaybeUninit::new(key);
-                                p[MILLION - 1] = MaybeUninit::new(key);
-                                // SAFETY: the chunk lives in a shared-memory segment the kernel
-                                // zero-filled and that only ever holds `i32`s of earlier
-                                // samples: every element is an initialised `i32` (all bit
-                                // patterns are valid); the two this sender produces are
-                                // written above. This is the in-place write of the platform's
-                                // zero-copy sender.
-                                let s = unsafe { s.assume_init() };
-                                s.send().map_err(ioe("send"))
-                            })
-                    };
-                    match sent {
-                        Ok(_) => log.record(Tag::Send, key, t),
-                        Err(_) => log.counters.send_failures += 1,
-                    }
-                    notify();
-                }
-            } else {
-                let svc = node
-                    .service_builder(&name)
-                    .publish_subscribe::<i32>()
-                    .max_publishers(1)
-                    .max_subscribers(1)
-                    .subscriber_max_buffer_size(queue)
-                    .subscriber_max_borrowed_samples(1)
-                    .history_size(0)
-                    .open_or_create()
-                    .map_err(ioe("data service"))?;
-                let publisher = svc
-                    .publisher_builder()
-                    .max_loaned_samples(2)
-                    .create()
-                    .map_err(ioe("publisher"))?;
-                for k in 0..a.rounds {
-                    let round = first + k;
-                    rt_executor::os::sleep_until_ns(round * period);
-                    let key = key(0, round);
-                    let t = MonoTime::now();
-                    let sent = publisher
-                        .loan_uninit()
-                        .map_err(ioe("loan"))
-                        .and_then(|s| s.write_payload(key).send().map_err(ioe("send")));
-                    match sent {
-                        Ok(_) => log.record(Tag::Send, key, t),
-                        Err(_) => log.counters.send_failures += 1,
-                    }
-                    notify();
-                }
-            }
-            log.write_to(&a.log, "component=raw-sender role=sender")?;
-            Ok(())
-        }
+        "receiver" => receiver(&p, big, woken),
+        "sender" => sender(&p, big),
         other => bail!("unknown role '{other}'"),
     }
+}
+
+/// The receiving process: spins on `receive()`, or waits in a WaitSet when woken.
+fn receiver(p: &Peer<'_>, big: bool, woken: bool) -> anyhow::Result<()> {
+    // The parent closes our stdin to stop us. Spawned before this thread takes its realtime
+    // settings, which a new thread would inherit (a SCHED_FIFO watcher pinned beside the
+    // spinning receiver would never run).
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut sink = Vec::new();
+            let _ = std::io::stdin().read_to_end(&mut sink);
+            stop.store(true, Ordering::Release);
+        });
+    }
+    let req = if woken {
+        ThreadRtRequest {
+            policy: SchedPolicy::Other,
+            priority: 0,
+            core: None,
+            prefault_stack: 256 * 1024,
+        }
+    } else {
+        ThreadRtRequest {
+            policy: SchedPolicy::Fifo,
+            priority: SPIN_PRIORITY,
+            core: Some(SPIN_CORE),
+            prefault_stack: 256 * 1024,
+        }
+    };
+    let got = obtained("receiver", &req);
+    let mut log = ProbeLog::with_capacity(p.args.rounds as usize + 1000);
+    let listener = match &p.events {
+        Some(ev) => Some(ev.listener_builder().create().map_err(ioe("listener"))?),
+        None => None,
+    };
+    let queue = p.args.queue;
+    if big {
+        let svc = p.big_service()?;
+        let sub = svc
+            .subscriber_builder()
+            .buffer_size(queue)
+            .create()
+            .map_err(ioe("subscriber"))?;
+        p.ready(&got);
+        let mut drain = |log: &mut ProbeLog| {
+            while let Ok(Some(s)) = sub.receive() {
+                let t = MonoTime::now();
+                let p = s.payload();
+                let (f, l) = (p[0], p[p.len() - 1]);
+                drop(s);
+                if f != l {
+                    log.counters.mismatches += 1;
+                }
+                log.record(Tag::Receive, f, t);
+            }
+        };
+        receive_loop(&stop, listener.as_ref(), &mut log, &mut drain)?;
+    } else {
+        let svc = p.int_service()?;
+        let sub = svc
+            .subscriber_builder()
+            .buffer_size(queue)
+            .create()
+            .map_err(ioe("subscriber"))?;
+        p.ready(&got);
+        let mut drain = |log: &mut ProbeLog| {
+            while let Ok(Some(s)) = sub.receive() {
+                let t = MonoTime::now();
+                let k = *s.payload();
+                drop(s);
+                log.record(Tag::Receive, k, t);
+            }
+        };
+        receive_loop(&stop, listener.as_ref(), &mut log, &mut drain)?;
+    }
+    log.write_to(&p.args.log, "component=raw-receiver role=receiver")?;
+    Ok(())
+}
+
+/// The sending process: one message per period on absolute releases, as `ProbeSender`.
+fn sender(p: &Peer<'_>, big: bool) -> anyhow::Result<()> {
+    let a = p.args;
+    let got = obtained(
+        "sender",
+        &ThreadRtRequest {
+            policy: SchedPolicy::Fifo,
+            priority: SENDER_PRIORITY,
+            core: Some(SENDER_CORE),
+            prefault_stack: 256 * 1024,
+        },
+    );
+    println!("ready {got} | mlockall: {}", p.memory_locked);
+    let notifier = match &p.events {
+        Some(ev) => Some(ev.notifier_builder().create().map_err(ioe("notifier"))?),
+        None => None,
+    };
+    let mut log = ProbeLog::with_capacity(a.rounds as usize + 16);
+    let period = a.period_us.max(1) * 1000;
+    let first = a
+        .start_ns
+        .div_ceil(period)
+        .max(MonoTime::now().as_nanos() / period + 1);
+    let notify = || {
+        if let Some(n) = &notifier {
+            let _ = n.notify();
+        }
+    };
+    if big {
+        send_big(p, first, period, &mut log, &notify)?;
+    } else {
+        let svc = p.int_service()?;
+        let publisher = svc
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .create()
+            .map_err(ioe("publisher"))?;
+        for k in 0..a.rounds {
+            let round = first + k;
+            rt_executor::os::sleep_until_ns(round * period);
+            let key = key(0, round);
+            let t = MonoTime::now();
+            let sent = publisher
+                .loan_uninit()
+                .map_err(ioe("loan"))
+                .and_then(|s| s.write_payload(key).send().map_err(ioe("send")));
+            match sent {
+                Ok(_) => log.record(Tag::Send, key, t),
+                Err(_) => log.counters.send_failures += 1,
+            }
+            notify();
+        }
+    }
+    log.write_to(&a.log, "component=raw-sender role=sender")?;
+    Ok(())
+}
+
+/// The sender's rounds of a million ints, zero-copy or copied in.
+fn send_big(
+    p: &Peer<'_>,
+    first: u64,
+    period: u64,
+    log: &mut ProbeLog,
+    notify: &dyn Fn(),
+) -> anyhow::Result<()> {
+    let copy_in = p.args.fill == "copy-in";
+    let svc = p.big_service()?;
+    let publisher = svc
+        .publisher_builder()
+        .initial_max_slice_len(MILLION)
+        .max_loaned_samples(2)
+        .create()
+        .map_err(ioe("publisher"))?;
+    let mut data: Vec<i32> = (0..MILLION as i32).collect();
+    for k in 0..p.args.rounds {
+        let round = first + k;
+        rt_executor::os::sleep_until_ns(round * period);
+        let key = key(0, round);
+        let t = MonoTime::now();
+        let sent = if copy_in {
+            data[0] = key;
+            data[MILLION - 1] = key;
+            publisher
+                .loan_slice_uninit(MILLION)
+                .map_err(ioe("loan"))
+                .and_then(|s| s.write_from_slice(&data).send().map_err(ioe("send")))
+        } else {
+            publisher
+                .loan_slice_uninit(MILLION)
+                .map_err(ioe("loan"))
+                .and_then(|mut s| {
+                    let p = s.payload_mut();
+                    p[0] = MaybeUninit::new(key);
+                    p[MILLION - 1] = MaybeUninit::new(key);
+                    // SAFETY: the chunk lives in a shared-memory segment the kernel zero-filled
+                    // and that only ever holds `i32`s of earlier samples: every element is an
+                    // initialised `i32` (all bit patterns are valid); the two this sender
+                    // produces are written above. This is the in-place write of the platform's
+                    // zero-copy sender.
+                    let s = unsafe { s.assume_init() };
+                    s.send().map_err(ioe("send"))
+                })
+        };
+        match sent {
+            Ok(_) => log.record(Tag::Send, key, t),
+            Err(_) => log.counters.send_failures += 1,
+        }
+        notify();
+    }
+    Ok(())
 }
 
 fn receive_loop(
     stop: &AtomicBool,
     listener: Option<&iceoryx2::port::listener::Listener<ipc::Service>>,
-    log: &mut LatencyLog,
-    drain: &mut dyn FnMut(&mut LatencyLog),
+    log: &mut ProbeLog,
+    drain: &mut dyn FnMut(&mut ProbeLog),
 ) -> anyhow::Result<()> {
     match listener {
         None => {

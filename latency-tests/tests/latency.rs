@@ -8,7 +8,7 @@ use std::process::Command;
 use std::sync::Arc;
 use std::time::Duration;
 
-use components::latency::{LatencyReceiver, LatencySender};
+use latency_tests::probes::{ProbeReceiver, ProbeSender};
 use rt_executor::port::{Event, InputPolicy};
 use rt_executor::{
     Component, ComponentResult, ComponentSpec, Container, ContainerConfig, Context, ExecutionMode,
@@ -282,7 +282,7 @@ fn props(list: &[(&str, &str)]) -> Properties {
 }
 
 #[test]
-fn latency_components_allocate_nothing_in_steady_state() {
+fn the_probes_allocate_nothing_in_steady_state() {
     let ns = format!("lt-alloc-{}", std::process::id());
     let one = InputPolicy::Fifo { size: 1 };
     let transport = Arc::new(
@@ -335,12 +335,12 @@ fn latency_components_allocate_nothing_in_steady_state() {
         ]);
         let component: Box<dyn Component> = if *sender {
             Box::new(Counted {
-                inner: LatencySender::default(),
+                inner: ProbeSender::default(),
                 slot,
             })
         } else {
             Box::new(Counted {
-                inner: LatencyReceiver::default(),
+                inner: ProbeReceiver::default(),
                 slot,
             })
         };
