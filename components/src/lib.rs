@@ -1,11 +1,6 @@
-//! Reusable components of the OPRoS platform.
-//!
-//! * [`hello`]: the OPRoS helloworld (`HelloMaker`, `MessagePrinter`).
-//! * [`robot`]: robot components over CRIS (`RobotProcessor`, `BumperSensor`, `Cruise`).
-//!
-//! [`register`] adds every component type of this crate to a registry, under the names their
-//! profiles use.
+#![doc = include_str!("../README.md")]
 #![forbid(unsafe_code)]
+#![deny(missing_docs)]
 
 pub mod hello;
 pub mod robot;

@@ -1,16 +1,5 @@
-//! The OPRoS component model and its realtime execution engine.
-//!
-//! * [`Component`]: the callbacks of a component (`on_initialize` … `on_destroy`), and the
-//!   [`Context`] through which it reaches its properties, ports, clock and statistics.
-//! * [`lifecycle`]: the state machine of the paper (Created → Ready → Active ⇄ Inactive, Error,
-//!   Destroyed).
-//! * [`Container`]: owns components, forms executors (periodic-shared, periodic-exclusive,
-//!   non-periodic threads; passive components have none) and drives the lifecycle.
-//! * [`executor`]: the two-phase cycle on `SCHED_FIFO` threads pinned to cores, with absolute
-//!   releases, and HDR statistics of wakeup latency and execution times.
-//! * [`port`]: the seam a transport (`shm-ports`) implements; this crate knows no transport.
-//! * [`os`]: every raw operating-system call.
-#![warn(missing_docs)]
+#![doc = include_str!("../README.md")]
+#![deny(missing_docs)]
 
 pub mod component;
 pub mod container;
