@@ -72,7 +72,8 @@ pub(crate) struct ServerEntry {
 }
 
 /// What a component sees of the engine: its name, properties, ports, the clock, its cycle and
-/// its own statistics.
+/// its own statistics. Ports open through its builders ([`Context::data_input`] and the others
+/// of the [module docs](self)).
 pub struct Context {
     pub(crate) name: Arc<str>,
     pub(crate) properties: Properties,
