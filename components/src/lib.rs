@@ -1,15 +1,8 @@
-//! Reusable components of the OPRoS platform.
-//!
-//! * [`hello`]: the OPRoS helloworld (`HelloMaker`, `MessagePrinter`).
-//! * [`robot`]: robot components over CRIS (`RobotProcessor`, `BumperSensor`, `Cruise`).
-//! * [`vision`]: a Viola-Jones face detector over OpenCV's Haar cascades (`FaceDetector`).
-//!
-//! [`register`] adds every component type of this crate to a registry, under the names their
-//! profiles use.
+#![doc = include_str!("../README.md")]
 #![forbid(unsafe_code)]
+#![deny(missing_docs)]
 
 pub mod hello;
-pub mod latency;
 pub mod robot;
 pub mod vision;
 
@@ -30,6 +23,5 @@ pub fn register(r: &mut Registry) {
         "OPRoS helloworld: prints what arrives on its data, event and service ports",
         |_| Ok(Box::new(hello::MessagePrinter::default())),
     );
-    latency::register(r);
     robot::register(r);
 }
