@@ -8,7 +8,6 @@ pub mod cli;
 pub mod cris_cmd;
 pub mod engine;
 pub mod latency;
-pub mod netns;
 pub mod new;
 
 pub use rt_executor::registry::Registry;

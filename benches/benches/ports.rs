@@ -20,7 +20,7 @@ use rt_executor::port::{
     InputPolicy, PayloadType, PortDecl, PortDirection, PortKind, PortPayload, PortProvider,
     ServiceDecl, ServiceMethod, Wake, WakeTarget,
 };
-use shm_ports::{Connection, ShmTransport, remove_namespace};
+use shm_ports::{Connection, ShmPorts, remove_namespace};
 
 const BIG: usize = 4 << 20;
 
@@ -74,9 +74,9 @@ fn pubsub(c: &mut Criterion) {
         Connection::data(("w", "big"), ("r", "big")).with_queue(InputPolicy::Fifo { size: 1 }),
         Connection::service(("r", "calc"), ("w", "calc")),
     ];
-    let make = || -> Arc<ShmTransport> {
+    let make = || -> Arc<ShmPorts> {
         Arc::new(
-            ShmTransport::builder()
+            ShmPorts::builder()
                 .namespace(&ns)
                 .connections(conns.iter().cloned())
                 .call_wait(shm_ports::CallWait::Spin)

@@ -12,7 +12,7 @@ use rt_executor::{
     ComponentSpec, Container, ContainerConfig, ExecutionMode, MigrationPolicy, PeriodicSpec,
     Request, State,
 };
-use shm_ports::{Connection, ShmTransport};
+use shm_ports::{Connection, ShmPorts};
 
 fn namespace(tag: &str) -> String {
     format!("ct{}{tag}", std::process::id())
@@ -40,7 +40,7 @@ fn robot(device: &str, world: Option<&str>, safety: bool, tag: &str) -> (Contain
             ("base", "WheelControl"),
         ));
     }
-    let transport = ShmTransport::builder()
+    let transport = ShmPorts::builder()
         .namespace(&ns)
         .connections(conns)
         .create()

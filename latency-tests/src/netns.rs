@@ -1,9 +1,9 @@
-//! The two "hosts" of the remote rows ([`opros::netns::NetPair`]): the senders' namespace (`a`,
+//! The two "hosts" of the remote rows ([`test_kit::netns::NetPair`]): the senders' namespace (`a`,
 //! [`SENDER_HOST`]) and the receivers' (`b`, [`RECEIVER_HOST`]). The senders' supervisor runs in
 //! one, the receivers' in the other, and their engines talk over Zenoh (TCP over the veth pair),
 //! as two machines on one link would.
 
-pub use opros::netns::NetPair;
+pub use test_kit::netns::NetPair;
 
 /// Address of the senders' namespace.
 pub const SENDER_HOST: &str = "10.78.0.1";

@@ -15,7 +15,7 @@ use rt_executor::{
     Properties, ServiceRequest,
 };
 use serde_json::Value;
-use shm_ports::{Connection, ShmTransport, remove_namespace};
+use shm_ports::{Connection, ShmPorts, remove_namespace};
 
 // ------------------------------------------------------------------------------------------
 // The quick run
@@ -286,7 +286,7 @@ fn latency_components_allocate_nothing_in_steady_state() {
     let ns = format!("lt-alloc-{}", std::process::id());
     let one = InputPolicy::Fifo { size: 1 };
     let transport = Arc::new(
-        ShmTransport::builder()
+        ShmPorts::builder()
             .namespace(&ns)
             .connections([
                 Connection::data(("sd", "out"), ("rd", "in")),

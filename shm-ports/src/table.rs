@@ -1,8 +1,8 @@
 //! The application's connection table, and what every backend derives from it.
 //!
-//! Nothing here knows iceoryx2: a second backend (Zenoh for other hosts) reads the same table.
-//! The table is the same in every process of an application run, so every process derives the
-//! same sizes for a connection, whichever process opens its side first.
+//! Nothing here knows iceoryx2 or Zenoh: both backends read the same table. The table is the same
+//! in every process of an application run, so every process derives the same sizes for a
+//! connection, whichever process opens its side first.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -33,21 +33,22 @@ impl std::fmt::Display for Endpoint {
     }
 }
 
-/// Which backend carries a connection.
+/// The way a connection's samples, events and calls take: which backend carries it.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum Transport {
+#[non_exhaustive]
+pub enum Route {
     /// iceoryx2 shared memory: both ends on one host (the default).
     #[default]
     Shm,
-    /// Zenoh: the ends may be on different hosts.
+    /// Zenoh: the ends may be on different hosts (needs the `remote` feature).
     Zenoh,
 }
 
-impl std::fmt::Display for Transport {
+impl std::fmt::Display for Route {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
-            Transport::Shm => "shm",
-            Transport::Zenoh => "zenoh",
+            Route::Shm => "shm",
+            Route::Zenoh => "zenoh",
         })
     }
 }
@@ -63,9 +64,9 @@ pub struct Connection {
     pub to: Endpoint,
     /// Replaces the input's declared policy (data/event only).
     pub queue: Option<InputPolicy>,
-    /// The backend that carries it (read by `RoutedTransport`; a single backend carries every
+    /// The backend that carries it (read by `RoutedPorts`; a single backend carries every
     /// connection it is given).
-    pub transport: Transport,
+    pub route: Route,
 }
 
 impl Connection {
@@ -76,7 +77,7 @@ impl Connection {
             from: Endpoint::new(from.0, from.1),
             to: Endpoint::new(to.0, to.1),
             queue: None,
-            transport: Transport::Shm,
+            route: Route::Shm,
         }
     }
 
@@ -102,10 +103,42 @@ impl Connection {
         self
     }
 
-    /// Carried by `transport` (default: shared memory).
-    pub fn over(mut self, transport: Transport) -> Self {
-        self.transport = transport;
+    /// Carried by `route` (default: shared memory).
+    pub fn over(mut self, route: Route) -> Self {
+        self.route = route;
         self
+    }
+}
+
+impl std::fmt::Display for Connection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:?} {} -> {} ({})",
+            self.kind, self.from, self.to, self.route
+        )
+    }
+}
+
+/// What a backend's builder collects (connections and declarations), checked into a
+/// [`ConnectionTable`] when it creates the backend.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct TableInput {
+    connections: Vec<Connection>,
+    decls: BTreeMap<String, PortDecls>,
+}
+
+impl TableInput {
+    pub(crate) fn connections(&mut self, connections: impl IntoIterator<Item = Connection>) {
+        self.connections.extend(connections);
+    }
+
+    pub(crate) fn declarations(&mut self, component: &str, decls: PortDecls) {
+        self.decls.insert(component.to_string(), decls);
+    }
+
+    pub(crate) fn check(self) -> Result<ConnectionTable, TableError> {
+        ConnectionTable::new(self.connections, self.decls)
     }
 }
 
@@ -152,14 +185,14 @@ pub enum TableError {
         /// The other.
         second: InputPolicy,
     },
-    /// A queue of size 0, or above the transport's maximum.
+    /// A queue of size 0, or above the largest a port accepts ([`MAX_QUEUE_SIZE`]).
     #[error("input {input}: queue size {size} is outside 1..={max}{hint}")]
     QueueSize {
         /// The input.
         input: Endpoint,
         /// Requested size.
         size: usize,
-        /// Largest size the transport accepts.
+        /// Largest size a port accepts.
         max: usize,
         /// Why.
         hint: &'static str,

@@ -34,7 +34,7 @@
 //! Each supervisor starts, watches, restarts and stops its own nodes only and lists the others
 //! as remote (`remote_nodes` in the report). Connections the plan marks `zenoh` (both ends on
 //! different hosts, or `transport zenoh`) go over Zenoh, the others over shared memory, through
-//! `shm_ports::RoutedTransport`. An engine with a Zenoh connection opens one peer session: no
+//! `shm_ports::RoutedPorts`. An engine with a Zenoh connection opens one peer session: no
 //! scouting, endpoints from [`mesh`] (node `i` listens on `base + i`, `base` derived from the
 //! application name unless `--zenoh-port BASE`; of each pair of nodes exactly one connects, and
 //! Zenoh retries until the other answers, so hosts may start in any order), keys scoped by the
@@ -211,7 +211,7 @@ pub fn connections(plan: &profiles::Plan) -> Vec<shm_ports::Connection> {
                 rt_executor::port::PortKind::Service => shm_ports::Connection::service(from, to),
             };
             let conn = match c.transport {
-                profiles::model::Transport::Zenoh => conn.over(shm_ports::Transport::Zenoh),
+                profiles::model::Transport::Zenoh => conn.over(shm_ports::Route::Zenoh),
                 _ => conn,
             };
             match &c.queue {

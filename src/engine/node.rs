@@ -126,26 +126,33 @@ fn engine(args: &EngineArgs, registry: &Registry, sock: &mut UnixStream) -> anyh
              them a host"
         );
     }
-    let endpoints = mesh.endpoints(&args.node);
-    let shm = shm_ports::ShmTransport::builder()
+    let shm = shm_ports::ShmPorts::builder()
         .namespace(&args.namespace)
         .service_thread(service_thread.clone())
         .node_name(&format!("{}-{}", sanitize(&args.node), std::process::id()));
-    let zenoh = shm_ports::ZenohTransport::builder()
-        .application(&plan.name)
-        .node_name(&args.node)
-        .listen(endpoints.listen.clone())
-        .connect(endpoints.connect.clone())
-        .service_thread(service_thread);
-    let mut builder = shm_ports::RoutedTransport::builder()
+    let mut builder = shm_ports::RoutedPorts::builder()
         .shm(shm)
-        .zenoh(zenoh)
         .connections(super::connections(&plan))
         .local_components(plan.components_on(&args.node).map(|c| c.name.clone()));
+    // Without the `remote` feature a connection of this node that needs Zenoh is refused by
+    // `create` below, naming it.
+    #[cfg(feature = "remote")]
+    {
+        let endpoints = mesh.endpoints(&args.node);
+        builder = builder.zenoh(
+            shm_ports::ZenohPorts::builder()
+                .application(&plan.name)
+                .node_name(&args.node)
+                .listen(endpoints.listen)
+                .connect(endpoints.connect)
+                .service_thread(service_thread),
+        );
+    }
     for (name, d) in &decls {
         builder = builder.declarations(name, d.clone());
     }
     let transport = Arc::new(builder.create().context("cannot set up the ports")?);
+    #[cfg(feature = "remote")]
     if let Some(z) = transport.zenoh() {
         tracing::info!(
             "node {}: Zenoh peer {} listening on {:?}, connecting to {:?}",
@@ -238,7 +245,10 @@ fn engine(args: &EngineArgs, registry: &Registry, sock: &mut UnixStream) -> anyh
     let destroyed = container.destroy();
     let report = super::report::EngineReport {
         container: container.report(),
+        #[cfg(feature = "remote")]
         zenoh: transport.zenoh().map(super::report::ZenohReport::of),
+        #[cfg(not(feature = "remote"))]
+        zenoh: None,
     };
     let json = serde_json::to_vec_pretty(&report)?;
     std::fs::write(&args.report, json)

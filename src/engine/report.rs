@@ -92,9 +92,10 @@ pub struct ZenohReport {
     pub incompatible_peers: u64,
 }
 
+#[cfg(feature = "remote")]
 impl ZenohReport {
-    /// The report of a transport, now.
-    pub fn of(z: &shm_ports::ZenohTransport) -> ZenohReport {
+    /// The report of a node's Zenoh ports, now.
+    pub fn of(z: &shm_ports::ZenohPorts) -> ZenohReport {
         ZenohReport {
             zid: z.zid(),
             listen: z.listen_endpoints().to_vec(),

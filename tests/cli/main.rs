@@ -4,5 +4,6 @@ mod check;
 mod cris;
 mod latency;
 mod new;
+#[cfg(feature = "remote")]
 mod remote;
 mod run;

@@ -7,7 +7,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use opros::netns::NetPair;
+use test_kit::netns::NetPair;
 
 /// The two hosts of these tests: `10.77.0.1` (a) and `10.77.0.2` (b).
 fn net_pair() -> Result<NetPair, String> {

@@ -26,16 +26,12 @@ use rt_executor::port::{
     RawLoan,
 };
 
-use super::{
-    EVENT_ARRIVED, FLAG_NOTIFY_CALLER, LINE, Line64, RequestHeader, ResponseHeader, STATUS_OK, Svc,
-    lines_for,
-};
+use super::{EVENT_ARRIVED, FLAG_NOTIFY_CALLER, RequestHeader, ResponseHeader, STATUS_OK, Svc};
+use crate::common::slots::{Calls, check_request, request_bytes};
+use crate::common::{LINE, Line64, counters, lines_for, send_failed};
 
 type Pending = PendingResponse<Svc, [Line64], RequestHeader, [Line64], ResponseHeader>;
 type Loaned = RequestMutUninit<Svc, [MaybeUninit<Line64>], RequestHeader, [Line64], ResponseHeader>;
-
-/// Calls a required port can have outstanding at once.
-pub(crate) const MAX_PENDING: usize = 4;
 
 /// How a blocking call waits for its response.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -54,20 +50,14 @@ impl Default for CallWait {
     }
 }
 
-struct Outstanding {
-    call: u64,
-    pending: Pending,
-}
-
 pub(crate) struct IoxClient {
     client: Client<Svc, [Line64], RequestHeader, [Line64], ResponseHeader>,
     loan: Option<Loaned>,
-    pending: [Option<Outstanding>; MAX_PENDING],
+    calls: Calls<Pending>,
     listener: Listener<Svc>,
     provider: Notifier<Svc>,
     methods: Vec<MethodDecl>,
     caller: u16,
-    next_call: u64,
     wait: CallWait,
     node: Arc<Mutex<Node<Svc>>>,
     counters: Arc<PortCounters>,
@@ -108,49 +98,39 @@ impl IoxClient {
         IoxClient {
             client,
             loan: None,
-            pending: Default::default(),
+            calls: Calls::default(),
             listener,
             provider,
             methods,
             caller,
-            next_call: 1,
             wait,
             node,
-            counters: Arc::new(PortCounters::default()),
+            counters: counters(),
             factory,
             _events: events,
         }
     }
 
     fn fail(&self, e: PortSendError) -> PortSendError {
-        PortCounters::bump(&self.counters.send_failures);
-        e
-    }
-
-    fn slot_of(&self, call: CallId) -> Option<usize> {
-        let slot = (call.0 & 0xff) as usize;
-        match self.pending.get(slot) {
-            Some(Some(o)) if o.call == call.0 >> 8 => Some(slot),
-            _ => None,
-        }
+        send_failed(&self.counters, e)
     }
 
     /// Takes the response of the call in `slot` if it has arrived.
     fn take(&mut self, slot: usize, out: &mut [u8]) -> Result<Option<usize>, PortCallError> {
-        let Some(o) = self.pending[slot].as_ref() else {
+        let Some((call, pending)) = self.calls.get(slot) else {
             return Err(PortCallError::UnknownCall);
         };
         loop {
-            let r = match o.pending.receive() {
+            let r = match pending.receive() {
                 Ok(Some(r)) => r,
                 Ok(None) => break,
                 Err(_) => {
-                    self.pending[slot] = None;
+                    self.calls.remove(slot);
                     return Err(PortCallError::Receive(PortReceiveError::TransportFailure));
                 }
             };
             let h = *r.user_header();
-            if h.call != o.call {
+            if h.call != call {
                 continue; // a late answer of a cancelled call that reused the slot
             }
             let lines = r.payload();
@@ -169,7 +149,7 @@ impl IoxClient {
                 Ok(Some(n))
             };
             drop(r);
-            self.pending[slot] = None;
+            self.calls.remove(slot);
             if result.is_ok() {
                 PortCounters::bump(&self.counters.received);
             }
@@ -177,9 +157,9 @@ impl IoxClient {
         }
         // `is_connected` is also false while the response channel is still being set up, so
         // only believe it when the service has no provider at all (it died and was cleaned up).
-        if self.factory.dynamic_config().number_of_servers() == 0 && !o.pending.is_connected() {
+        if self.factory.dynamic_config().number_of_servers() == 0 && !pending.is_connected() {
             // No provider holds the request any more, and none answered.
-            self.pending[slot] = None;
+            self.calls.remove(slot);
             return Err(PortCallError::NoProvider);
         }
         Ok(None)
@@ -192,19 +172,10 @@ impl IoxClient {
 
 impl RawClient for IoxClient {
     fn loan_request(&mut self, method: u16, len: usize) -> Result<RawLoan, PortSendError> {
-        let Some(m) = self.methods.get(usize::from(method)) else {
-            return Err(self.fail(PortSendError::TransportFailure));
+        let (m, bytes) = match check_request(&self.methods, method, len, self.loan.is_some()) {
+            Ok(v) => v,
+            Err(e) => return Err(self.fail(e)),
         };
-        if m.request.slice && len > m.max_len.max(1) {
-            return Err(self.fail(PortSendError::TooLarge {
-                requested: len,
-                max: m.max_len,
-            }));
-        }
-        if self.loan.is_some() {
-            return Err(self.fail(PortSendError::OutOfSamples));
-        }
-        let bytes = m.request.bytes_for(len);
         let mut r = match self.client.loan_slice_uninit(lines_for(bytes)) {
             Ok(r) => r,
             Err(LoanError::ExceedsMaxLoanSize) => {
@@ -237,15 +208,13 @@ impl RawClient for IoxClient {
         let Some(mut r) = self.loan.take() else {
             return Err(self.fail(PortSendError::TransportFailure));
         };
-        let Some(slot) = self.pending.iter().position(Option::is_none) else {
-            return Err(self.fail(PortSendError::OutOfSamples));
+        let slot = match self.calls.free() {
+            Ok(s) => s,
+            Err(e) => return Err(self.fail(e)),
         };
         let method = r.user_header().method;
-        let bytes = self
-            .methods
-            .get(usize::from(method))
-            .map_or(0, |m| m.request.bytes_for(len));
-        let call = self.next_call;
+        let bytes = request_bytes(&self.methods, method, len);
+        let call = self.calls.next_number();
         *r.user_header_mut() = RequestHeader {
             method,
             caller: self.caller,
@@ -267,11 +236,10 @@ impl RawClient for IoxClient {
         if pending.number_of_server_connections() == 0 {
             return Err(self.fail(PortSendError::TransportFailure));
         }
-        self.next_call += 1;
-        self.pending[slot] = Some(Outstanding { call, pending });
+        let id = self.calls.insert(slot, pending);
         PortCounters::bump(&self.counters.sent);
         let _ = self.provider.notify_with_custom_event_id(EVENT_ARRIVED);
-        Ok(CallId((call << 8) | slot as u64))
+        Ok(id)
     }
 
     fn discard_request(&mut self, _loan: RawLoan) {
@@ -283,7 +251,7 @@ impl RawClient for IoxClient {
         call: CallId,
         out: &mut [u8],
     ) -> Result<Option<usize>, PortCallError> {
-        let Some(slot) = self.slot_of(call) else {
+        let Some(slot) = self.calls.slot_of(call) else {
             return Err(PortCallError::UnknownCall);
         };
         self.take(slot, out)
@@ -295,7 +263,7 @@ impl RawClient for IoxClient {
         out: &mut [u8],
         timeout: Duration,
     ) -> Result<usize, PortCallError> {
-        let Some(slot) = self.slot_of(call) else {
+        let Some(slot) = self.calls.slot_of(call) else {
             return Err(PortCallError::UnknownCall);
         };
         let start = MonoTime::now();
@@ -331,7 +299,7 @@ impl RawClient for IoxClient {
             Ok(Some(n)) => Ok(n),
             Err(e) => Err(e),
             Ok(None) => {
-                self.pending[slot] = None;
+                self.calls.remove(slot);
                 if cleaned > 0 || self.provider_count() == 0 {
                     Err(PortCallError::NoProvider)
                 } else {
@@ -342,9 +310,7 @@ impl RawClient for IoxClient {
     }
 
     fn cancel(&mut self, call: CallId) {
-        if let Some(slot) = self.slot_of(call) {
-            self.pending[slot] = None;
-        }
+        self.calls.cancel(call);
     }
 
     fn is_connected(&self) -> bool {

@@ -10,14 +10,15 @@
 //! | the port service thread | event `opros/ctl/<node id>` (commands, stop) |
 
 pub mod client;
+pub(crate) mod open;
 pub mod pool;
+pub(crate) mod ports;
 pub(crate) mod publisher;
 pub(crate) mod server;
 pub mod service;
 pub(crate) mod subscriber;
 pub mod thread;
 
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use iceoryx2::node::Node;
@@ -25,28 +26,25 @@ use iceoryx2::port::event_id::EventId;
 use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::service::attribute::{AttributeSet, AttributeSpecifier, AttributeVerifier};
 use iceoryx2::service::service_name::ServiceName;
-use rt_executor::port::{PayloadType, PortOpenError, ServiceDecl};
+use rt_executor::port::PortOpenError;
 
+pub use crate::common::Line64;
+use crate::common::{TypeKey, open_err};
 use crate::table::Endpoint;
+pub use ports::{
+    ShmPorts, ShmPortsBuilder, ShmPortsError, remove_namespace, root_dir, shm_prefix, shm_usage,
+};
 pub use service::PooledIpc;
 
 /// The service variant of every port.
 pub(crate) type Svc = PooledIpc;
 
-/// One 64-byte line: the element of every payload, so that payloads are 64-byte aligned without
-/// padding each byte (iceoryx2's `payload_alignment` on `[u8]` pads every element).
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[repr(C)]
-#[repr(align(64))]
-#[type_name("opros::Line64")]
-pub struct Line64(pub [u8; 64]);
-
-/// Bytes of one [`Line64`].
-pub(crate) const LINE: usize = 64;
-
-/// Lines needed for `bytes` (at least one: iceoryx2 does not loan empty slices of a port).
-pub(crate) fn lines_for(bytes: usize) -> usize {
-    bytes.div_ceil(LINE).max(1)
+// SAFETY: `Line64` is `#[repr(C)]` 64 plain bytes (no pointers, no padding, every bit pattern
+// valid), the same layout in every process that names it `opros::Line64`.
+unsafe impl ZeroCopySend for Line64 {
+    unsafe fn type_name() -> &'static str {
+        "opros::Line64"
+    }
 }
 
 /// The user header of every data/event sample.
@@ -137,70 +135,7 @@ pub(crate) fn caller_event(required: &Endpoint) -> String {
 
 pub(crate) fn service_name(name: &str, at: &Endpoint) -> Result<ServiceName, PortOpenError> {
     ServiceName::new(name)
-        .map_err(|e| transport_err(at, format!("invalid service name '{name}': {e:?}")))
-}
-
-/// A cold-path transport error for `at`.
-pub(crate) fn transport_err(at: &Endpoint, message: impl Into<String>) -> PortOpenError {
-    PortOpenError::Transport {
-        component: at.component.clone(),
-        port: at.port.clone(),
-        message: message.into(),
-    }
-}
-
-/// A new publisher/server incarnation id: the process id and the time, so that a restarted
-/// process never reuses one.
-pub(crate) fn new_epoch() -> u64 {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let pid = u64::from(std::process::id());
-    let now = rt_executor::MonoTime::now().as_nanos();
-    (pid << 40) ^ now ^ (COUNTER.fetch_add(1, Ordering::Relaxed) << 20)
-}
-
-/// The type description two ends compare: (type name, layout).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub(crate) struct TypeKey {
-    pub name: String,
-    pub layout: String,
-}
-
-impl TypeKey {
-    pub(crate) fn of_payload(p: &PayloadType) -> TypeKey {
-        TypeKey {
-            name: p.name.clone(),
-            layout: format!(
-                "size={};align={};{}",
-                p.element_size,
-                p.element_align,
-                if p.slice { "slice" } else { "value" }
-            ),
-        }
-    }
-
-    pub(crate) fn of_service(s: &ServiceDecl) -> TypeKey {
-        let sig = s
-            .methods
-            .iter()
-            .map(|m| format!("{}({})->{}", m.name, m.request.name, m.response.name))
-            .collect::<Vec<_>>()
-            .join(",");
-        let layout = if sig.len() <= 200 {
-            sig
-        } else {
-            format!("signature#{:016x}", fnv1a(sig.as_bytes()))
-        };
-        TypeKey {
-            name: s.service_type.clone(),
-            layout,
-        }
-    }
-}
-
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
+        .map_err(|e| open_err(at, format!("invalid service name '{name}': {e:?}")))
 }
 
 const ATTR_TYPE: &str = "opros.type";
@@ -208,61 +143,41 @@ const ATTR_LAYOUT: &str = "opros.layout";
 const ATTR_CREATOR: &str = "opros.creator";
 
 fn attr_err(at: &Endpoint, what: &str) -> PortOpenError {
-    transport_err(
+    open_err(
         at,
         format!("cannot express '{what}' as an iceoryx2 attribute (ASCII, at most 256 bytes)"),
     )
 }
 
+/// `key` and `value` as an iceoryx2 attribute pair.
+fn attr<K, V>(at: &Endpoint, key: &str, value: &str) -> Result<(K, V), PortOpenError>
+where
+    for<'a> K: TryFrom<&'a str>,
+    for<'a> V: TryFrom<&'a str>,
+{
+    let k = K::try_from(key).map_err(|_| attr_err(at, key))?;
+    let v = V::try_from(value).map_err(|_| attr_err(at, value))?;
+    Ok((k, v))
+}
+
 pub(crate) fn verifier(at: &Endpoint, t: &TypeKey) -> Result<AttributeVerifier, PortOpenError> {
-    let k1 = ATTR_TYPE.try_into().map_err(|_| attr_err(at, ATTR_TYPE))?;
-    let v1 = t
-        .name
-        .as_str()
-        .try_into()
-        .map_err(|_| attr_err(at, &t.name))?;
-    let k2 = ATTR_LAYOUT
-        .try_into()
-        .map_err(|_| attr_err(at, ATTR_LAYOUT))?;
-    let v2 = t
-        .layout
-        .as_str()
-        .try_into()
-        .map_err(|_| attr_err(at, &t.layout))?;
+    let (k1, v1) = attr(at, ATTR_TYPE, &t.name)?;
+    let (k2, v2) = attr(at, ATTR_LAYOUT, &t.layout)?;
     AttributeVerifier::new()
         .require(&k1, &v1)
         .and_then(|v| v.require(&k2, &v2))
-        .map_err(|e| transport_err(at, format!("attributes: {e:?}")))
+        .map_err(|e| open_err(at, format!("attributes: {e:?}")))
 }
 
 pub(crate) fn specifier(at: &Endpoint, t: &TypeKey) -> Result<AttributeSpecifier, PortOpenError> {
-    let k1 = ATTR_TYPE.try_into().map_err(|_| attr_err(at, ATTR_TYPE))?;
-    let v1 = t
-        .name
-        .as_str()
-        .try_into()
-        .map_err(|_| attr_err(at, &t.name))?;
-    let k2 = ATTR_LAYOUT
-        .try_into()
-        .map_err(|_| attr_err(at, ATTR_LAYOUT))?;
-    let v2 = t
-        .layout
-        .as_str()
-        .try_into()
-        .map_err(|_| attr_err(at, &t.layout))?;
-    let k3 = ATTR_CREATOR
-        .try_into()
-        .map_err(|_| attr_err(at, ATTR_CREATOR))?;
-    let creator = at.to_string();
-    let v3 = creator
-        .as_str()
-        .try_into()
-        .map_err(|_| attr_err(at, &creator))?;
+    let (k1, v1) = attr(at, ATTR_TYPE, &t.name)?;
+    let (k2, v2) = attr(at, ATTR_LAYOUT, &t.layout)?;
+    let (k3, v3) = attr(at, ATTR_CREATOR, &at.to_string())?;
     AttributeSpecifier::new()
         .define(&k1, &v1)
         .and_then(|s| s.define(&k2, &v2))
         .and_then(|s| s.define(&k3, &v3))
-        .map_err(|e| transport_err(at, format!("attributes: {e:?}")))
+        .map_err(|e| open_err(at, format!("attributes: {e:?}")))
 }
 
 /// Reads (creator, type) back from a service's attributes.
@@ -293,38 +208,12 @@ pub(crate) fn incompatible(
     attrs: &AttributeSet,
 ) -> PortOpenError {
     let (creator, theirs) = read_attrs(attrs);
-    // Same name: the layouts differ, so show them.
-    let same_name = theirs.name == mine.name;
-    let show = |t: &TypeKey| {
-        if t.name.is_empty() {
-            "an untyped service".to_string()
-        } else if same_name {
-            format!("{} [{}]", t.name, t.layout)
-        } else {
-            t.name.clone()
-        }
-    };
-    let (mine_s, theirs_s) = (show(mine), show(&theirs));
     let creator = if creator.is_empty() {
         "the existing service".to_string()
     } else {
         creator
     };
-    if me_is_source {
-        PortOpenError::Incompatible {
-            from_port: me.to_string(),
-            from_type: mine_s,
-            to_port: creator,
-            to_type: theirs_s,
-        }
-    } else {
-        PortOpenError::Incompatible {
-            from_port: creator,
-            from_type: theirs_s,
-            to_port: me.to_string(),
-            to_type: mine_s,
-        }
-    }
+    crate::common::incompatible(me, mine, creator, &theirs, me_is_source)
 }
 
 /// How an open of a typed service went.
@@ -353,7 +242,7 @@ pub(crate) fn open_or_create_typed<F, EO: std::fmt::Debug, EC: std::fmt::Debug>(
                 Ok(f) => return Ok(OpenOutcome::Ok(f)),
                 Err((true, _)) => continue, // created by someone else meanwhile: open it
                 Err((false, e)) => {
-                    return Err(transport_err(at, format!("cannot create {what}: {e:?}")));
+                    return Err(open_err(at, format!("cannot create {what}: {e:?}")));
                 }
             },
             Err((false, e)) => {
@@ -372,11 +261,11 @@ pub(crate) fn open_or_create_typed<F, EO: std::fmt::Debug, EC: std::fmt::Debug>(
                     std::thread::sleep(Duration::from_millis(2));
                     continue;
                 }
-                return Err(transport_err(at, format!("cannot open {what}: {e:?}")));
+                return Err(open_err(at, format!("cannot open {what}: {e:?}")));
             }
         }
     }
-    Err(transport_err(
+    Err(open_err(
         at,
         format!("cannot open or create {what}: it keeps appearing and disappearing"),
     ))
@@ -433,7 +322,7 @@ pub(crate) fn open_event(
             }
         }
     }
-    Err(transport_err(
+    Err(open_err(
         at,
         format!("cannot open event service '{name}': {last}"),
     ))

@@ -12,7 +12,9 @@ use iceoryx2::prelude::PortFactory;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use rt_executor::port::{PortCounters, PortSendError, RawLoan, RawPublisher};
 
-use super::{EVENT_ARRIVED, LINE, Line64, SampleHeader, Svc, lines_for};
+use super::{EVENT_ARRIVED, SampleHeader, Svc};
+use crate::common::slots::Slots;
+use crate::common::{LINE, Line64, Payload, counters, lines_for, new_epoch, send_failed};
 
 type Loaned = SampleMutUninit<Svc, [MaybeUninit<Line64>], SampleHeader>;
 
@@ -22,7 +24,7 @@ pub(crate) const MAX_LOANS: usize = 2;
 pub(crate) struct IoxPublisher {
     publisher: Publisher<Svc, [Line64], SampleHeader>,
     notifier: Notifier<Svc>,
-    loans: [Option<Loaned>; MAX_LOANS],
+    loans: Slots<Loaned, MAX_LOANS>,
     counters: Arc<PortCounters>,
     epoch: u64,
     started_ns: u64,
@@ -30,9 +32,7 @@ pub(crate) struct IoxPublisher {
     subscribers_seen: usize,
     join_seq: u64,
     join_ns: u64,
-    element_size: usize,
-    slice: bool,
-    max_len: usize,
+    payload: Payload,
     // Keep the services open for as long as the port lives.
     _data: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
         Svc,
@@ -50,7 +50,6 @@ pub(crate) struct IoxPublisher {
 unsafe impl Send for IoxPublisher {}
 
 impl IoxPublisher {
-    #[allow(clippy::too_many_arguments)]
     pub(crate) fn new(
         publisher: Publisher<Svc, [Line64], SampleHeader>,
         notifier: Notifier<Svc>,
@@ -60,66 +59,47 @@ impl IoxPublisher {
             SampleHeader,
         >,
         event: iceoryx2::service::port_factory::event::PortFactory<Svc>,
-        element_size: usize,
-        slice: bool,
-        max_len: usize,
+        payload: Payload,
     ) -> Self {
         IoxPublisher {
             publisher,
             notifier,
-            loans: [None, None],
-            counters: Arc::new(PortCounters::default()),
-            epoch: super::new_epoch(),
+            loans: Slots::default(),
+            counters: counters(),
+            epoch: new_epoch(),
             started_ns: rt_executor::MonoTime::now().as_nanos(),
             seq: 0,
             subscribers_seen: 0,
             join_seq: 0,
             join_ns: 0,
-            element_size,
-            slice,
-            max_len,
+            payload,
             _data: data,
             _event: event,
         }
     }
 
-    fn bytes_for(&self, len: usize) -> usize {
-        if self.slice {
-            self.element_size * len
-        } else {
-            self.element_size
-        }
-    }
-
     fn fail(&self, e: PortSendError) -> PortSendError {
-        PortCounters::bump(&self.counters.send_failures);
-        e
+        send_failed(&self.counters, e)
     }
 }
 
 impl RawPublisher for IoxPublisher {
     #[inline]
     fn loan(&mut self, len: usize) -> Result<RawLoan, PortSendError> {
-        if self.slice && len > self.max_len {
-            return Err(self.fail(PortSendError::TooLarge {
-                requested: len,
-                max: self.max_len,
-            }));
+        if let Err(e) = self.payload.check_len(len) {
+            return Err(self.fail(e));
         }
-        let Some(slot) = self.loans.iter().position(Option::is_none) else {
+        let Some(slot) = self.loans.free() else {
             return Err(self.fail(PortSendError::OutOfSamples));
         };
-        let bytes = self.bytes_for(len);
+        let bytes = self.payload.bytes_for(len);
         let mut sample = match self.publisher.loan_slice_uninit(lines_for(bytes)) {
             Ok(s) => s,
             Err(LoanError::OutOfMemory | LoanError::ExceedsMaxLoans) => {
                 return Err(self.fail(PortSendError::OutOfSamples));
             }
             Err(LoanError::ExceedsMaxLoanSize) => {
-                return Err(self.fail(PortSendError::TooLarge {
-                    requested: len,
-                    max: self.max_len,
-                }));
+                return Err(self.fail(self.payload.too_large(len)));
             }
             Err(_) => return Err(self.fail(PortSendError::TransportFailure)),
         };
@@ -128,7 +108,7 @@ impl RawPublisher for IoxPublisher {
         let Some(ptr) = NonNull::new(payload.as_mut_ptr().cast::<u8>()) else {
             return Err(self.fail(PortSendError::TransportFailure));
         };
-        self.loans[slot] = Some(sample);
+        self.loans.put(slot, sample);
         Ok(RawLoan {
             ptr,
             bytes: available,
@@ -139,19 +119,12 @@ impl RawPublisher for IoxPublisher {
 
     #[inline]
     fn send(&mut self, loan: RawLoan, len: usize) -> Result<(), PortSendError> {
-        let bytes = self.bytes_for(len);
-        let Some(mut sample) = self
-            .loans
-            .get_mut(loan.handle as usize)
-            .and_then(Option::take)
-        else {
+        let bytes = self.payload.bytes_for(len);
+        let Some(mut sample) = self.loans.take(loan.handle) else {
             return Err(self.fail(PortSendError::TransportFailure));
         };
         if bytes > sample.payload().len() * LINE {
-            return Err(self.fail(PortSendError::TooLarge {
-                requested: len,
-                max: self.max_len,
-            }));
+            return Err(self.fail(self.payload.too_large(len)));
         }
         let now = rt_executor::MonoTime::now().as_nanos();
         // One atomic load: has an input joined (or left) since the last send?
@@ -193,9 +166,7 @@ impl RawPublisher for IoxPublisher {
 
     #[inline]
     fn discard(&mut self, loan: RawLoan) {
-        if let Some(slot) = self.loans.get_mut(loan.handle as usize) {
-            *slot = None;
-        }
+        self.loans.take(loan.handle);
     }
 
     fn counters(&self) -> &Arc<PortCounters> {

@@ -13,18 +13,16 @@ use rt_executor::port::{PortCounters, PortReceiveError, PortSendError, RawReques
 
 use super::thread::WakeRegistration;
 use super::{
-    EVENT_ARRIVED, FLAG_NOTIFY_CALLER, LINE, Line64, RequestHeader, ResponseHeader, STATUS_FAILED,
-    STATUS_OK, Svc, lines_for,
+    EVENT_ARRIVED, FLAG_NOTIFY_CALLER, RequestHeader, ResponseHeader, STATUS_FAILED, STATUS_OK, Svc,
 };
+use crate::common::slots::{MAX_HELD_REQUESTS, Slots};
+use crate::common::{LINE, Line64, counters, lines_for};
 
 type Active = ActiveRequest<Svc, [Line64], RequestHeader, [Line64], ResponseHeader>;
 
-/// Requests a server holds at once (the engine answers each before taking the next).
-pub(crate) const MAX_HELD_REQUESTS: usize = 4;
-
 pub(crate) struct IoxServer {
     server: Server<Svc, [Line64], RequestHeader, [Line64], ResponseHeader>,
-    held: [Option<Active>; MAX_HELD_REQUESTS],
+    held: Slots<Active, MAX_HELD_REQUESTS>,
     /// The response events of the callers, by caller index.
     callers: Vec<Option<Notifier<Svc>>>,
     max_response: usize,
@@ -63,10 +61,10 @@ impl IoxServer {
     ) -> Self {
         IoxServer {
             server,
-            held: Default::default(),
+            held: Slots::default(),
             callers,
             max_response,
-            counters: Arc::new(PortCounters::default()),
+            counters: counters(),
             _factory: factory,
             _events: events,
             _wake: wake,
@@ -79,11 +77,7 @@ impl IoxServer {
         status: u32,
         response: &[u8],
     ) -> Result<(), PortSendError> {
-        let Some(active) = self
-            .held
-            .get_mut(request.handle as usize)
-            .and_then(Option::take)
-        else {
+        let Some(active) = self.held.take(request.handle) else {
             return Err(PortSendError::TransportFailure);
         };
         if response.len() > self.max_response {
@@ -144,7 +138,7 @@ fn answer_with(active: &Active, status: u32, response: &[u8]) -> Result<(), Port
 
 impl RawServer for IoxServer {
     fn receive(&mut self) -> Result<Option<RawRequest>, PortReceiveError> {
-        let Some(slot) = self.held.iter().position(Option::is_none) else {
+        let Some(slot) = self.held.free() else {
             return Ok(None);
         };
         loop {
@@ -163,7 +157,7 @@ impl RawServer for IoxServer {
             let Some(ptr) = NonNull::new(lines.as_ptr().cast::<u8>().cast_mut()) else {
                 return Err(PortReceiveError::TransportFailure);
             };
-            self.held[slot] = Some(active);
+            self.held.put(slot, active);
             PortCounters::bump(&self.counters.received);
             return Ok(Some(RawRequest {
                 method: h.method,

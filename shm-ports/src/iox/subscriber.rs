@@ -19,7 +19,8 @@ use rt_executor::port::{InputPolicy, PortCounters, PortReceiveError, RawSample, 
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 
 use super::thread::WakeRegistration;
-use super::{LINE, Line64, SampleHeader, Svc};
+use super::{SampleHeader, Svc};
+use crate::common::{LINE, Line64};
 
 type Received = Sample<Svc, [Line64], SampleHeader>;
 

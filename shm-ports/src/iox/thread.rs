@@ -18,11 +18,11 @@ use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder};
-use rt_executor::SchedPolicy;
 use rt_executor::port::Wake;
-use rt_executor::realtime::{RtObtained, ThreadRtRequest, apply_to_current_thread};
+use rt_executor::realtime::RtObtained;
 
 use super::{EVENT_COMMAND, Svc};
+use crate::common::thread::ServiceThreadConfig;
 
 /// A listener on its way to the port service thread.
 pub(crate) struct SendListener(pub(crate) Listener<Svc>);
@@ -37,34 +37,6 @@ pub(crate) struct SendNotifier(pub(crate) Notifier<Svc>);
 // SAFETY: a `Notifier` owns its `PoolRc` state alone; it is only used under the mutex of
 // `ThreadLink::ctl`, so one thread at a time touches it, with the mutex ordering the accesses.
 unsafe impl Send for SendNotifier {}
-
-/// Scheduling and housekeeping of the port service thread.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ServiceThreadConfig {
-    /// Scheduling policy (`SCHED_FIFO` for realtime event handling).
-    pub policy: SchedPolicy,
-    /// Priority (1..=99 for FIFO/RR; ignored for OTHER).
-    pub priority: u8,
-    /// Core to pin the thread to.
-    pub core: Option<usize>,
-    /// How often dead peers are looked for and their resources removed (zero: never by this
-    /// thread; ports still clean up when they are created and when a call times out).
-    pub cleanup_interval: Duration,
-    /// Stack bytes to prefault.
-    pub prefault_stack: usize,
-}
-
-impl Default for ServiceThreadConfig {
-    fn default() -> Self {
-        ServiceThreadConfig {
-            policy: SchedPolicy::Other,
-            priority: 0,
-            core: None,
-            cleanup_interval: Duration::from_millis(500),
-            prefault_stack: 256 * 1024,
-        }
-    }
-}
 
 /// What the port service thread has done.
 #[derive(Debug, Default)]
@@ -174,15 +146,7 @@ pub(crate) fn run(
     config: ServiceThreadConfig,
     stats: Arc<ServiceThreadStats>,
 ) {
-    let obtained = apply_to_current_thread(&ThreadRtRequest {
-        policy: config.policy,
-        priority: config.priority,
-        core: config.core,
-        prefault_stack: config.prefault_stack,
-    });
-    if let Ok(mut g) = stats.obtained.lock() {
-        *g = Some(obtained);
-    }
+    config.apply(&stats.obtained);
     let ctl = ctl.0;
     let mut entries: Vec<Entry> = Vec::new();
     'outer: loop {

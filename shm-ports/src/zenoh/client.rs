@@ -10,7 +10,7 @@
 //!   provider is not running, or its link closed: a killed process' socket is closed by its
 //!   kernel, so Zenoh ends the query at once);
 //! * nothing within the wait's timeout, or Zenoh's own query timeout
-//!   ([`super::ZenohTransportBuilder::query_timeout`]): [`PortCallError::Timeout`].
+//!   ([`super::ZenohPortsBuilder::query_timeout`]): [`PortCallError::Timeout`].
 //!
 //! `wait_response` sleeps on the call's channel (no spinning); `poll_response` never blocks.
 
@@ -24,35 +24,24 @@ use rt_executor::port::{
 use zenoh::Wait;
 use zenoh::bytes::ZBytes;
 use zenoh::handlers::{FifoChannel, FifoChannelHandler};
-use zenoh::liveliness::LivelinessToken;
-use zenoh::pubsub::Subscriber;
 use zenoh::query::{Querier, Reply};
 
-use super::AlignedBuf;
 use super::wire::{CallHeader, ZENOH_TIMEOUT};
-
-/// Calls a required port can have outstanding at once.
-pub(crate) const MAX_PENDING: usize = 4;
-
-struct Outstanding {
-    call: u64,
-    replies: FifoChannelHandler<Reply>,
-}
+use super::{AlignedBuf, Keep, copy_payload};
+use crate::common::slots::{Calls, check_request, request_bytes};
+use crate::common::{counters, max_request_bytes, send_failed};
 
 pub(crate) struct ZenohClient {
     querier: Querier<'static>,
     buf: AlignedBuf,
     max_request: usize,
     loan: Option<(u16, usize)>,
-    pending: [Option<Outstanding>; MAX_PENDING],
+    calls: Calls<FifoChannelHandler<Reply>>,
     methods: Vec<MethodDecl>,
     caller: u16,
-    next_call: u64,
     type_hash: u64,
     counters: Arc<PortCounters>,
-    _token: LivelinessToken,
-    _watch: Vec<Subscriber<()>>,
-    _session: zenoh::Session,
+    _keep: Keep,
 }
 
 impl ZenohClient {
@@ -61,43 +50,25 @@ impl ZenohClient {
         methods: Vec<MethodDecl>,
         caller: u16,
         type_hash: u64,
-        token: LivelinessToken,
-        watch: Vec<Subscriber<()>>,
-        session: zenoh::Session,
+        keep: Keep,
     ) -> Self {
-        let max_request = methods
-            .iter()
-            .map(|m| m.request.bytes_for(m.max_len.max(1)))
-            .max()
-            .unwrap_or(0);
+        let max_request = max_request_bytes(&methods);
         ZenohClient {
             querier,
             buf: AlignedBuf::up_to(max_request),
             max_request,
             loan: None,
-            pending: Default::default(),
+            calls: Calls::default(),
             methods,
             caller,
-            next_call: 1,
             type_hash,
-            counters: Arc::new(PortCounters::default()),
-            _token: token,
-            _watch: watch,
-            _session: session,
+            counters: counters(),
+            _keep: keep,
         }
     }
 
     fn fail(&self, e: PortSendError) -> PortSendError {
-        PortCounters::bump(&self.counters.send_failures);
-        e
-    }
-
-    fn slot_of(&self, call: CallId) -> Option<usize> {
-        let slot = (call.0 & 0xff) as usize;
-        match self.pending.get(slot) {
-            Some(Some(o)) if o.call == call.0 >> 8 => Some(slot),
-            _ => None,
-        }
+        send_failed(&self.counters, e)
     }
 
     /// Turns one reply into the call's result.
@@ -107,7 +78,7 @@ impl ZenohClient {
         reply: Reply,
         out: &mut [u8],
     ) -> Result<usize, PortCallError> {
-        self.pending[slot] = None;
+        self.calls.remove(slot);
         match reply.result() {
             Ok(sample) => {
                 let p = sample.payload();
@@ -116,11 +87,7 @@ impl ZenohClient {
                     PortCounters::bump(&self.counters.malformed);
                     return Err(PortCallError::Receive(PortReceiveError::Malformed));
                 }
-                let mut at = 0;
-                for s in p.slices() {
-                    out[at..at + s.len()].copy_from_slice(s);
-                    at += s.len();
-                }
+                copy_payload(p, out);
                 PortCounters::bump(&self.counters.received);
                 Ok(n)
             }
@@ -134,19 +101,10 @@ impl ZenohClient {
 
 impl RawClient for ZenohClient {
     fn loan_request(&mut self, method: u16, len: usize) -> Result<RawLoan, PortSendError> {
-        let Some(m) = self.methods.get(usize::from(method)) else {
-            return Err(self.fail(PortSendError::TransportFailure));
+        let (m, bytes) = match check_request(&self.methods, method, len, self.loan.is_some()) {
+            Ok(v) => v,
+            Err(e) => return Err(self.fail(e)),
         };
-        if m.request.slice && len > m.max_len.max(1) {
-            return Err(self.fail(PortSendError::TooLarge {
-                requested: len,
-                max: m.max_len,
-            }));
-        }
-        if self.loan.is_some() {
-            return Err(self.fail(PortSendError::OutOfSamples));
-        }
-        let bytes = m.request.bytes_for(len);
         if !self.buf.reserve(bytes, self.max_request) {
             return Err(self.fail(PortSendError::TooLarge {
                 requested: len,
@@ -166,20 +124,18 @@ impl RawClient for ZenohClient {
         let Some((method, _)) = self.loan.take() else {
             return Err(self.fail(PortSendError::TransportFailure));
         };
-        let Some(slot) = self.pending.iter().position(Option::is_none) else {
-            return Err(self.fail(PortSendError::OutOfSamples));
+        let slot = match self.calls.free() {
+            Ok(s) => s,
+            Err(e) => return Err(self.fail(e)),
         };
-        let bytes = self
-            .methods
-            .get(usize::from(method))
-            .map_or(0, |m| m.request.bytes_for(len));
+        let bytes = request_bytes(&self.methods, method, len);
         if bytes > self.buf.capacity() {
             return Err(self.fail(PortSendError::TooLarge {
                 requested: len,
                 max: self.buf.capacity(),
             }));
         }
-        let call = self.next_call;
+        let call = self.calls.next_number();
         let header = CallHeader {
             method,
             caller: self.caller,
@@ -198,10 +154,9 @@ impl RawClient for ZenohClient {
             Ok(r) => r,
             Err(_) => return Err(self.fail(PortSendError::TransportFailure)),
         };
-        self.next_call += 1;
-        self.pending[slot] = Some(Outstanding { call, replies });
+        let id = self.calls.insert(slot, replies);
         PortCounters::bump(&self.counters.sent);
-        Ok(CallId((call << 8) | slot as u64))
+        Ok(id)
     }
 
     fn discard_request(&mut self, _loan: RawLoan) {
@@ -213,11 +168,11 @@ impl RawClient for ZenohClient {
         call: CallId,
         out: &mut [u8],
     ) -> Result<Option<usize>, PortCallError> {
-        let Some(slot) = self.slot_of(call) else {
+        let Some(slot) = self.calls.slot_of(call) else {
             return Err(PortCallError::UnknownCall);
         };
-        let r = match &self.pending[slot] {
-            Some(o) => o.replies.try_recv(),
+        let r = match self.calls.get(slot) {
+            Some((_, replies)) => replies.try_recv(),
             None => return Err(PortCallError::UnknownCall),
         };
         match r {
@@ -225,7 +180,7 @@ impl RawClient for ZenohClient {
             Ok(None) => Ok(None),
             Err(_) => {
                 // The query ended without a reply: nobody answers this key.
-                self.pending[slot] = None;
+                self.calls.remove(slot);
                 Err(PortCallError::NoProvider)
             }
         }
@@ -237,31 +192,24 @@ impl RawClient for ZenohClient {
         out: &mut [u8],
         timeout: Duration,
     ) -> Result<usize, PortCallError> {
-        let Some(slot) = self.slot_of(call) else {
+        let Some(slot) = self.calls.slot_of(call) else {
             return Err(PortCallError::UnknownCall);
         };
         let deadline = Instant::now() + timeout;
-        let r = match &self.pending[slot] {
-            Some(o) => o.replies.recv_deadline(deadline),
+        let r = match self.calls.get(slot) {
+            Some((_, replies)) => replies.recv_deadline(deadline),
             None => return Err(PortCallError::UnknownCall),
         };
+        self.calls.remove(slot);
         match r {
             Ok(Some(reply)) => self.finish(slot, reply, out),
-            Ok(None) => {
-                self.pending[slot] = None;
-                Err(PortCallError::Timeout)
-            }
-            Err(_) => {
-                self.pending[slot] = None;
-                Err(PortCallError::NoProvider)
-            }
+            Ok(None) => Err(PortCallError::Timeout),
+            Err(_) => Err(PortCallError::NoProvider),
         }
     }
 
     fn cancel(&mut self, call: CallId) {
-        if let Some(slot) = self.slot_of(call) {
-            self.pending[slot] = None;
-        }
+        self.calls.cancel(call);
     }
 
     fn is_connected(&self) -> bool {

@@ -15,9 +15,9 @@ use std::sync::{Arc, Mutex, OnceLock, Weak};
 use std::time::Duration;
 
 use rt_executor::port::Wake;
-use rt_executor::realtime::{RtObtained, ThreadRtRequest, apply_to_current_thread};
+use rt_executor::realtime::RtObtained;
 
-use crate::iox::thread::ServiceThreadConfig;
+use crate::common::thread::ServiceThreadConfig;
 
 /// What the Zenoh port service thread has done.
 #[derive(Debug, Default)]
@@ -147,15 +147,7 @@ impl Dispatcher {
     }
 
     fn run(&self, config: ServiceThreadConfig) {
-        let obtained = apply_to_current_thread(&ThreadRtRequest {
-            policy: config.policy,
-            priority: config.priority,
-            core: config.core,
-            prefault_stack: config.prefault_stack,
-        });
-        if let Ok(mut g) = self.stats.obtained.lock() {
-            *g = Some(obtained);
-        }
+        config.apply(&self.stats.obtained);
         loop {
             if self.stop.load(Ordering::Acquire) {
                 break;

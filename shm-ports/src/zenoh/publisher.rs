@@ -11,11 +11,11 @@ use std::sync::Arc;
 use rt_executor::port::{PortCounters, PortSendError, RawLoan, RawPublisher};
 use zenoh::Wait;
 use zenoh::bytes::ZBytes;
-use zenoh::liveliness::LivelinessToken;
-use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::pubsub::Publisher;
 
-use super::AlignedBuf;
 use super::wire::DataHeader;
+use super::{AlignedBuf, Keep};
+use crate::common::{Payload, counters, new_epoch, send_failed};
 
 pub(crate) struct ZenohPublisher {
     publisher: Publisher<'static>,
@@ -25,80 +25,48 @@ pub(crate) struct ZenohPublisher {
     epoch: u64,
     seq: u64,
     type_hash: u64,
-    element_size: usize,
-    slice: bool,
-    max_len: usize,
-    max_bytes: usize,
-    _token: LivelinessToken,
-    _watch: Vec<Subscriber<()>>,
-    _session: zenoh::Session,
+    payload: Payload,
+    _keep: Keep,
 }
 
 impl ZenohPublisher {
-    #[allow(clippy::too_many_arguments)]
     pub(crate) fn new(
         publisher: Publisher<'static>,
         type_hash: u64,
-        element_size: usize,
-        slice: bool,
-        max_len: usize,
-        token: LivelinessToken,
-        watch: Vec<Subscriber<()>>,
-        session: zenoh::Session,
+        payload: Payload,
+        keep: Keep,
     ) -> Self {
-        let max_bytes = if slice {
-            element_size * max_len
-        } else {
-            element_size
-        };
         ZenohPublisher {
             publisher,
-            buf: AlignedBuf::up_to(max_bytes),
+            buf: AlignedBuf::up_to(payload.max_bytes()),
             loaned: false,
-            counters: Arc::new(PortCounters::default()),
-            epoch: crate::iox::new_epoch(),
+            counters: counters(),
+            epoch: new_epoch(),
             seq: 0,
             type_hash,
-            element_size,
-            slice,
-            max_len,
-            max_bytes,
-            _token: token,
-            _watch: watch,
-            _session: session,
-        }
-    }
-
-    fn bytes_for(&self, len: usize) -> usize {
-        if self.slice {
-            self.element_size * len
-        } else {
-            self.element_size
+            payload,
+            _keep: keep,
         }
     }
 
     fn fail(&self, e: PortSendError) -> PortSendError {
-        PortCounters::bump(&self.counters.send_failures);
-        e
+        send_failed(&self.counters, e)
     }
 }
 
 impl RawPublisher for ZenohPublisher {
     fn loan(&mut self, len: usize) -> Result<RawLoan, PortSendError> {
-        if self.slice && len > self.max_len {
-            return Err(self.fail(PortSendError::TooLarge {
-                requested: len,
-                max: self.max_len,
-            }));
+        if let Err(e) = self.payload.check_len(len) {
+            return Err(self.fail(e));
         }
         if self.loaned {
             return Err(self.fail(PortSendError::OutOfSamples));
         }
-        if !self.buf.reserve(self.bytes_for(len), self.max_bytes) {
-            return Err(self.fail(PortSendError::TooLarge {
-                requested: len,
-                max: self.max_len,
-            }));
+        if !self
+            .buf
+            .reserve(self.payload.bytes_for(len), self.payload.max_bytes())
+        {
+            return Err(self.fail(self.payload.too_large(len)));
         }
         self.loaned = true;
         Ok(RawLoan {
@@ -114,12 +82,9 @@ impl RawPublisher for ZenohPublisher {
             return Err(self.fail(PortSendError::TransportFailure));
         }
         self.loaned = false;
-        let bytes = self.bytes_for(len);
+        let bytes = self.payload.bytes_for(len);
         if bytes > self.buf.capacity() {
-            return Err(self.fail(PortSendError::TooLarge {
-                requested: len,
-                max: self.max_len,
-            }));
+            return Err(self.fail(self.payload.too_large(len)));
         }
         let header = DataHeader {
             epoch: self.epoch,

@@ -13,16 +13,13 @@ use std::sync::{Arc, Mutex};
 use rt_executor::port::{PortCounters, PortReceiveError, PortSendError, RawRequest, RawServer};
 use zenoh::Wait;
 use zenoh::bytes::ZBytes;
-use zenoh::liveliness::LivelinessToken;
-use zenoh::pubsub::Subscriber;
 use zenoh::query::{Query, Queryable};
 
-use super::AlignedBuf;
 use super::dispatch::WakeRegistration;
 use super::wire::{CallHeader, MALFORMED, REJECTED};
+use super::{AlignedBuf, Keep, copy_payload};
+use crate::common::slots::{MAX_HELD_REQUESTS, Slots};
 
-/// Requests a provided port holds at once (the engine answers each before taking the next).
-pub(crate) const MAX_HELD: usize = 4;
 /// Requests queued before `on_request` takes them.
 pub(crate) const MAX_QUEUED: usize = 64;
 
@@ -61,52 +58,45 @@ impl Backlog {
     }
 }
 
-struct Held {
-    query: Query,
+/// What a provided port accepts.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Limits {
+    /// Methods of the service.
+    pub methods: usize,
+    /// Bytes of the largest request.
+    pub max_request: usize,
+    /// Bytes of the largest response.
+    pub max_response: usize,
+    /// The hash of the service type every request must carry.
+    pub type_hash: u64,
 }
 
 pub(crate) struct ZenohServer {
     backlog: Arc<Backlog>,
-    held: [Option<Held>; MAX_HELD],
-    bufs: [AlignedBuf; MAX_HELD],
-    methods: usize,
-    max_request: usize,
-    max_response: usize,
-    type_hash: u64,
+    held: Slots<Query, MAX_HELD_REQUESTS>,
+    bufs: [AlignedBuf; MAX_HELD_REQUESTS],
+    limits: Limits,
     _queryable: Queryable<()>,
     _wake: WakeRegistration,
-    _token: LivelinessToken,
-    _watch: Vec<Subscriber<()>>,
-    _session: zenoh::Session,
+    _keep: Keep,
 }
 
 impl ZenohServer {
-    #[allow(clippy::too_many_arguments)]
     pub(crate) fn new(
         backlog: Arc<Backlog>,
         queryable: Queryable<()>,
-        methods: usize,
-        max_request: usize,
-        max_response: usize,
-        type_hash: u64,
+        limits: Limits,
         wake: WakeRegistration,
-        token: LivelinessToken,
-        watch: Vec<Subscriber<()>>,
-        session: zenoh::Session,
+        keep: Keep,
     ) -> Self {
         ZenohServer {
             backlog,
-            held: Default::default(),
-            bufs: std::array::from_fn(|_| AlignedBuf::up_to(max_request)),
-            methods,
-            max_request,
-            max_response,
-            type_hash,
+            held: Slots::default(),
+            bufs: std::array::from_fn(|_| AlignedBuf::up_to(limits.max_request)),
+            limits,
             _queryable: queryable,
             _wake: wake,
-            _token: token,
-            _watch: watch,
-            _session: session,
+            _keep: keep,
         }
     }
 
@@ -115,22 +105,17 @@ impl ZenohServer {
         request: RawRequest,
         response: Result<&[u8], &[u8]>,
     ) -> Result<(), PortSendError> {
-        let Some(held) = self
-            .held
-            .get_mut(request.handle as usize)
-            .and_then(Option::take)
-        else {
+        let Some(q) = self.held.take(request.handle) else {
             return Err(PortSendError::TransportFailure);
         };
-        let q = held.query;
         let r = match response {
             Ok(bytes) => {
-                if bytes.len() > self.max_response {
+                if bytes.len() > self.limits.max_response {
                     let _ = q.reply_err(REJECTED).wait();
                     PortCounters::bump(&self.backlog.counters.send_failures);
                     return Err(PortSendError::TooLarge {
                         requested: bytes.len(),
-                        max: self.max_response,
+                        max: self.limits.max_response,
                     });
                 }
                 q.reply(q.key_expr().clone(), ZBytes::from(bytes)).wait()
@@ -154,7 +139,7 @@ impl ZenohServer {
 
 impl RawServer for ZenohServer {
     fn receive(&mut self) -> Result<Option<RawRequest>, PortReceiveError> {
-        let Some(slot) = self.held.iter().position(Option::is_none) else {
+        let Some(slot) = self.held.free() else {
             return Ok(None);
         };
         loop {
@@ -165,9 +150,10 @@ impl RawServer for ZenohServer {
                 .attachment()
                 .and_then(|a| CallHeader::decode(&a.to_bytes()));
             let n = query.payload().map_or(0, ZBytes::len);
-            let ok = header.is_some_and(|h| {
-                h.type_hash == self.type_hash && usize::from(h.method) < self.methods
-            }) && n <= self.max_request;
+            let l = &self.limits;
+            let ok = header
+                .is_some_and(|h| h.type_hash == l.type_hash && usize::from(h.method) < l.methods)
+                && n <= l.max_request;
             let (Some(h), true) = (header, ok) else {
                 PortCounters::bump(&self.backlog.counters.malformed);
                 let _ = query.reply_err(MALFORMED).wait();
@@ -175,17 +161,12 @@ impl RawServer for ZenohServer {
             };
             let buf = &mut self.bufs[slot];
             // Grows once per doubling up to the largest request (at most the declared maximum).
-            buf.reserve(n, self.max_request);
+            buf.reserve(n, self.limits.max_request);
             if let Some(p) = query.payload() {
-                let dst = buf.bytes_mut();
-                let mut at = 0;
-                for s in p.slices() {
-                    dst[at..at + s.len()].copy_from_slice(s);
-                    at += s.len();
-                }
+                copy_payload(p, buf.bytes_mut());
             }
             let ptr = buf.ptr();
-            self.held[slot] = Some(Held { query });
+            self.held.put(slot, query);
             PortCounters::bump(&self.backlog.counters.received);
             return Ok(Some(RawRequest {
                 method: h.method,

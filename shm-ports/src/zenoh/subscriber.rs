@@ -25,13 +25,12 @@ use std::sync::{Arc, Mutex};
 
 use rt_executor::port::{InputPolicy, PortCounters, PortReceiveError, RawSample, RawSubscriber};
 use zenoh::bytes::ZBytes;
-use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::{Sample, SampleFields};
 
-use super::AlignedBuf;
 use super::dispatch::{WakeEntry, WakeRegistration};
 use super::wire::DataHeader;
+use super::{AlignedBuf, Keep, copy_payload};
 
 struct Entry {
     arrival: u64,
@@ -198,9 +197,7 @@ pub(crate) struct ZenohSubscriber {
     held: bool,
     _subscribers: Vec<Subscriber<()>>,
     _wake: Option<WakeRegistration>,
-    _token: LivelinessToken,
-    _watch: Vec<Subscriber<()>>,
-    _session: zenoh::Session,
+    _keep: Keep,
 }
 
 impl ZenohSubscriber {
@@ -208,9 +205,7 @@ impl ZenohSubscriber {
         inbox: Arc<Inbox>,
         subscribers: Vec<Subscriber<()>>,
         wake: Option<WakeRegistration>,
-        token: LivelinessToken,
-        watch: Vec<Subscriber<()>>,
-        session: zenoh::Session,
+        keep: Keep,
     ) -> Self {
         ZenohSubscriber {
             buf: AlignedBuf::up_to(inbox.max_bytes),
@@ -218,9 +213,7 @@ impl ZenohSubscriber {
             held: false,
             _subscribers: subscribers,
             _wake: wake,
-            _token: token,
-            _watch: watch,
-            _session: session,
+            _keep: keep,
         }
     }
 }
@@ -254,12 +247,7 @@ impl RawSubscriber for ZenohSubscriber {
             PortCounters::bump(&self.inbox.counters.malformed);
             return Err(PortReceiveError::Malformed);
         }
-        let dst = self.buf.bytes_mut();
-        let mut at = 0;
-        for s in e.payload.slices() {
-            dst[at..at + s.len()].copy_from_slice(s);
-            at += s.len();
-        }
+        copy_payload(&e.payload, self.buf.bytes_mut());
         drop(e);
         self.held = true;
         PortCounters::bump(&self.inbox.counters.received);

@@ -11,9 +11,7 @@
 //! Every host of an application derives the same keys from the application name and the
 //! connection table: nothing random (unlike the per-run shared-memory namespace).
 
-use rt_executor::port::PortOpenError;
-
-use crate::iox::TypeKey;
+use crate::common::{TypeKey, fnv1a};
 use crate::table::Endpoint;
 
 /// Escapes one key-expression chunk: `[A-Za-z0-9_.-]` stay, every other byte becomes `%XX`.
@@ -146,14 +144,11 @@ impl Keys {
     }
 }
 
-/// A 64-bit FNV-1a hash of a type description (carried in every header, so that a sample or a
-/// request of another type is refused even if the connect-time check could not see the peer).
+/// A 64-bit FNV-1a hash of a type description (name, a zero byte, layout), carried in every
+/// header, so that a sample or a request of another type is refused even if the connect-time
+/// check could not see the peer.
 pub(crate) fn type_hash(t: &TypeKey) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    for b in t.name.bytes().chain([0u8]).chain(t.layout.bytes()) {
-        h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
+    fnv1a(t.name.bytes().chain([0u8]).chain(t.layout.bytes()))
 }
 
 /// The attachment of every data/event sample (32 bytes, little-endian).
@@ -261,40 +256,6 @@ pub(crate) const MALFORMED: &[u8] = b"opros:malformed";
 /// Zenoh's own error payload when a query times out.
 pub(crate) const ZENOH_TIMEOUT: &[u8] = b"Timeout";
 
-/// The `Incompatible` error between `me` (of type `mine`) and `peer` (of type `theirs`).
-pub(crate) fn incompatible(
-    me: &Endpoint,
-    mine: &TypeKey,
-    peer: &Endpoint,
-    theirs: &TypeKey,
-    me_is_source: bool,
-) -> PortOpenError {
-    let same_name = theirs.name == mine.name;
-    let show = |t: &TypeKey| {
-        if same_name {
-            format!("{} [{}]", t.name, t.layout)
-        } else {
-            t.name.clone()
-        }
-    };
-    let (m, t) = (show(mine), show(theirs));
-    if me_is_source {
-        PortOpenError::Incompatible {
-            from_port: me.to_string(),
-            from_type: m,
-            to_port: peer.to_string(),
-            to_type: t,
-        }
-    } else {
-        PortOpenError::Incompatible {
-            from_port: peer.to_string(),
-            from_type: t,
-            to_port: me.to_string(),
-            to_type: m,
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -329,6 +290,11 @@ mod tests {
             name: "[f32]".into(),
             layout: "size=4;align=4;slice".into(),
         };
+        let other = TypeKey {
+            layout: "size=4;align=2;slice".into(),
+            ..t.clone()
+        };
+        assert_ne!(type_hash(&t), type_hash(&other));
         let key = k.token(Role::Output, &e, &t);
         assert!(key.starts_with("opros/my%20app/t/o/cam/img/"), "{key}");
         assert_eq!(k.parse_token(Role::Output, &e, &key), Some(t.clone()));

@@ -1,7 +1,12 @@
 //! Two "hosts" on one machine: two network namespaces joined by a veth pair, each with its
 //! loopback up, for running a multi-host application (`<node host="..">`, Zenoh between the
-//! engines) without a second machine. Used by the two-host tests and by the remote rows of the
-//! latency benchmark. Needs `CAP_SYS_ADMIN` and `CAP_NET_ADMIN` (root) and `ip` (iproute2).
+//! engines) without a second machine. Used by the two-host tests of `opros` and `shm-ports`, by
+//! the remote rows of the latency benchmark and by the `remote_pingpong` example. Needs
+//! `CAP_SYS_ADMIN` and `CAP_NET_ADMIN` (root) and `ip` (iproute2).
+//!
+//! A test that cannot make the pair (not root, no iproute2) is skipped with a line
+//! `SKIPPED: ...`, except under `CI=true`, where it fails: CI must run it
+//! ([`NetPair::for_test`]).
 
 use std::process::Command;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -63,6 +68,27 @@ impl NetPair {
         }
         set(&vb, &pair.b, addr_b)?;
         Ok(pair)
+    }
+
+    /// The pair for the test `test`, or `None` after printing `SKIPPED: <test>: ...` when it
+    /// cannot be made here.
+    ///
+    /// # Panics
+    ///
+    /// When it cannot be made and the environment variable `CI` is `true`: a missing
+    /// prerequisite fails the test in CI instead of passing as skipped.
+    pub fn for_test(test: &str, tag: &str, addr_a: &str, addr_b: &str) -> Option<NetPair> {
+        match NetPair::create(tag, addr_a, addr_b) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                let why = format!("network namespaces are not available here ({e})");
+                if std::env::var("CI").is_ok_and(|v| v == "true") {
+                    panic!("{test}: {why}; CI=true: the test must run");
+                }
+                println!("SKIPPED: {test}: {why}");
+                None
+            }
+        }
     }
 
     /// `ip netns exec <a or b>`, ready for the program and its arguments.

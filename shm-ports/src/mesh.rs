@@ -15,9 +15,14 @@
 //!   application. Zenoh retries a connection until the peer answers and again whenever the link
 //!   closes, so the order in which hosts start does not matter.
 //! * No multicast scouting and no gossip: a session talks to exactly these peers.
+//!
+//! Plain arithmetic on names and addresses: available without the `remote` feature too (an
+//! engine checks its plan with it before it knows whether it needs Zenoh).
 
 use std::collections::BTreeSet;
 use std::net::IpAddr;
+
+use crate::common::fnv1a;
 
 /// One engine (node) of the application.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -58,15 +63,9 @@ pub struct Mesh {
     links: BTreeSet<(usize, usize)>,
 }
 
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
-}
-
 /// The default base port of an application.
 pub fn default_base_port(application: &str) -> u16 {
-    17000 + 10 * (fnv1a(application.as_bytes()) % 1000) as u16
+    17000 + 10 * (fnv1a(application.bytes()) % 1000) as u16
 }
 
 fn addr(host: &str) -> String {

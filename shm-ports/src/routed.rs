@@ -1,5 +1,5 @@
-//! [`RoutedTransport`]: one `PortProvider` that sends each port to iceoryx2 (same host) or
-//! Zenoh (other hosts) from the transport of its connections.
+//! [`RoutedPorts`]: one `PortProvider` above both backends, which sends each port to iceoryx2
+//! (same host) or Zenoh (other hosts) from the [`Route`] of its connections.
 //!
 //! * An output connected to local and remote inputs publishes on both: the writer loans from
 //!   iceoryx2 (zero-copy to the local inputs), and `send` copies the written bytes to the Zenoh
@@ -14,59 +14,75 @@
 //! * Ports without connections go to iceoryx2.
 //!
 //! Each backend is given only the connections it carries; the Zenoh session is opened only if
-//! some connection is remote.
+//! some connection with an end in this process is remote. Built without the `remote` feature,
+//! such a connection is refused at creation ([`RoutedPortsError::RemoteDisabled`]).
+//!
+//! The combined ports (`BothPublisher`, `BothServer`) know neither backend: they join two `Raw*`
+//! ports.
 
 use std::collections::BTreeSet;
 use std::sync::Arc;
 
 use rt_executor::port::{
-    PortCounters, PortDecl, PortDecls, PortDirection, PortKind, PortOpenError, PortProvider,
-    PortReceiveError, PortSendError, RawClient, RawLoan, RawPublisher, RawRequest, RawServer,
-    RawSubscriber, ServiceDecl, Wake,
+    PortCounters, PortDecl, PortDecls, PortKind, PortOpenError, PortProvider, PortReceiveError,
+    PortSendError, RawClient, RawLoan, RawPublisher, RawRequest, RawServer, RawSubscriber,
+    ServiceDecl, Wake,
 };
 
-use super::{ZenohTransport, ZenohTransportBuilder, ZenohTransportError};
-use crate::iox::transport_err;
-use crate::table::{Connection, Endpoint, TableError, Transport};
-use crate::transport::{ShmTransport, ShmTransportBuilder, TransportError};
+use crate::common::{Payload, counters, open_err, resolve};
+use crate::iox::{ShmPorts, ShmPortsBuilder, ShmPortsError};
+use crate::table::{Connection, ConnectionTable, Endpoint, Route, TableError};
+#[cfg(feature = "remote")]
+use crate::zenoh::{ZenohPorts, ZenohPortsBuilder, ZenohPortsError};
 
-/// Creating the routed transport failed.
+/// Creating the routed ports failed.
 #[derive(Debug, thiserror::Error)]
-pub enum RoutedTransportError {
+pub enum RoutedPortsError {
     /// The shared-memory backend failed.
     #[error("shared-memory ports: {0}")]
-    Shm(#[from] TransportError),
+    Shm(#[from] ShmPortsError),
     /// The Zenoh backend failed.
+    #[cfg(feature = "remote")]
     #[error("Zenoh ports: {0}")]
-    Zenoh(#[from] ZenohTransportError),
+    Zenoh(#[from] ZenohPortsError),
     /// The table is inconsistent.
     #[error("connection table: {0}")]
     Table(#[from] TableError),
+    /// A connection with an end in this process goes over Zenoh, and this build has no Zenoh.
+    #[error(
+        "this binary was built without the `remote` feature; connection {connection} needs Zenoh"
+    )]
+    RemoteDisabled {
+        /// The connection, `from -> to`.
+        connection: String,
+    },
 }
 
-/// Builds a [`RoutedTransport`].
+/// Builds a [`RoutedPorts`].
 #[derive(Debug, Clone)]
-pub struct RoutedTransportBuilder {
-    shm: ShmTransportBuilder,
-    zenoh: ZenohTransportBuilder,
+pub struct RoutedPortsBuilder {
+    shm: ShmPortsBuilder,
+    #[cfg(feature = "remote")]
+    zenoh: ZenohPortsBuilder,
     connections: Vec<Connection>,
     local: Option<BTreeSet<String>>,
 }
 
-impl RoutedTransportBuilder {
+impl RoutedPortsBuilder {
     /// The shared-memory backend (namespace, service thread...), without connections.
-    pub fn shm(mut self, b: ShmTransportBuilder) -> Self {
+    pub fn shm(mut self, b: ShmPortsBuilder) -> Self {
         self.shm = b;
         self
     }
 
     /// The Zenoh backend (application, endpoints...), without connections.
-    pub fn zenoh(mut self, b: ZenohTransportBuilder) -> Self {
+    #[cfg(feature = "remote")]
+    pub fn zenoh(mut self, b: ZenohPortsBuilder) -> Self {
         self.zenoh = b;
         self
     }
 
-    /// Every connection of the application, each with its [`Transport`].
+    /// Every connection of the application, each with its [`Route`].
     pub fn connections(mut self, connections: impl IntoIterator<Item = Connection>) -> Self {
         self.connections.extend(connections);
         self
@@ -82,65 +98,43 @@ impl RoutedTransportBuilder {
 
     /// The declared ports of a component (given to both backends).
     pub fn declarations(mut self, component: &str, decls: PortDecls) -> Self {
-        self.shm = self.shm.declarations(component, decls.clone());
-        self.zenoh = self.zenoh.declarations(component, decls);
+        #[cfg(feature = "remote")]
+        {
+            self.zenoh = self.zenoh.declarations(component, decls.clone());
+        }
+        self.shm = self.shm.declarations(component, decls);
         self
     }
 
     /// Splits the table and creates the backends (Zenoh only if a connection needs it).
-    pub fn create(self) -> Result<RoutedTransport, RoutedTransportError> {
+    pub fn create(self) -> Result<RoutedPorts, RoutedPortsError> {
         // Validate the whole table once (kinds, one provider per required port...).
-        crate::table::ConnectionTable::new(self.connections.clone(), Default::default())?;
-        let remote_inputs: BTreeSet<Endpoint> = self
-            .connections
-            .iter()
-            .filter(|c| c.kind != PortKind::Service && c.transport == Transport::Zenoh)
-            .map(|c| c.to.clone())
-            .collect();
-        let mut shm_conns = Vec::new();
-        let mut zenoh_conns = Vec::new();
-        let mut promoted = Vec::new();
-        for c in self.connections {
-            let here = |e: &Endpoint| self.local.as_ref().is_none_or(|l| l.contains(&e.component));
-            let local = here(&c.from) || here(&c.to);
-            let over = if c.kind != PortKind::Service && remote_inputs.contains(&c.to) {
-                if c.transport == Transport::Shm && local {
-                    promoted.push(format!("{} -> {}", c.from, c.to));
-                }
-                Transport::Zenoh
-            } else {
-                c.transport
-            };
-            match over {
-                Transport::Shm => shm_conns.push(c),
-                Transport::Zenoh if local => zenoh_conns.push(c.over(Transport::Zenoh)),
-                Transport::Zenoh => {}
-            }
-        }
-        for p in &promoted {
+        ConnectionTable::new(self.connections.clone(), Default::default())?;
+        let split = Split::of(self.connections, self.local.as_ref());
+        for p in &split.promoted {
             tracing::warn!(
                 "connection {p} is carried by Zenoh: its input also receives from another host, \
-                 and an input receives over one transport"
+                 and an input receives over one backend"
             );
         }
-        let kinds = |conns: &[Connection]| {
-            let mut s = BTreeSet::new();
-            for c in conns {
-                s.insert(c.from.clone());
-                s.insert(c.to.clone());
-            }
-            s
-        };
-        let on_shm = kinds(&shm_conns);
-        let on_zenoh = kinds(&zenoh_conns);
-        let zenoh = if zenoh_conns.is_empty() {
+        let on_shm = ends(&split.shm);
+        let on_zenoh = ends(&split.zenoh);
+        #[cfg(feature = "remote")]
+        let zenoh = if split.zenoh.is_empty() {
             None
         } else {
-            Some(Arc::new(self.zenoh.connections(zenoh_conns).create()?))
+            Some(Arc::new(self.zenoh.connections(split.zenoh).create()?))
         };
-        let shm = Arc::new(self.shm.connections(shm_conns).create()?);
-        Ok(RoutedTransport {
+        #[cfg(not(feature = "remote"))]
+        if let Some(c) = split.needs_remote() {
+            return Err(RoutedPortsError::RemoteDisabled {
+                connection: format!("{} -> {}", c.from, c.to),
+            });
+        }
+        let shm = Arc::new(self.shm.connections(split.shm).create()?);
+        Ok(RoutedPorts {
             shm,
+            #[cfg(feature = "remote")]
             zenoh,
             on_shm,
             on_zenoh,
@@ -148,69 +142,153 @@ impl RoutedTransportBuilder {
     }
 }
 
+/// The connections each backend carries here.
+struct Split {
+    shm: Vec<Connection>,
+    /// With an end here, carried by Zenoh (as given, or promoted).
+    zenoh: Vec<Connection>,
+    /// `from -> to` of the local connections promoted to Zenoh.
+    promoted: Vec<String>,
+    /// Of `zenoh`, those the table itself routes over Zenoh.
+    #[cfg_attr(feature = "remote", allow(dead_code))]
+    given: Vec<Connection>,
+}
+
+impl Split {
+    /// Routes the whole table: an input with a remote connection receives everything over Zenoh;
+    /// Zenoh connections without an end in `local` are left out.
+    fn of(connections: Vec<Connection>, local: Option<&BTreeSet<String>>) -> Split {
+        let remote_inputs: BTreeSet<Endpoint> = connections
+            .iter()
+            .filter(|c| c.kind != PortKind::Service && c.route == Route::Zenoh)
+            .map(|c| c.to.clone())
+            .collect();
+        let here = |e: &Endpoint| local.is_none_or(|l| l.contains(&e.component));
+        let mut s = Split {
+            shm: Vec::new(),
+            zenoh: Vec::new(),
+            promoted: Vec::new(),
+            given: Vec::new(),
+        };
+        for c in connections {
+            let local = here(&c.from) || here(&c.to);
+            let over = if c.kind != PortKind::Service && remote_inputs.contains(&c.to) {
+                if c.route == Route::Shm && local {
+                    s.promoted.push(format!("{} -> {}", c.from, c.to));
+                }
+                Route::Zenoh
+            } else {
+                c.route
+            };
+            match over {
+                Route::Zenoh if local => {
+                    if c.route == Route::Zenoh {
+                        s.given.push(c.clone());
+                    }
+                    s.zenoh.push(c.over(Route::Zenoh));
+                }
+                Route::Zenoh => {}
+                Route::Shm => s.shm.push(c),
+            }
+        }
+        s
+    }
+
+    /// The connection to name when Zenoh is needed here and not built in.
+    #[cfg(not(feature = "remote"))]
+    fn needs_remote(&self) -> Option<&Connection> {
+        self.given.first().or(self.zenoh.first())
+    }
+}
+
+/// Every port at either end of `conns`.
+fn ends(conns: &[Connection]) -> BTreeSet<Endpoint> {
+    let mut s = BTreeSet::new();
+    for c in conns {
+        s.insert(c.from.clone());
+        s.insert(c.to.clone());
+    }
+    s
+}
+
 /// Ports over iceoryx2 and Zenoh behind one [`PortProvider`], routed per connection.
-pub struct RoutedTransport {
-    shm: Arc<ShmTransport>,
-    zenoh: Option<Arc<ZenohTransport>>,
+pub struct RoutedPorts {
+    shm: Arc<ShmPorts>,
+    #[cfg(feature = "remote")]
+    zenoh: Option<Arc<ZenohPorts>>,
     on_shm: BTreeSet<Endpoint>,
     on_zenoh: BTreeSet<Endpoint>,
 }
 
-impl std::fmt::Debug for RoutedTransport {
+impl std::fmt::Debug for RoutedPorts {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RoutedTransport")
-            .field("shm", &self.shm)
-            .field("zenoh", &self.zenoh)
-            .finish()
+        let mut d = f.debug_struct("RoutedPorts");
+        d.field("shm", &self.shm);
+        #[cfg(feature = "remote")]
+        d.field("zenoh", &self.zenoh);
+        d.finish()
     }
 }
 
-impl RoutedTransport {
-    /// A builder: `RoutedTransport::builder().shm(ShmTransport::builder().namespace(ns))
-    /// .zenoh(ZenohTransport::builder().application(app).listen(..)).connections(table)
+impl RoutedPorts {
+    /// A builder: `RoutedPorts::builder().shm(ShmPorts::builder().namespace(ns))
+    /// .zenoh(ZenohPorts::builder().application(app).listen(..)).connections(table)
     /// .create()`.
-    pub fn builder() -> RoutedTransportBuilder {
-        RoutedTransportBuilder {
-            shm: ShmTransport::builder(),
-            zenoh: ZenohTransport::builder(),
+    pub fn builder() -> RoutedPortsBuilder {
+        RoutedPortsBuilder {
+            shm: ShmPorts::builder(),
+            #[cfg(feature = "remote")]
+            zenoh: ZenohPorts::builder(),
             connections: Vec::new(),
             local: None,
         }
     }
 
     /// The shared-memory backend.
-    pub fn shm(&self) -> &ShmTransport {
+    pub fn shm(&self) -> &ShmPorts {
         &self.shm
     }
 
     /// The Zenoh backend, if some connection is remote.
-    pub fn zenoh(&self) -> Option<&ZenohTransport> {
+    #[cfg(feature = "remote")]
+    pub fn zenoh(&self) -> Option<&ZenohPorts> {
         self.zenoh.as_deref()
     }
 
     /// Stops both port service threads.
     pub fn stop(&self) {
         self.shm.stop();
+        #[cfg(feature = "remote")]
         if let Some(z) = &self.zenoh {
             z.stop();
         }
     }
 
+    /// The remote backend, as a provider.
+    fn remote(&self) -> Option<&dyn PortProvider> {
+        #[cfg(feature = "remote")]
+        {
+            self.zenoh.as_deref().map(|z| z as &dyn PortProvider)
+        }
+        #[cfg(not(feature = "remote"))]
+        {
+            None
+        }
+    }
+
     /// Where a port goes: (over iceoryx2, over Zenoh).
     fn route(&self, me: &Endpoint) -> (bool, bool) {
-        let z = self.zenoh.is_some() && self.on_zenoh.contains(me);
+        let z = self.remote().is_some() && self.on_zenoh.contains(me);
         let s = self.on_shm.contains(me) || !z;
         (s, z)
     }
 
-    fn zenoh_or_err(&self, me: &Endpoint) -> Result<&ZenohTransport, PortOpenError> {
-        self.zenoh
-            .as_deref()
-            .ok_or_else(|| transport_err(me, "no Zenoh transport"))
+    fn remote_or_err(&self, me: &Endpoint) -> Result<&dyn PortProvider, PortOpenError> {
+        self.remote().ok_or_else(|| open_err(me, "no Zenoh ports"))
     }
 }
 
-impl PortProvider for RoutedTransport {
+impl PortProvider for RoutedPorts {
     fn open_publisher(
         &self,
         component: &str,
@@ -219,16 +297,15 @@ impl PortProvider for RoutedTransport {
         let me = Endpoint::new(component, &decl.name);
         match self.route(&me) {
             (true, false) => self.shm.open_publisher(component, decl),
-            (false, _) => self.zenoh_or_err(&me)?.open_publisher(component, decl),
+            (false, _) => self.remote_or_err(&me)?.open_publisher(component, decl),
             (true, true) => {
                 let local = self.shm.open_publisher(component, decl)?;
-                let remote = self.zenoh_or_err(&me)?.open_publisher(component, decl)?;
+                let remote = self.remote_or_err(&me)?.open_publisher(component, decl)?;
                 Ok(Box::new(BothPublisher {
                     local,
                     remote,
-                    element_size: decl.payload.element_size,
-                    slice: decl.payload.slice,
-                    counters: Arc::new(PortCounters::default()),
+                    payload: Payload::of(decl),
+                    counters: counters(),
                 }))
             }
         }
@@ -243,7 +320,7 @@ impl PortProvider for RoutedTransport {
         let me = Endpoint::new(component, &decl.name);
         match self.route(&me) {
             (_, true) => self
-                .zenoh_or_err(&me)?
+                .remote_or_err(&me)?
                 .open_subscriber(component, decl, wake),
             _ => self.shm.open_subscriber(component, decl, wake),
         }
@@ -258,14 +335,16 @@ impl PortProvider for RoutedTransport {
         let me = Endpoint::new(component, &decl.name);
         match self.route(&me) {
             (true, false) => self.shm.open_server(component, decl, wake),
-            (false, _) => self.zenoh_or_err(&me)?.open_server(component, decl, wake),
+            (false, _) => self.remote_or_err(&me)?.open_server(component, decl, wake),
             (true, true) => {
                 let local = self.shm.open_server(component, decl, wake.clone())?;
-                let remote = self.zenoh_or_err(&me)?.open_server(component, decl, wake)?;
+                let remote = self
+                    .remote_or_err(&me)?
+                    .open_server(component, decl, wake)?;
                 Ok(Box::new(BothServer {
                     servers: [local, remote],
                     turn: 0,
-                    counters: Arc::new(PortCounters::default()),
+                    counters: counters(),
                 }))
             }
         }
@@ -277,22 +356,21 @@ impl PortProvider for RoutedTransport {
         decl: &ServiceDecl,
     ) -> Result<Box<dyn RawClient>, PortOpenError> {
         let me = Endpoint::new(component, &decl.name);
-        if decl.direction != PortDirection::Required {
-            return Err(transport_err(&me, "not a required service port"));
+        if decl.direction != rt_executor::port::PortDirection::Required {
+            return Err(resolve::not_required(&me));
         }
         match self.route(&me) {
-            (_, true) => self.zenoh_or_err(&me)?.open_client(component, decl),
+            (_, true) => self.remote_or_err(&me)?.open_client(component, decl),
             _ => self.shm.open_client(component, decl),
         }
     }
 }
 
-/// An output with local and remote inputs.
+/// An output with local and remote inputs: sends on both.
 struct BothPublisher {
     local: Box<dyn RawPublisher>,
     remote: Box<dyn RawPublisher>,
-    element_size: usize,
-    slice: bool,
+    payload: Payload,
     counters: Arc<PortCounters>,
 }
 
@@ -304,17 +382,13 @@ impl RawPublisher for BothPublisher {
     }
 
     fn send(&mut self, loan: RawLoan, len: usize) -> Result<(), PortSendError> {
-        let bytes = if self.slice {
-            self.element_size * len
-        } else {
-            self.element_size
-        };
+        let bytes = self.payload.bytes_for(len);
         // Remote first: the local send hands the loaned memory to the readers.
         let remote = match self.remote.loan(len) {
             Ok(r) => {
                 let n = bytes.min(r.bytes).min(loan.bytes);
                 // SAFETY: both loans hold at least `n` bytes, are exclusively ours until sent,
-                // and belong to different transports (they do not overlap).
+                // and belong to different backends (they do not overlap).
                 unsafe { std::ptr::copy_nonoverlapping(loan.ptr.as_ptr(), r.ptr.as_ptr(), n) };
                 self.remote.send(r, len)
             }
@@ -341,10 +415,10 @@ impl RawPublisher for BothPublisher {
     }
 }
 
-/// The bit of a request handle that says it came over Zenoh.
+/// The bit of a request handle that says it came from the remote backend.
 const REMOTE: u64 = 1 << 63;
 
-/// A provided port with local and remote callers.
+/// A provided port with local and remote callers: serves both, in turn.
 struct BothServer {
     servers: [Box<dyn RawServer>; 2],
     turn: usize,
