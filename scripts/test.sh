@@ -39,6 +39,18 @@ export OPROS_RT_GUEST="${OPROS_RT_GUEST:-1}"
 
 cargo test --workspace --locked "$@"
 
+# A single-host build: shm-ports and the root package without the `remote` feature (no Zenoh, no
+# tokio in their tree), linted and tested; only the crates whose features change are rebuilt.
+for tree in opros-shm-ports opros; do
+    if cargo tree -p "$tree" --no-default-features --locked | grep -E 'tokio|zenoh'; then
+        echo "scripts/test.sh: $tree without the remote feature still depends on the above" >&2
+        exit 1
+    fi
+done
+cargo clippy -p opros-shm-ports -p opros --no-default-features --all-targets --locked -- -D warnings
+cargo test -p opros-shm-ports --no-default-features --locked "$@"
+cargo test -p opros --no-default-features --locked "$@"
+
 # The slot handoff protocol under loom (every interleaving within the preemption bound); it
 # needs `--cfg loom`, hence its own target directory.
 RUSTFLAGS="--cfg loom" CARGO_TARGET_DIR=target/loom \

@@ -6,4 +6,5 @@ mod latency;
 mod new;
 #[cfg(feature = "remote")]
 mod remote;
+mod routes;
 mod run;

@@ -66,7 +66,7 @@ fn conns() -> Vec<Connection> {
     ]
 }
 
-fn transport(ns: &str, thread: ServiceThreadConfig) -> Arc<ShmPorts> {
+fn ports(ns: &str, thread: ServiceThreadConfig) -> Arc<ShmPorts> {
     Arc::new(
         ShmPorts::builder()
             .namespace(ns)
@@ -74,7 +74,7 @@ fn transport(ns: &str, thread: ServiceThreadConfig) -> Arc<ShmPorts> {
             .service_thread(thread)
             .call_wait(CallWait::Spin)
             .create()
-            .expect("transport"),
+            .expect("ports"),
     )
 }
 
@@ -182,7 +182,7 @@ fn main() {
         // cycles in one process; compare the counts of N = 0 and N = 100000.
         let n: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
         let ns = format!("poll{}", std::process::id());
-        let t = transport(&ns, ServiceThreadConfig::default());
+        let t = ports(&ns, ServiceThreadConfig::default());
         let mut o = t
             .open_publisher(
                 "ping",

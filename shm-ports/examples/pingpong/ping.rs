@@ -9,7 +9,7 @@ use hdrhistogram::Histogram;
 use rt_executor::port::{PortDirection, PortKind, PortProvider};
 use shm_ports::ServiceThreadConfig;
 
-use crate::{Line, calc, decl, lines, port_recv, port_send, raw_node, raw_service, transport};
+use crate::{Line, calc, decl, lines, port_recv, port_send, ports, raw_node, raw_service};
 
 fn measure(n: usize, mut once: impl FnMut(u64)) -> Histogram<u64> {
     let mut h = Histogram::<u64>::new_with_bounds(1, 1_000_000_000, 3).expect("histogram");
@@ -51,7 +51,7 @@ pub fn run_case(ns: &str, case: &str, n: usize) -> Histogram<u64> {
 }
 
 fn ports_data(ns: &str, case: &str, n: usize, big: bool) -> Histogram<u64> {
-    let t = transport(ns, ServiceThreadConfig::default());
+    let t = ports(ns, ServiceThreadConfig::default());
     let ev = case == "ports-event";
     let kind = if ev { PortKind::Event } else { PortKind::Data };
     let name = if ev { "ev" } else { "out" };
@@ -119,7 +119,7 @@ fn raw_data(ns: &str, case: &str, n: usize, big: bool) -> Histogram<u64> {
 }
 
 fn ports_call(ns: &str, n: usize) -> Histogram<u64> {
-    let t = transport(ns, ServiceThreadConfig::default());
+    let t = ports(ns, ServiceThreadConfig::default());
     let mut c = t
         .open_client("ping", &calc(PortDirection::Required))
         .unwrap();

@@ -13,7 +13,7 @@ use rt_executor::port::{
 };
 use shm_ports::ServiceThreadConfig;
 
-use crate::{PRIO, calc, decl, lines, port_recv, port_send, raw_node, raw_service, rt, transport};
+use crate::{PRIO, calc, decl, lines, port_recv, port_send, ports, raw_node, raw_service, rt};
 
 /// Runs the pong side of `case`.
 pub fn pong(ns: &str, case: &str) {
@@ -51,7 +51,7 @@ impl WakeTarget for Echo {
 
 fn ports_data(ns: &str, big: bool) {
     let rt = rt(1);
-    let t = transport(ns, ServiceThreadConfig::default());
+    let t = ports(ns, ServiceThreadConfig::default());
     let mut i = t
         .open_subscriber(
             "pong",
@@ -103,7 +103,7 @@ fn raw_data(ns: &str, big: bool) {
 }
 
 fn ports_event(ns: &str) {
-    let t = transport(
+    let t = ports(
         ns,
         ServiceThreadConfig {
             policy: SchedPolicy::Fifo,
@@ -195,7 +195,7 @@ fn raw_event(ns: &str) {
 
 fn ports_call(ns: &str) {
     let rt = rt(1);
-    let t = transport(ns, ServiceThreadConfig::default());
+    let t = ports(ns, ServiceThreadConfig::default());
     struct Nop;
     impl WakeTarget for Nop {
         fn wake(&self) {}

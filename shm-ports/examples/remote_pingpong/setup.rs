@@ -168,7 +168,7 @@ pub fn side(role: &str, addr: &str) -> R<Side> {
         .listen(ports_l)
         .connect(ports_c)
         .create()
-        .ctx("port-layer Zenoh transport")?;
+        .ctx("port-layer Zenoh ports")?;
     Ok(Side {
         raw,
         ports: Arc::new(ports),

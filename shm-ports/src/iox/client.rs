@@ -26,7 +26,10 @@ use rt_executor::port::{
     RawLoan,
 };
 
-use super::{EVENT_ARRIVED, FLAG_NOTIFY_CALLER, RequestHeader, ResponseHeader, STATUS_OK, Svc};
+use super::wire::{
+    EVENT_ARRIVED, EventService, FLAG_NOTIFY_CALLER, RequestHeader, ResponseHeader, RrService,
+    STATUS_OK, Svc,
+};
 use crate::common::slots::{Calls, check_request, request_bytes};
 use crate::common::{LINE, Line64, counters, lines_for, send_failed};
 
@@ -61,14 +64,8 @@ pub(crate) struct IoxClient {
     wait: CallWait,
     node: Arc<Mutex<Node<Svc>>>,
     counters: Arc<PortCounters>,
-    factory: iceoryx2::service::port_factory::request_response::PortFactory<
-        Svc,
-        [Line64],
-        RequestHeader,
-        [Line64],
-        ResponseHeader,
-    >,
-    _events: Vec<iceoryx2::service::port_factory::event::PortFactory<Svc>>,
+    factory: RrService,
+    _events: Vec<EventService>,
 }
 
 // SAFETY: as for `IoxPublisher`: the client, its loaned request and pending responses, the
@@ -86,14 +83,8 @@ impl IoxClient {
         caller: u16,
         wait: CallWait,
         node: Arc<Mutex<Node<Svc>>>,
-        factory: iceoryx2::service::port_factory::request_response::PortFactory<
-            Svc,
-            [Line64],
-            RequestHeader,
-            [Line64],
-            ResponseHeader,
-        >,
-        events: Vec<iceoryx2::service::port_factory::event::PortFactory<Svc>>,
+        factory: RrService,
+        events: Vec<EventService>,
     ) -> Self {
         IoxClient {
             client,

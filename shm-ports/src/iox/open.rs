@@ -6,9 +6,6 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::PortFactory;
 use iceoryx2::prelude::{AllocationStrategy, BackpressureStrategy};
-use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
-use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use iceoryx2::service::port_factory::request_response::PortFactory as RrFactory;
 use rt_executor::port::{
     PortDecl, PortOpenError, PortProvider, RawClient, RawPublisher, RawServer, RawSubscriber,
     ServiceDecl, Wake,
@@ -18,10 +15,12 @@ use super::client::IoxClient;
 use super::ports::{Shared, ShmPorts};
 use super::publisher::{IoxPublisher, MAX_LOANS};
 use super::server::IoxServer;
+use super::services::EventSizing;
 use super::subscriber::{IoxSubscriber, Source};
 use super::thread::WakeRegistration;
-use super::{
-    EVENT_ARRIVED, EventSizing, OpenOutcome, RequestHeader, ResponseHeader, SampleHeader, Svc,
+use super::wire::{
+    EVENT_ARRIVED, EventService, PubSubService, RequestHeader, ResponseHeader, RrService,
+    SampleHeader, Svc,
 };
 use crate::common::slots::MAX_PENDING;
 use crate::common::{
@@ -42,10 +41,8 @@ pub(crate) fn segment_bytes(s: &OutputSizing, lines: usize) -> usize {
     samples * (lines * LINE + 128)
 }
 
-type PubSub = PubSubFactory<Svc, [Line64], SampleHeader>;
 /// An event service and a listener on it.
-type Events = (EventFactory<Svc>, Listener<Svc>);
-type Rr = RrFactory<Svc, [Line64], RequestHeader, [Line64], ResponseHeader>;
+type Events = (EventService, Listener<Svc>);
 
 fn dne<E: std::fmt::Debug>(e: E) -> (bool, E) {
     let t = format!("{e:?}");
@@ -55,6 +52,24 @@ fn dne<E: std::fmt::Debug>(e: E) -> (bool, E) {
 fn exists<E: std::fmt::Debug>(e: E) -> (bool, E) {
     let t = format!("{e:?}");
     (t.contains("AlreadyExists"), e)
+}
+
+/// The request event of a provided port with `callers` (they notify, the provider listens).
+fn request_events(callers: usize, nodes: usize) -> EventSizing {
+    EventSizing {
+        notifiers: callers + 1,
+        listeners: 2,
+        nodes,
+    }
+}
+
+/// The response event of a required port (its provider notifies, it listens).
+fn response_events(nodes: usize) -> EventSizing {
+    EventSizing {
+        notifiers: 2,
+        listeners: 2,
+        nodes,
+    }
 }
 
 /// The event service of an output (its inputs listen on it).
@@ -73,11 +88,9 @@ fn open_pubsub(
     me_is_source: bool,
     key: &TypeKey,
     s: OutputSizing,
-) -> Result<PubSub, PortOpenError> {
-    let name = super::output_service(output);
-    let sn = super::service_name(&name, me)?;
-    let verifier = super::verifier(me, key)?;
-    let specifier = super::specifier(me, key)?;
+) -> Result<PubSubService, PortOpenError> {
+    let (sn, verifier, specifier) =
+        super::services::typed(&super::wire::output_service(output), me, key)?;
     let builder = || {
         node.service_builder(&sn)
             .publish_subscribe::<[Line64]>()
@@ -90,7 +103,7 @@ fn open_pubsub(
             .history_size(0)
             .enable_safe_overflow(true)
     };
-    let outcome = super::open_or_create_typed(
+    super::services::open_or_create_typed(
         node,
         me,
         &format!("the data service of {output}"),
@@ -109,13 +122,14 @@ fn open_pubsub(
                 .user_header::<SampleHeader>()
                 .open()
                 .ok()?;
-            Some(super::incompatible(me, key, me_is_source, f.attributes()))
+            Some(super::services::incompatible(
+                me,
+                key,
+                me_is_source,
+                f.attributes(),
+            ))
         },
-    )?;
-    match outcome {
-        OpenOutcome::Ok(f) => Ok(f),
-        OpenOutcome::Incompatible(e) => Err(e),
-    }
+    )
 }
 
 /// (clients, nodes) of a provided port's services.
@@ -132,11 +146,9 @@ fn open_rr(
     me_is_source: bool,
     key: &TypeKey,
     table: &ConnectionTable,
-) -> Result<Rr, PortOpenError> {
-    let name = super::server_service(provided);
-    let sn = super::service_name(&name, me)?;
-    let verifier = super::verifier(me, key)?;
-    let specifier = super::specifier(me, key)?;
+) -> Result<RrService, PortOpenError> {
+    let (sn, verifier, specifier) =
+        super::services::typed(&super::wire::server_service(provided), me, key)?;
     let (clients, nodes) = service_sizing(table, provided);
     let builder = || {
         node.service_builder(&sn)
@@ -154,7 +166,7 @@ fn open_rr(
             .enable_safe_overflow_for_responses(true)
             .enable_fire_and_forget_requests(true)
     };
-    let outcome = super::open_or_create_typed(
+    super::services::open_or_create_typed(
         node,
         me,
         &format!("the service of {provided}"),
@@ -175,13 +187,14 @@ fn open_rr(
                 .response_user_header::<ResponseHeader>()
                 .open()
                 .ok()?;
-            Some(super::incompatible(me, key, me_is_source, f.attributes()))
+            Some(super::services::incompatible(
+                me,
+                key,
+                me_is_source,
+                f.attributes(),
+            ))
         },
-    )?;
-    match outcome {
-        OpenOutcome::Ok(f) => Ok(f),
-        OpenOutcome::Incompatible(e) => Err(e),
-    }
+    )
 }
 
 /// Retries a port creation once after removing dead peers (a restarted process may find its
@@ -213,8 +226,8 @@ fn arrival_notifier(
     service: &str,
     sizing: EventSizing,
     what: &str,
-) -> Result<(EventFactory<Svc>, Notifier<Svc>), PortOpenError> {
-    let event = super::open_event(node, me, service, sizing)?;
+) -> Result<(EventService, Notifier<Svc>), PortOpenError> {
+    let event = super::services::open_event(node, me, service, sizing)?;
     let notifier = with_cleanup(node, me, what, || {
         event
             .notifier_builder()
@@ -232,7 +245,7 @@ fn listener(
     sizing: EventSizing,
     what: &str,
 ) -> Result<Events, PortOpenError> {
-    let event = super::open_event(node, me, service, sizing)?;
+    let event = super::services::open_event(node, me, service, sizing)?;
     let listener = with_cleanup(node, me, what, || event.listener_builder().create())?;
     Ok((event, listener))
 }
@@ -249,17 +262,16 @@ impl Shared {
             .ok_or_else(|| open_err(me, "the port service thread is stopped"))
     }
 
-    /// The subscriber (and, for a woken input, the listener) of input `me` on output `o`.
+    /// The subscriber (and, for a woken input, the listener) of `input` on its output `o`.
     fn open_source(
         &self,
-        me: &Endpoint,
+        input: &resolve::Input,
         o: &Endpoint,
         decl: &PortDecl,
-        input: &resolve::Input,
         key: &TypeKey,
         woken: bool,
     ) -> Result<(Source, Option<Events>), PortOpenError> {
-        let policy = input.policy;
+        let (me, policy) = (&input.me, input.policy);
         let sizing = self.table.output_sizing(o, Some(decl));
         self.with_node(|node| {
             let data = open_pubsub(node, o, me, false, key, sizing)?;
@@ -283,7 +295,7 @@ impl Shared {
                     .create()
             })?;
             let events = if woken {
-                let service = super::output_service(o);
+                let service = super::wire::output_service(o);
                 Some(listener(
                     node,
                     me,
@@ -296,6 +308,15 @@ impl Shared {
             };
             Ok((Source::new(sub, data), events))
         })
+    }
+}
+
+impl ShmPorts {
+    /// The estimated bytes of the data segment the output `component.port` creates.
+    pub fn output_segment_bytes(&self, component: &str, decl: &PortDecl) -> usize {
+        let me = Endpoint::new(component, &decl.name);
+        let s = self.shared.table.output_sizing(&me, None);
+        segment_bytes(&s, payload_lines(decl))
     }
 }
 
@@ -334,7 +355,7 @@ impl PortProvider for ShmPorts {
                     .backpressure_strategy(BackpressureStrategy::DiscardData)
                     .create()
             })?;
-            let service = super::output_service(&me);
+            let service = super::wire::output_service(&me);
             let (event, notifier) =
                 arrival_notifier(node, &me, &service, output_events(&sizing), "the notifier")?;
             Ok(Box::new(IoxPublisher::new(
@@ -366,7 +387,7 @@ impl PortProvider for ShmPorts {
         let mut sources = Vec::with_capacity(input.outputs.len());
         let mut wakes = Vec::new();
         for o in &input.outputs {
-            let (source, events) = sh.open_source(me, o, decl, &input, &key, wake.is_some())?;
+            let (source, events) = sh.open_source(&input, o, decl, &key, wake.is_some())?;
             if let (Some(w), Some((ev, l))) = (&wake, events) {
                 wakes.push((sh.register(me, l, w.clone())?, ev));
             }
@@ -397,15 +418,11 @@ impl PortProvider for ShmPorts {
                     .backpressure_strategy(BackpressureStrategy::DiscardData)
                     .create()
             })?;
-            let requests = EventSizing {
-                notifiers: callers.len() + 1,
-                listeners: 2,
-                nodes,
-            };
+            let requests = request_events(callers.len(), nodes);
             let (ev, l) = listener(
                 node,
                 me,
-                &super::server_service(me),
+                &super::wire::server_service(me),
                 requests,
                 "the listener",
             )?;
@@ -414,12 +431,8 @@ impl PortProvider for ShmPorts {
                 caller_events.push(arrival_notifier(
                     node,
                     me,
-                    &super::caller_event(c),
-                    EventSizing {
-                        notifiers: 2,
-                        listeners: 2,
-                        nodes,
-                    },
+                    &super::wire::caller_event(c),
+                    response_events(nodes),
                     "a caller's notifier",
                 )?);
             }
@@ -462,27 +475,19 @@ impl PortProvider for ShmPorts {
                     .backpressure_strategy(BackpressureStrategy::DiscardData)
                     .create()
             })?;
-            let responses = EventSizing {
-                notifiers: 2,
-                listeners: 2,
-                nodes,
-            };
+            let responses = response_events(nodes);
             let (own, listener) = listener(
                 node,
                 me,
-                &super::caller_event(me),
+                &super::wire::caller_event(me),
                 responses,
                 "the response listener",
             )?;
-            let requests = EventSizing {
-                notifiers: sh.table.callers_of(provided).len() + 1,
-                listeners: 2,
-                nodes,
-            };
+            let requests = request_events(sh.table.callers_of(provided).len(), nodes);
             let (req, notifier) = arrival_notifier(
                 node,
                 me,
-                &super::server_service(provided),
+                &super::wire::server_service(provided),
                 requests,
                 "the request notifier",
             )?;

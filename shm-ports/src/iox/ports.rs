@@ -9,12 +9,12 @@ use std::thread::JoinHandle;
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder};
 use iceoryx2::prelude::{FileName, Path, SemanticString, SignalHandlingMode};
-use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
-use rt_executor::port::{PortDecl, PortDecls};
+use rt_executor::port::PortDecls;
 
 use super::client::CallWait;
+use super::services::EventSizing;
 use super::thread::{self, Command, SendListener, ServiceThreadStats, ThreadLink};
-use super::{EventSizing, Svc};
+use super::wire::{EventService, Svc};
 use crate::common::thread::ServiceThreadConfig;
 use crate::table::{Connection, ConnectionTable, Endpoint, TableError, TableInput};
 
@@ -127,11 +127,11 @@ impl ShmPortsBuilder {
             listeners: 1,
             nodes: 2,
         };
-        let ctl_factory = super::open_event(&node, &me, &ctl_name, ctl_sizing)
+        let ctl_factory = super::services::open_event(&node, &me, &ctl_name, ctl_sizing)
             .map_err(|e| setup(e.to_string()))?;
         let ctl_notifier = ctl_factory
             .notifier_builder()
-            .default_event_id(super::EVENT_COMMAND)
+            .default_event_id(super::wire::EVENT_COMMAND)
             .create()
             .map_err(|e| setup(format!("control notifier: {e:?}")))?;
         let ctl_listener = ctl_factory
@@ -240,7 +240,7 @@ pub fn shm_usage(namespace: &str) -> (u64, u64) {
     a
 }
 
-struct SendEventFactory(#[allow(dead_code)] EventFactory<Svc>);
+struct SendEventFactory(#[allow(dead_code)] EventService);
 
 // SAFETY: iceoryx2 declares its event port factories `Send` (their state is thread-safe); the
 // wrapper only keeps the control service open.
@@ -329,13 +329,6 @@ impl ShmPorts {
     pub fn cleanup_dead_peers(&self) -> usize {
         self.shared
             .with_node(|n| n.try_cleanup_dead_nodes().cleanups as usize)
-    }
-
-    /// The estimated bytes of the data segment the output `component.port` creates.
-    pub fn output_segment_bytes(&self, component: &str, decl: &PortDecl) -> usize {
-        let me = Endpoint::new(component, &decl.name);
-        let s = self.shared.table.output_sizing(&me, None);
-        super::open::segment_bytes(&s, super::open::payload_lines(decl))
     }
 }
 

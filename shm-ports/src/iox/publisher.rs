@@ -12,7 +12,7 @@ use iceoryx2::prelude::PortFactory;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use rt_executor::port::{PortCounters, PortSendError, RawLoan, RawPublisher};
 
-use super::{EVENT_ARRIVED, SampleHeader, Svc};
+use super::wire::{EVENT_ARRIVED, EventService, PubSubService, SampleHeader, Svc};
 use crate::common::slots::Slots;
 use crate::common::{LINE, Line64, Payload, counters, lines_for, new_epoch, send_failed};
 
@@ -34,12 +34,8 @@ pub(crate) struct IoxPublisher {
     join_ns: u64,
     payload: Payload,
     // Keep the services open for as long as the port lives.
-    _data: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-        Svc,
-        [Line64],
-        SampleHeader,
-    >,
-    _event: iceoryx2::service::port_factory::event::PortFactory<Svc>,
+    _data: PubSubService,
+    _event: EventService,
 }
 
 // SAFETY: the only non-`Send` parts are iceoryx2 objects whose state is counted by `PoolRc`
@@ -53,12 +49,8 @@ impl IoxPublisher {
     pub(crate) fn new(
         publisher: Publisher<Svc, [Line64], SampleHeader>,
         notifier: Notifier<Svc>,
-        data: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-            Svc,
-            [Line64],
-            SampleHeader,
-        >,
-        event: iceoryx2::service::port_factory::event::PortFactory<Svc>,
+        data: PubSubService,
+        event: EventService,
         payload: Payload,
     ) -> Self {
         IoxPublisher {

@@ -12,8 +12,9 @@ use iceoryx2::port::server::Server;
 use rt_executor::port::{PortCounters, PortReceiveError, PortSendError, RawRequest, RawServer};
 
 use super::thread::WakeRegistration;
-use super::{
-    EVENT_ARRIVED, FLAG_NOTIFY_CALLER, RequestHeader, ResponseHeader, STATUS_FAILED, STATUS_OK, Svc,
+use super::wire::{
+    EVENT_ARRIVED, EventService, FLAG_NOTIFY_CALLER, RequestHeader, ResponseHeader, RrService,
+    STATUS_FAILED, STATUS_OK, Svc,
 };
 use crate::common::slots::{MAX_HELD_REQUESTS, Slots};
 use crate::common::{LINE, Line64, counters, lines_for};
@@ -27,14 +28,8 @@ pub(crate) struct IoxServer {
     callers: Vec<Option<Notifier<Svc>>>,
     max_response: usize,
     counters: Arc<PortCounters>,
-    _factory: iceoryx2::service::port_factory::request_response::PortFactory<
-        Svc,
-        [Line64],
-        RequestHeader,
-        [Line64],
-        ResponseHeader,
-    >,
-    _events: Vec<iceoryx2::service::port_factory::event::PortFactory<Svc>>,
+    _factory: RrService,
+    _events: Vec<EventService>,
     _wake: Option<WakeRegistration>,
 }
 
@@ -49,14 +44,8 @@ impl IoxServer {
         server: Server<Svc, [Line64], RequestHeader, [Line64], ResponseHeader>,
         callers: Vec<Option<Notifier<Svc>>>,
         max_response: usize,
-        factory: iceoryx2::service::port_factory::request_response::PortFactory<
-            Svc,
-            [Line64],
-            RequestHeader,
-            [Line64],
-            ResponseHeader,
-        >,
-        events: Vec<iceoryx2::service::port_factory::event::PortFactory<Svc>>,
+        factory: RrService,
+        events: Vec<EventService>,
         wake: Option<WakeRegistration>,
     ) -> Self {
         IoxServer {

@@ -16,21 +16,15 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::sample::Sample;
 use rt_executor::port::{InputPolicy, PortCounters, PortReceiveError, RawSample, RawSubscriber};
 
-use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
-
 use super::thread::WakeRegistration;
-use super::{SampleHeader, Svc};
+use super::wire::{EventService, PubSubService, SampleHeader, Svc};
 use crate::common::{LINE, Line64};
 
 type Received = Sample<Svc, [Line64], SampleHeader>;
 
 pub(crate) struct Source {
     pub(crate) subscriber: Subscriber<Svc, [Line64], SampleHeader>,
-    pub(crate) _factory: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-        Svc,
-        [Line64],
-        SampleHeader,
-    >,
+    pub(crate) _factory: PubSubService,
     epoch: u64,
     next_seq: u64,
     staged: Option<Received>,
@@ -39,11 +33,7 @@ pub(crate) struct Source {
 impl Source {
     pub(crate) fn new(
         subscriber: Subscriber<Svc, [Line64], SampleHeader>,
-        factory: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-            Svc,
-            [Line64],
-            SampleHeader,
-        >,
+        factory: PubSubService,
     ) -> Self {
         Source {
             subscriber,
@@ -65,7 +55,7 @@ pub(crate) struct IoxSubscriber {
     held: Option<Received>,
     counters: Arc<PortCounters>,
     created_ns: u64,
-    _wake: Vec<(WakeRegistration, EventFactory<Svc>)>,
+    _wake: Vec<(WakeRegistration, EventService)>,
 }
 
 // SAFETY: as for `IoxPublisher`: every `PoolRc` handle reachable from the subscribers and their
@@ -83,7 +73,7 @@ impl IoxSubscriber {
     pub(crate) fn new(
         sources: Vec<Source>,
         policy: InputPolicy,
-        wake: Vec<(WakeRegistration, EventFactory<Svc>)>,
+        wake: Vec<(WakeRegistration, EventService)>,
     ) -> Self {
         let stack_size = match policy {
             InputPolicy::Lifo { size } => size,

@@ -1,4 +1,4 @@
-//! The port service thread: one per transport (per process). It sleeps in an iceoryx2 WaitSet on
+//! The port service thread: one per `ShmPorts` (per process). It sleeps in an iceoryx2 WaitSet on
 //! the listeners of every input that must be woken (event inputs, inputs of passive components,
 //! provided service ports) and calls their [`Wake`] when a notification arrives. Never polls.
 //!
@@ -21,7 +21,7 @@ use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder}
 use rt_executor::port::Wake;
 use rt_executor::realtime::RtObtained;
 
-use super::{EVENT_COMMAND, Svc};
+use super::wire::{EVENT_COMMAND, Svc};
 use crate::common::thread::ServiceThreadConfig;
 
 /// A listener on its way to the port service thread.

@@ -26,8 +26,8 @@ use zenoh::bytes::ZBytes;
 use zenoh::handlers::{FifoChannel, FifoChannelHandler};
 use zenoh::query::{Querier, Reply};
 
+use super::parts::{AlignedBuf, Keep, copy_payload};
 use super::wire::{CallHeader, ZENOH_TIMEOUT};
-use super::{AlignedBuf, Keep, copy_payload};
 use crate::common::slots::{Calls, check_request, request_bytes};
 use crate::common::{counters, max_request_bytes, send_failed};
 

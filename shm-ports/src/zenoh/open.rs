@@ -15,9 +15,10 @@ use zenoh::qos::CongestionControl;
 use zenoh::query::{ConsolidationMode, QueryTarget};
 use zenoh::sample::SampleKind;
 
+use super::parts::Keep;
 use super::ports::{Shared, ZenohPorts};
 use super::wire::{self, Role};
-use super::{Keep, client, publisher, server, subscriber};
+use super::{client, publisher, server, subscriber};
 use crate::common::{
     Payload, TypeKey, incompatible, max_request_bytes, max_response_bytes, open_err, resolve,
 };

@@ -13,8 +13,8 @@ use zenoh::Wait;
 use zenoh::bytes::ZBytes;
 use zenoh::pubsub::Publisher;
 
+use super::parts::{AlignedBuf, Keep};
 use super::wire::DataHeader;
-use super::{AlignedBuf, Keep};
 use crate::common::{Payload, counters, new_epoch, send_failed};
 
 pub(crate) struct ZenohPublisher {

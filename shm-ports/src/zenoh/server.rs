@@ -16,8 +16,8 @@ use zenoh::bytes::ZBytes;
 use zenoh::query::{Query, Queryable};
 
 use super::dispatch::WakeRegistration;
+use super::parts::{AlignedBuf, Keep, copy_payload};
 use super::wire::{CallHeader, MALFORMED, REJECTED};
-use super::{AlignedBuf, Keep, copy_payload};
 use crate::common::slots::{MAX_HELD_REQUESTS, Slots};
 
 /// Requests queued before `on_request` takes them.

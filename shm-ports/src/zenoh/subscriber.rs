@@ -29,8 +29,8 @@ use zenoh::pubsub::Subscriber;
 use zenoh::sample::{Sample, SampleFields};
 
 use super::dispatch::{WakeEntry, WakeRegistration};
+use super::parts::{AlignedBuf, Keep, copy_payload};
 use super::wire::DataHeader;
-use super::{AlignedBuf, Keep, copy_payload};
 
 struct Entry {
     arrival: u64,

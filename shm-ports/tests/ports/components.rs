@@ -75,7 +75,7 @@ fn two_containers_in_two_processes_events_data_and_calls() {
         &ns,
         &args(&[&c[..], &["--mode", "component-server"]].concat()),
     );
-    let transport = ShmPorts::builder()
+    let ports = ShmPorts::builder()
         .namespace(&ns.0)
         .connections([
             Connection::event(("cli", "kick"), ("srv", "kick")),
@@ -91,7 +91,7 @@ fn two_containers_in_two_processes_events_data_and_calls() {
         lock_memory: false,
         ..ContainerConfig::default()
     });
-    container.set_port_provider(Arc::new(transport));
+    container.set_port_provider(Arc::new(ports));
     let cli = Cli {
         kick: None,
         echo: None,

@@ -42,7 +42,7 @@ impl Backend for Iceoryx {
                 .namespace(ns)
                 .connections(connections.iter().cloned())
                 .create()
-                .expect("transport"),
+                .expect("ports"),
         )
     }
 }
@@ -238,7 +238,7 @@ mod zenoh {
     use shm_ports::{Route, ZenohPorts};
     use std::sync::Mutex;
 
-    /// Zenoh in one process: the first transport of a namespace listens on a free loopback port,
+    /// Zenoh in one process: the first provider of a namespace listens on a free loopback port,
     /// the later ones connect to it (and wait until they are connected).
     pub(crate) struct Zenoh;
 
@@ -280,16 +280,16 @@ mod zenoh {
                             Err(e) => last = Some(e),
                         }
                     }
-                    panic!("no Zenoh transport could listen: {last:?}")
+                    panic!("no Zenoh ports could listen: {last:?}")
                 }
                 Some(port) => {
                     let t = b
                         .connect([format!("tcp/127.0.0.1:{port}")])
                         .create()
-                        .expect("zenoh transport");
+                        .expect("zenoh ports");
                     assert!(
                         t.wait_for_peers(1, REPLY_WAIT),
-                        "the transports never connected"
+                        "the providers never connected"
                     );
                     Arc::new(t)
                 }

@@ -41,6 +41,12 @@ fn zargs(ns: &Ns, in_a: bool, rest: &[&str]) -> Vec<String> {
     v
 }
 
+/// A port peer in namespace A (`in_a`: listens) or B (connects), with the connections `conns`
+/// and the ports `ports`.
+fn zpeer(net: &NetPair, ns: &Ns, in_a: bool, conns: &[&str], ports: &[&str]) -> PortPeer {
+    peer(net, in_a, ns, &zargs(ns, in_a, &[conns, ports].concat()))
+}
+
 /// Sends `rounds` × `per_round` values from `out` and reads each round at every input:
 /// returns what each input received.
 fn rounds(
@@ -77,22 +83,8 @@ fn zenoh_netns_data_1_to_1_loses_nothing_at_steady_state() {
     };
     let ns = Ns::new("z11");
     let conn = ["--conn", "d:cam.img=view.img@fifo64"];
-    let mut a = peer(
-        &net,
-        true,
-        &ns,
-        &zargs(&ns, true, &[&conn[..], &["--out", "cam.img:u64"]].concat()),
-    );
-    let mut b = peer(
-        &net,
-        false,
-        &ns,
-        &zargs(
-            &ns,
-            false,
-            &[&conn[..], &["--in", "view.img:u64:fifo64"]].concat(),
-        ),
-    );
+    let mut a = zpeer(&net, &ns, true, &conn, &["--out", "cam.img:u64"]);
+    let mut b = zpeer(&net, &ns, false, &conn, &["--in", "view.img:u64:fifo64"]);
     let r = a.cmd("peers cam.img 1 60000");
     assert!(r.contains("reached=true"), "{r}");
     let got = rounds(&mut a, "cam.img", &mut [(&mut b, "view.img")], 20, 50);
@@ -122,37 +114,16 @@ fn zenoh_netns_data_1_to_m_every_input_gets_every_sample() {
         "--conn",
         "d:cam.img=v3.img@fifo64",
     ];
-    let mut a = peer(
-        &net,
-        true,
-        &ns,
-        &zargs(&ns, true, &[&conns[..], &["--out", "cam.img:u64"]].concat()),
-    );
+    let mut a = zpeer(&net, &ns, true, &conns, &["--out", "cam.img:u64"]);
     // Two inputs in one process of B, one in another process of B.
-    let mut b1 = peer(
+    let mut b1 = zpeer(
         &net,
-        false,
         &ns,
-        &zargs(
-            &ns,
-            false,
-            &[
-                &conns[..],
-                &["--in", "v1.img:u64:fifo64", "--in", "v2.img:u64:fifo64"],
-            ]
-            .concat(),
-        ),
-    );
-    let mut b2 = peer(
-        &net,
         false,
-        &ns,
-        &zargs(
-            &ns,
-            false,
-            &[&conns[..], &["--in", "v3.img:u64:fifo64"]].concat(),
-        ),
+        &conns,
+        &["--in", "v1.img:u64:fifo64", "--in", "v2.img:u64:fifo64"],
     );
+    let mut b2 = zpeer(&net, &ns, false, &conns, &["--in", "v3.img:u64:fifo64"]);
     let r = a.cmd("peers cam.img 3 60000");
     assert!(r.contains("reached=true"), "{r}");
     // b1 reads v1 then v2 each round: its own two inputs share its process.
@@ -193,26 +164,8 @@ fn zenoh_netns_a_million_i32_arrive_intact() {
     };
     let ns = Ns::new("z1m32");
     let conn = ["--conn", "d:cam.big=view.big@fifo4"];
-    let mut a = peer(
-        &net,
-        true,
-        &ns,
-        &zargs(
-            &ns,
-            true,
-            &[&conn[..], &["--out", "cam.big:[i32]:1000000"]].concat(),
-        ),
-    );
-    let mut b = peer(
-        &net,
-        false,
-        &ns,
-        &zargs(
-            &ns,
-            false,
-            &[&conn[..], &["--in", "view.big:[i32]:fifo4"]].concat(),
-        ),
-    );
+    let mut a = zpeer(&net, &ns, true, &conn, &["--out", "cam.big:[i32]:1000000"]);
+    let mut b = zpeer(&net, &ns, false, &conn, &["--in", "view.big:[i32]:fifo4"]);
     let r = a.cmd("peers cam.big 1 60000");
     assert!(r.contains("reached=true"), "{r}");
     for k in 0..5u64 {
@@ -237,26 +190,8 @@ fn zenoh_netns_event_wakes_the_input() {
     };
     let ns = Ns::new("zev");
     let conn = ["--conn", "e:bump.hit=plan.hit@fifo16"];
-    let mut a = peer(
-        &net,
-        true,
-        &ns,
-        &zargs(
-            &ns,
-            true,
-            &[&conn[..], &["--eout", "bump.hit:u64"]].concat(),
-        ),
-    );
-    let mut b = peer(
-        &net,
-        false,
-        &ns,
-        &zargs(
-            &ns,
-            false,
-            &[&conn[..], &["--ein", "plan.hit:u64:fifo16"]].concat(),
-        ),
-    );
+    let mut a = zpeer(&net, &ns, true, &conn, &["--eout", "bump.hit:u64"]);
+    let mut b = zpeer(&net, &ns, false, &conn, &["--ein", "plan.hit:u64:fifo16"]);
     assert!(a.cmd("peers bump.hit 1 60000").contains("reached=true"));
     a.cmd("send bump.hit 5");
     // A woken input reads only after the port service thread woke it.
@@ -273,18 +208,8 @@ fn zenoh_netns_service_calls_and_a_dead_provider_errs_within_the_timeout() {
     };
     let ns = Ns::new("zsvc");
     let conn = ["--conn", "s:u.calc=srv.calc"];
-    let mut a = peer(
-        &net,
-        true,
-        &ns,
-        &zargs(&ns, true, &[&conn[..], &["--provide", "srv.calc"]].concat()),
-    );
-    let mut b = peer(
-        &net,
-        false,
-        &ns,
-        &zargs(&ns, false, &[&conn[..], &["--require", "u.calc"]].concat()),
-    );
+    let mut a = zpeer(&net, &ns, true, &conn, &["--provide", "srv.calc"]);
+    let mut b = zpeer(&net, &ns, false, &conn, &["--require", "u.calc"]);
     assert!(b.cmd("peers u.calc 1 60000").contains("reached=true"));
     for i in 0..20u64 {
         let r = b.cmd(&format!("call u.calc add {i} 40 30000"));
@@ -310,12 +235,7 @@ fn zenoh_netns_type_mismatch_names_both_ports_and_types() {
     };
     let ns = Ns::new("ztype");
     let conn = ["--conn", "d:cam.img=view.img"];
-    let mut a = peer(
-        &net,
-        true,
-        &ns,
-        &zargs(&ns, true, &[&conn[..], &["--out", "cam.img:u64"]].concat()),
-    );
+    let mut a = zpeer(&net, &ns, true, &conn, &["--out", "cam.img:u64"]);
     let mut cmd = net.exec(false);
     cmd.arg(program());
     let err = match try_spawn_with(

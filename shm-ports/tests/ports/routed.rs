@@ -48,13 +48,13 @@ mod with_zenoh {
         u64::from_ne_bytes(out)
     }
 
-    /// Two "processes" (transports) of one application: `a`, `b`, `d` on host 1, `c` on host 2.
+    /// Two "processes" (providers) of one application: `a`, `b`, `d` on host 1, `c` on host 2.
     /// `a.out` has a local input (`b.in`, shared memory) and a remote one (`c.in`, Zenoh): it
     /// publishes on both. `d.in` has a local output (`a.o2`) and a remote one (`c.o`): it receives
     /// both over Zenoh. `a.calc` has a local caller (`b.req`) and a remote one (`c.req`): it serves
     /// both.
     #[test]
-    fn routed_transport_sends_each_connection_to_its_backend() {
+    fn routed_ports_send_each_connection_to_its_backend() {
         use shm_ports::RoutedPorts;
         let ns = Ns::new("routed");
         let conns = vec![
