@@ -292,3 +292,30 @@ impl WakeCounter {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn replies_are_read_and_wake_ups_are_counted() {
+        let r = "ok n=3 bad=0 dropped=2 values=4,5,6";
+        assert_eq!((field(r, "n"), field(r, "dropped")), (3, 2));
+        assert_eq!(values(r), vec![4, 5, 6]);
+        assert_eq!(values("ok n=0 values="), Vec::<u64>::new());
+        let w = WakeCounter::new();
+        let t = {
+            let w = w.clone();
+            std::thread::spawn(move || {
+                w.wake();
+                w.wake();
+            })
+        };
+        assert!(w.wait_for(2, REPLY_WAIT) >= 2);
+        t.join().unwrap();
+        assert_eq!(w.wakes(), 2);
+        // Nothing more comes: the wait ends at its deadline with the count it has.
+        assert_eq!(w.wait_past(2, Instant::now()), 2);
+        assert!(example("no-such-example").is_err());
+    }
+}

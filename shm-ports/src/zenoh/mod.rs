@@ -13,7 +13,8 @@
 //! Keys are scoped by the application name, which every host of a run agrees on (the
 //! crate README). Types are checked at connect: each port declares a liveliness token carrying its
 //! type name and layout, and opening a port looks up the tokens of the ports it connects to; a
-//! different type fails with [`PortOpenError::Incompatible`] naming both ports and both types.
+//! different type fails with [`rt_executor::port::PortOpenError::Incompatible`] naming both ports
+//! and both types.
 //! A peer that appears later with another type is reported (`tracing` error, and
 //! [`ZenohStats::incompatible_peers`]); every sample and request also carries a hash of its
 //! type, and one of another type is refused and counted as malformed.
