@@ -11,9 +11,13 @@
 //! built by that command (cargo builds a package's examples before running its tests), with the
 //! same features, never installed and never depended on; [`example`] finds it next to the test
 //! binary (`target/<profile>/examples/`). Running a single test target alone
-//! (`cargo test --test ports`) does not build examples: build it first with
+//! (`cargo test --test ports`) does not build examples, and may find one built earlier with
+//! other features or older code: build it first with
 //! `cargo build -p opros-shm-ports --example port-peer` (with the same features), or run the
-//! package's tests.
+//! package's tests. The shm-ports tests ask the program for its features
+//! (`port-peer --built-with`) and fail with that advice when they differ from their own.
+//! (Building it from the test instead, with `cargo build`, would compile a single-package
+//! feature set in the middle of a `cargo test --workspace` run.)
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;

@@ -34,7 +34,8 @@
 //!
 //! Commands: `send PORT N [LEN] [BASE]` (values BASE+0, BASE+1, ...), `recv PORT N TIMEOUT_MS`,
 //! `drain PORT`, `counters PORT`, `until PORT VALUE TIMEOUT_MS`, `call PORT METHOD A B
-//! TIMEOUT_MS`, `peers PORT N TIMEOUT_MS`, `stop-thread`, `quit`. A command that fails answers
+//! TIMEOUT_MS`, `peers PORT N TIMEOUT_MS`, `stop-thread`, `quit`. `port-peer --built-with`
+//! prints the features it was built with (`features=remote`) and exits. A command that fails answers
 //! `error ...`; an option that cannot be honoured prints `error ...` instead of `ready` and
 //! exits with status 2.
 
@@ -300,6 +301,19 @@ fn open(peer: &mut Peer, ports: &dyn PortProvider, opt: &str, spec: &str) {
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if args == ["--built-with"] {
+        // The tests compare this with their own features (a stale example built with other
+        // features would fail them in confusing ways).
+        println!(
+            "features={}",
+            if cfg!(feature = "remote") {
+                "remote"
+            } else {
+                ""
+            }
+        );
+        return;
+    }
     let mut o = options(&args);
     let backend = backend(&mut o);
     let ports = backend.provider();

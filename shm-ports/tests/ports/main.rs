@@ -131,9 +131,37 @@ impl Drop for Ns {
     }
 }
 
-/// The `port-peer` program (an example of this package, built with its tests).
+/// The `port-peer` program (an example of this package, built with its tests), checked to be
+/// built with this test's features.
 fn program() -> PathBuf {
-    test_kit::port_peer::example("port-peer").unwrap_or_else(|e| panic!("{e}"))
+    static CHECKED: std::sync::OnceLock<Result<PathBuf, String>> = std::sync::OnceLock::new();
+    let checked = CHECKED.get_or_init(|| {
+        let path = test_kit::port_peer::example("port-peer")?;
+        let out = Command::new(&path)
+            .arg("--built-with")
+            .output()
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        let got = String::from_utf8_lossy(&out.stdout).trim().to_string();
+        let want = format!(
+            "features={}",
+            if cfg!(feature = "remote") {
+                "remote"
+            } else {
+                ""
+            }
+        );
+        if got == want {
+            Ok(path)
+        } else {
+            Err(format!(
+                "{} was built with other features ({got}, this test: {want}): run \
+                 `cargo test -p opros-shm-ports` with the same features (it rebuilds the \
+                 examples), not a single test target",
+                path.display()
+            ))
+        }
+    });
+    checked.clone().unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// Spawns `cmd` (the peer, or a command that runs it, such as `ip netns exec`) in namespace
