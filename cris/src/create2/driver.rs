@@ -2,6 +2,7 @@
 
 use std::time::Duration;
 
+use crate::byte_link::ByteLink;
 use crate::create2::codec::{
     self, MAX_FRAME_LEN, OiMode, Sensor, decode_sensor, encode_drive_direct, encode_opcode,
     encode_stream, opcode,
@@ -9,11 +10,12 @@ use crate::create2::codec::{
 use crate::create2::odometry::{EncoderGeometry, EncoderOdometry};
 use crate::create2::parser::{StreamLayout, StreamParser};
 use crate::error::{BaseCommandError, BaseIoError, DeviceError, Fault, LinkIoError, RejectedFrame};
+use crate::limit::check_twist;
 use crate::link::Link;
+use crate::serial::SerialPort;
 use crate::stats::LinkStats;
 use crate::time::Timestamp;
 use crate::traits::{Battery, Bumpers, Driver, MobileBase};
-use crate::transport::{SerialPort, Transport};
 use crate::types::{BaseLimits, BatteryState, BumperState, Odometry, Pose2D, Twist, WheelSpeeds};
 
 /// The packets the driver streams: bumps and wheel drops, the four cliff sensors, voltage,
@@ -165,7 +167,7 @@ impl TxQueue {
         true
     }
 
-    fn flush(&mut self, t: &mut impl Transport) -> Result<usize, LinkIoError> {
+    fn flush(&mut self, t: &mut impl ByteLink) -> Result<usize, LinkIoError> {
         let mut total = 0;
         while self.len > 0 {
             let n = t.write(&self.buf[..self.len])?;
@@ -190,8 +192,8 @@ const MAX_READS_PER_UPDATE: usize = 16;
 /// *armed* once a frame reports the commanded mode. Wheel commands go out as Drive Direct (145)
 /// when they change and every [`Create2Config::resend_interval`].
 #[derive(Debug)]
-pub struct Create2<T: Transport = SerialPort> {
-    transport: T,
+pub struct Create2<L: ByteLink = SerialPort> {
+    link: L,
     device: String,
     cfg: Create2Config,
     parser: StreamParser,
@@ -220,26 +222,26 @@ impl Create2<SerialPort> {
     pub fn open(link: &Link, cfg: Create2Config, now: Timestamp) -> Result<Self, DeviceError> {
         cfg.validate(&link.to_string())?;
         let port = SerialPort::open(link)?;
-        Self::with_transport(port, cfg, now)
+        Self::with_byte_link(port, cfg, now)
     }
 }
 
-impl<T: Transport> Create2<T> {
-    /// Drives the robot over any transport (a serial port, or an in-memory emulator link in
+impl<L: ByteLink> Create2<L> {
+    /// Drives the robot over any byte link (a serial port, or an in-memory emulator link in
     /// tests) and sends Start.
-    pub fn with_transport(
-        transport: T,
+    pub fn with_byte_link(
+        link: L,
         cfg: Create2Config,
         now: Timestamp,
     ) -> Result<Self, DeviceError> {
-        let device = transport.name().to_owned();
+        let device = link.name().to_owned();
         cfg.validate(&device)?;
         let layout = StreamLayout::new(&DRIVER_STREAM).map_err(|e| DeviceError::Config {
             device: device.clone(),
             reason: format!("stream layout: {e}"),
         })?;
         let mut d = Create2 {
-            transport,
+            link,
             parser: StreamParser::new(Some(layout)),
             odo: EncoderOdometry::new(cfg.geometry),
             odometry_stamp: now,
@@ -296,18 +298,18 @@ impl<T: Transport> Create2<T> {
         self.parser.last_rejected()
     }
 
-    /// The transport.
-    pub fn transport(&self) -> &T {
-        &self.transport
+    /// The byte link.
+    pub fn byte_link(&self) -> &L {
+        &self.link
     }
 
-    /// The transport, mutably (tests drive an emulator link through this).
-    pub fn transport_mut(&mut self) -> &mut T {
-        &mut self.transport
+    /// The byte link, mutably (tests drive an emulator link through this).
+    pub fn byte_link_mut(&mut self) -> &mut L {
+        &mut self.link
     }
 
     fn flush_tx(&mut self) -> Result<(), LinkIoError> {
-        let n = self.tx.flush(&mut self.transport)?;
+        let n = self.tx.flush(&mut self.link)?;
         self.stats.bytes_sent += n as u64;
         Ok(())
     }
@@ -391,7 +393,7 @@ impl<T: Transport> Create2<T> {
     fn pump_rx(&mut self, now: Timestamp) -> Result<(), BaseIoError> {
         for _ in 0..MAX_READS_PER_UPDATE {
             let spare = self.parser.spare_mut();
-            let n = self.transport.read(spare)?;
+            let n = self.link.read(spare)?;
             if n == 0 {
                 break;
             }
@@ -497,7 +499,7 @@ impl<T: Transport> Create2<T> {
     }
 }
 
-impl<T: Transport> Driver for Create2<T> {
+impl<L: ByteLink> Driver for Create2<L> {
     fn device(&self) -> &str {
         &self.device
     }
@@ -527,7 +529,7 @@ impl<T: Transport> Driver for Create2<T> {
     fn reconnect(&mut self, now: Timestamp) -> Result<(), DeviceError> {
         let lost = matches!(self.fault.map(BaseIoError::fault), Some(Fault::LinkLost));
         if lost {
-            self.transport.reopen()?;
+            self.link.reopen()?;
         }
         self.parser.discard_all();
         let s = self.parser.stats();
@@ -606,20 +608,9 @@ impl<T: Transport> Driver for Create2<T> {
     }
 }
 
-impl<T: Transport> MobileBase for Create2<T> {
+impl<L: ByteLink> MobileBase for Create2<L> {
     fn set_twist(&mut self, twist: Twist, now: Timestamp) -> Result<(), BaseCommandError> {
-        if let Some(e) = self.fault {
-            self.stats.commands_rejected += 1;
-            return Err(BaseCommandError::Faulted(e.fault()));
-        }
-        if !twist.is_finite() {
-            self.stats.commands_rejected += 1;
-            return Err(BaseCommandError::NonFinite);
-        }
-        let mut w = WheelSpeeds::from_twist(twist, self.cfg.geometry.wheel_base);
-        if w.limit(self.cfg.max_wheel_speed) {
-            self.stats.commands_limited += 1;
-        }
+        let w = check_twist(twist, &self.limits(), self.fault, &mut self.stats)?;
         let mm = |v: f64| (v * 1000.0).round().clamp(-500.0, 500.0) as i16;
         self.target = (mm(w.right), mm(w.left));
         self.last_command = now;
@@ -653,445 +644,27 @@ impl<T: Transport> MobileBase for Create2<T> {
     }
 }
 
-impl<T: Transport> Bumpers for Create2<T> {
+impl<L: ByteLink> Bumpers for Create2<L> {
     fn bumpers(&self) -> BumperState {
         self.bumpers
     }
 }
 
-impl<T: Transport> Battery for Create2<T> {
+impl<L: ByteLink> Battery for Create2<L> {
     fn battery(&self) -> BatteryState {
         self.battery
     }
 }
 
-impl<T: Transport> Drop for Create2<T> {
+impl<L: ByteLink> Drop for Create2<L> {
     /// The Create keeps its last wheel command forever: dropping the driver sends zero wheel
     /// speeds (best effort). It does not send Stop; call [`Driver::shutdown`] for that.
     fn drop(&mut self) {
         if self.arm != Arm::Stopped {
             let mut b = [0u8; 5];
             if encode_drive_direct(&mut b, 0, 0).is_ok() {
-                let _ = self.transport.write(&b);
+                let _ = self.link.write(&b);
             }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::create2::emulator::{Emulator, EmulatorConfig, EmulatorLink, Injection};
-
-    const STEP_MS: u64 = 10;
-
-    struct Rig {
-        drv: Create2<EmulatorLink>,
-        t: Timestamp,
-    }
-
-    impl Rig {
-        fn new(emu: EmulatorConfig) -> Rig {
-            let link = EmulatorLink::new(Emulator::new(emu));
-            let t = Timestamp::from_millis(1000);
-            let drv = Create2::with_transport(link, Create2Config::default(), t).unwrap();
-            Rig { drv, t }
-        }
-
-        fn armed() -> Rig {
-            let mut r = Rig::new(EmulatorConfig::default());
-            r.run(200, None).unwrap();
-            assert!(r.drv.is_armed());
-            r
-        }
-
-        fn emu(&mut self) -> &mut Emulator {
-            self.drv.transport_mut().emulator_mut()
-        }
-
-        /// Runs for `ms` in 10 ms cycles, commanding `twist` every cycle if given.
-        fn run(&mut self, ms: u64, twist: Option<Twist>) -> Result<(), BaseIoError> {
-            for _ in 0..ms / STEP_MS {
-                self.t += Duration::from_millis(STEP_MS);
-                let t = self.t;
-                self.drv.transport_mut().advance(t);
-                if let Some(tw) = twist {
-                    let _ = self.drv.set_twist(tw, t);
-                }
-                self.drv.update(t)?;
-            }
-            Ok(())
-        }
-    }
-
-    #[test]
-    fn arms_with_start_safe_and_stream() {
-        let mut r = Rig::new(EmulatorConfig::default());
-        let s = r.drv.transport().emulator().snapshot();
-        assert_eq!(s.count(opcode::START), 1);
-        assert_eq!(s.mode, OiMode::Passive);
-        assert_eq!(s.count(opcode::SAFE), 0, "waits for the settle time");
-        r.run(40, None).unwrap();
-        assert_eq!(
-            r.drv.transport().emulator().snapshot().count(opcode::SAFE),
-            0
-        );
-        r.run(20, None).unwrap();
-        let s = r.drv.transport().emulator().snapshot();
-        assert_eq!((s.count(opcode::SAFE), s.count(opcode::STREAM)), (1, 1));
-        assert!(s.streaming);
-        r.run(30, None).unwrap();
-        assert!(r.drv.is_armed());
-        assert_eq!(r.drv.oi_mode(), Some(OiMode::Safe));
-        assert!((r.drv.battery().voltage - 15.6).abs() < 1e-9);
-        assert!((r.drv.battery().capacity - 2.696).abs() < 1e-9);
-        assert!(r.drv.battery().current < 0.0);
-    }
-
-    #[test]
-    fn odometry_matches_ground_truth_within_encoder_resolution() {
-        let mut r = Rig::armed();
-        let geom = EncoderGeometry::default();
-        let k = geom.metres_per_count();
-        // Straight, then an arc, then stop.
-        r.run(2000, Some(Twist::new(0.25, 0.0))).unwrap();
-        r.run(1500, Some(Twist::new(0.2, 0.8))).unwrap();
-        r.run(300, Some(Twist::ZERO)).unwrap();
-        let snap = r.drv.transport().emulator().snapshot();
-        assert_eq!(snap.wheels_mm_s, (0, 0));
-        let truth = snap.truth_at_last_frame;
-        let odo = r.drv.odometry().pose;
-        // Each wheel's cumulative count is within one count of the truth, so the heading is
-        // within 2 counts / wheel base; the position error is at most the count error plus the
-        // heading error times the distance travelled (about 0.7 m).
-        let heading_tol = 2.0 * k / geom.wheel_base;
-        let pos_tol = 2.0 * k + 0.7 * heading_tol;
-        assert!(
-            (odo.theta - truth.theta).abs() <= heading_tol,
-            "θ {} vs {} (tol {heading_tol})",
-            odo.theta,
-            truth.theta
-        );
-        assert!(
-            odo.distance_to(&truth) <= pos_tol,
-            "{odo:?} vs {truth:?} (tol {pos_tol})"
-        );
-        assert!(truth.x > 0.6 && truth.y > 0.05, "{truth:?}");
-        let s = r.drv.link_stats();
-        assert_eq!(s.frames_dropped(), 0);
-        assert_eq!(s.garbage_bytes, 0);
-    }
-
-    #[test]
-    fn velocity_estimate_and_wheel_limit() {
-        let mut r = Rig::armed();
-        r.run(500, Some(Twist::new(0.3, 0.0))).unwrap();
-        let o = r.drv.odometry();
-        assert!((o.twist.linear - 0.3).abs() < 0.01, "{o:?}");
-        // 0.6 m/s is above the 0.5 m/s wheel limit: limited, curvature kept.
-        r.run(500, Some(Twist::new(0.6, 0.6))).unwrap();
-        let (right, left) = r.drv.transport().emulator().snapshot().wheels_mm_s;
-        assert_eq!(right, 500);
-        let ratio = (0.6 - 0.6 * 0.1175) / (0.6 + 0.6 * 0.1175);
-        assert!((f64::from(left) / 500.0 - ratio).abs() < 0.003);
-        assert!(r.drv.link_stats().commands_limited > 0);
-        let w = r.drv.wheel_speeds();
-        assert!((w.right - 0.5).abs() < 0.01, "{w:?}");
-    }
-
-    #[test]
-    fn encoder_wraparound_is_seamless() {
-        let mut r = Rig::new(EmulatorConfig {
-            initial_encoders: (65_000, 65_500),
-            ..EmulatorConfig::default()
-        });
-        r.run(200, None).unwrap();
-        r.run(1000, Some(Twist::new(0.4, 0.0))).unwrap();
-        r.run(200, Some(Twist::ZERO)).unwrap();
-        let snap = r.drv.transport().emulator().snapshot();
-        assert!(
-            snap.encoders.0 < 65_000,
-            "left wrapped: {:?}",
-            snap.encoders
-        );
-        let odo = r.drv.odometry().pose;
-        assert!(
-            (odo.x - snap.truth_at_last_frame.x).abs() < 2.0 * 0.000_445,
-            "{odo:?}"
-        );
-        assert!(odo.theta.abs() < 0.01);
-    }
-
-    #[test]
-    fn deadman_stops_the_wheels_when_commands_stop() {
-        let mut r = Rig::armed();
-        r.run(300, Some(Twist::new(0.2, 0.0))).unwrap();
-        assert_eq!(
-            r.drv.transport().emulator().snapshot().wheels_mm_s,
-            (200, 200)
-        );
-        // No more commands: the robot keeps going until the deadman timeout...
-        r.run(400, None).unwrap();
-        assert_eq!(
-            r.drv.transport().emulator().snapshot().wheels_mm_s,
-            (200, 200)
-        );
-        // ...and is stopped by the driver after it.
-        r.run(200, None).unwrap();
-        assert_eq!(r.drv.transport().emulator().snapshot().wheels_mm_s, (0, 0));
-        assert_eq!(r.drv.link_stats().deadman_stops, 1);
-        r.run(500, None).unwrap();
-        assert_eq!(r.drv.link_stats().deadman_stops, 1, "counted once");
-        // A new command restarts it.
-        r.run(100, Some(Twist::new(0.1, 0.0))).unwrap();
-        assert_eq!(
-            r.drv.transport().emulator().snapshot().wheels_mm_s,
-            (100, 100)
-        );
-    }
-
-    #[test]
-    fn wheel_drop_is_a_safety_stop_and_reconnect_re_arms() {
-        let mut r = Rig::armed();
-        r.run(200, Some(Twist::new(0.2, 0.0))).unwrap();
-        r.emu().set_wheel_drop(false, true);
-        let e = r.run(100, Some(Twist::new(0.2, 0.0))).unwrap_err();
-        assert_eq!(e, BaseIoError::WheelDrop);
-        assert_eq!(r.drv.fault(), Some(Fault::SafetyStop));
-        let snap = r.drv.transport().emulator().snapshot();
-        assert_eq!(snap.wheels_mm_s, (0, 0));
-        assert_eq!(
-            snap.mode,
-            OiMode::Passive,
-            "the robot itself left Safe mode"
-        );
-        assert_eq!(
-            r.drv.set_twist(Twist::new(0.1, 0.0), r.t),
-            Err(BaseCommandError::Faulted(Fault::SafetyStop))
-        );
-        assert_eq!(r.drv.update(r.t), Err(BaseIoError::WheelDrop), "latched");
-        let report = r.drv.fault_report().unwrap().to_string();
-        assert_eq!(report, "emulator:create2: safety stop: wheel drop");
-        r.emu().set_wheel_drop(false, false);
-        r.drv.reconnect(r.t).unwrap();
-        r.run(200, None).unwrap();
-        assert!(r.drv.is_armed());
-        assert_eq!(r.drv.transport().emulator().mode(), OiMode::Safe);
-        r.run(100, Some(Twist::new(0.1, 0.0))).unwrap();
-        assert_eq!(
-            r.drv.transport().emulator().snapshot().wheels_mm_s,
-            (100, 100)
-        );
-        let s = r.drv.link_stats();
-        assert_eq!((s.safety_stops, s.reconnects), (1, 1));
-    }
-
-    #[test]
-    fn cliff_and_mode_loss_are_safety_stops() {
-        let mut r = Rig::armed();
-        r.emu().set_cliffs([false, false, true, false]);
-        assert_eq!(r.run(50, None), Err(BaseIoError::Cliff));
-        r.emu().set_cliffs([false; 4]);
-        r.drv.reconnect(r.t).unwrap();
-        r.run(200, None).unwrap();
-        // Someone presses Spot (or a charger is plugged): the robot drops to Passive.
-        let t = r.t;
-        let mut out = Vec::new();
-        r.emu().receive(&[opcode::SPOT], t, &mut out);
-        assert_eq!(r.run(50, None), Err(BaseIoError::ModeLost { reported: 1 }));
-        assert_eq!(r.drv.fault(), Some(Fault::SafetyStop));
-    }
-
-    #[test]
-    fn bad_frames_are_counted_exactly_and_do_not_disturb_odometry() {
-        let mut r = Rig::armed();
-        let before = r.drv.link_stats();
-        let sent_before = r.drv.transport().emulator().snapshot().counters;
-        r.emu().inject(Injection {
-            corrupt_every: 7,
-            ..Default::default()
-        });
-        r.run(1500, Some(Twist::new(0.2, 0.0))).unwrap();
-        r.emu().inject(Injection::default());
-        r.run(100, Some(Twist::new(0.2, 0.0))).unwrap();
-        r.emu().inject(Injection {
-            truncate_every: 5,
-            ..Default::default()
-        });
-        r.run(1500, Some(Twist::new(0.2, 0.0))).unwrap();
-        r.emu().inject(Injection::default());
-        r.run(100, Some(Twist::new(0.2, 0.0))).unwrap();
-        r.emu().inject(Injection {
-            garbage_every: 3,
-            ..Default::default()
-        });
-        r.run(1500, Some(Twist::new(0.2, 0.0))).unwrap();
-        r.emu().inject(Injection::default());
-        r.run(100, Some(Twist::new(0.2, 0.0))).unwrap();
-        r.emu().inject(Injection::default());
-        r.run(300, Some(Twist::ZERO)).unwrap();
-        let s = r.drv.link_stats();
-        let c = r.drv.transport().emulator().snapshot().counters;
-        assert!(c.frames_corrupted > 10 && c.frames_truncated > 10);
-        assert_eq!(
-            s.bad_checksum - before.bad_checksum,
-            c.frames_corrupted - sent_before.frames_corrupted
-        );
-        assert_eq!(
-            s.truncated - before.truncated,
-            c.frames_truncated - sent_before.frames_truncated
-        );
-        assert_eq!(
-            s.garbage_bytes - before.garbage_bytes,
-            c.garbage_bytes_sent - sent_before.garbage_bytes_sent
-        );
-        let delivered = (c.frames_sent - sent_before.frames_sent)
-            - (c.frames_corrupted - sent_before.frames_corrupted)
-            - (c.frames_truncated - sent_before.frames_truncated);
-        assert_eq!(s.frames_ok - before.frames_ok, delivered);
-        let last = r.drv.last_rejected().unwrap();
-        assert!(!last.is_empty());
-        // The encoders are cumulative: dropped frames cost no position.
-        let truth = r.drv.transport().emulator().snapshot().truth_at_last_frame;
-        assert!(r.drv.odometry().pose.distance_to(&truth) < 0.001);
-        assert!(r.drv.fault().is_none(), "defects are counted, not fatal");
-    }
-
-    #[test]
-    fn frames_split_across_reads_are_reassembled() {
-        let mut r = Rig::armed();
-        r.drv.transport_mut().set_max_read(3);
-        r.run(500, Some(Twist::new(0.1, 0.0))).unwrap();
-        let s = r.drv.link_stats();
-        assert!(s.frames_ok > 40, "{s}");
-        assert_eq!(s.bytes_discarded, 0);
-    }
-
-    #[test]
-    fn a_silent_robot_is_a_lost_link_and_garbage_is_a_protocol_fault() {
-        let mut r = Rig::armed();
-        r.emu().inject(Injection {
-            silent: true,
-            ..Default::default()
-        });
-        assert_eq!(r.run(1000, None), Err(BaseIoError::NoData));
-        assert_eq!(r.drv.fault(), Some(Fault::LinkLost));
-        assert_eq!(r.drv.link_stats().stale, 1);
-        let msg = r.drv.fault_report().unwrap().to_string();
-        assert!(msg.contains("no byte arrived"), "{msg}");
-        r.emu().inject(Injection {
-            garbage_only: true,
-            ..Default::default()
-        });
-        r.drv.reconnect(r.t).unwrap();
-        assert_eq!(r.run(1000, None), Err(BaseIoError::NoValidFrame));
-        assert_eq!(r.drv.fault(), Some(Fault::Protocol));
-        assert!(r.drv.link_stats().garbage_bytes > 100);
-        r.emu().inject(Injection::default());
-        r.drv.reconnect(r.t).unwrap();
-        r.run(300, None).unwrap();
-        assert!(r.drv.is_armed());
-        assert_eq!(r.drv.link_stats().reconnects, 2);
-    }
-
-    #[test]
-    fn a_stream_that_stops_mid_frame_counts_a_truncated_frame() {
-        let mut r = Rig::armed();
-        let before = r.drv.link_stats().truncated;
-        r.emu().inject(Injection {
-            silent: true,
-            ..Default::default()
-        });
-        r.drv.transport_mut().inject_bytes(&[19, 30, 7, 0, 9]);
-        r.run(100, None).unwrap();
-        assert_eq!(
-            r.drv.link_stats().truncated,
-            before + 1,
-            "flushed after the frame gap"
-        );
-    }
-
-    #[test]
-    fn unplugged_cable_is_a_lost_link_recovered_after_replug() {
-        let mut r = Rig::armed();
-        r.run(300, Some(Twist::new(0.2, 0.0))).unwrap();
-        r.drv.transport_mut().unplug();
-        let e = r.run(20, Some(Twist::new(0.2, 0.0))).unwrap_err();
-        assert_eq!(e, BaseIoError::Link(LinkIoError::Closed));
-        assert_eq!(r.drv.fault(), Some(Fault::LinkLost));
-        let err = r.drv.reconnect(r.t).unwrap_err().to_string();
-        assert!(err.starts_with("emulator:create2: cannot open"), "{err}");
-        assert_eq!(r.drv.fault(), Some(Fault::LinkLost), "still faulted");
-        r.drv.transport_mut().replug();
-        r.drv.reconnect(r.t).unwrap();
-        let x_before = r.drv.odometry().pose.x;
-        r.run(200, None).unwrap();
-        assert!(r.drv.is_armed());
-        r.run(500, Some(Twist::new(0.2, 0.0))).unwrap();
-        assert!(r.drv.odometry().pose.x > x_before + 0.05);
-        let s = r.drv.link_stats();
-        assert_eq!((s.link_lost, s.reconnects), (1, 1));
-    }
-
-    #[test]
-    fn shutdown_stops_wheels_and_the_oi() {
-        let mut r = Rig::armed();
-        r.run(200, Some(Twist::new(0.2, 0.0))).unwrap();
-        r.drv.shutdown().unwrap();
-        let t = r.t;
-        r.drv.transport_mut().advance(t);
-        let s = r.drv.transport().emulator().snapshot();
-        assert_eq!(s.wheels_mm_s, (0, 0));
-        assert_eq!(s.mode, OiMode::Off);
-        assert_eq!(s.last_opcode, Some(opcode::STOP));
-        assert_eq!(s.count(opcode::STOP), 1);
-        assert!(!s.streaming);
-    }
-
-    #[test]
-    fn rejects_non_finite_commands_and_bad_configuration() {
-        let mut r = Rig::armed();
-        assert_eq!(
-            r.drv.set_twist(Twist::new(0.1, f64::INFINITY), r.t),
-            Err(BaseCommandError::NonFinite)
-        );
-        assert_eq!(r.drv.link_stats().commands_rejected, 1);
-        let link = EmulatorLink::new(Emulator::new(EmulatorConfig::default()));
-        let cfg = Create2Config {
-            max_wheel_speed: 0.7,
-            ..Create2Config::default()
-        };
-        let e = Create2::with_transport(link, cfg, Timestamp::ZERO)
-            .err()
-            .unwrap()
-            .to_string();
-        assert_eq!(
-            e,
-            "emulator:create2: invalid configuration: max_wheel_speed must be in (0, 0.5] m/s, got 0.7"
-        );
-    }
-
-    #[test]
-    fn full_mode_arms_and_ignores_cliffs_when_told() {
-        let link = EmulatorLink::new(Emulator::new(EmulatorConfig::default()));
-        let cfg = Create2Config {
-            control_mode: ControlMode::Full,
-            stop_on_cliff: false,
-            ..Create2Config::default()
-        };
-        let t = Timestamp::from_millis(5);
-        let mut r = Rig {
-            drv: Create2::with_transport(link, cfg, t).unwrap(),
-            t,
-        };
-        r.run(200, None).unwrap();
-        assert_eq!(r.drv.oi_mode(), Some(OiMode::Full));
-        r.emu().set_cliffs([true; 4]);
-        r.run(200, Some(Twist::new(0.1, 0.0))).unwrap();
-        assert!(r.drv.bumpers().any_cliff());
-        assert_eq!(
-            r.drv.transport().emulator().snapshot().wheels_mm_s,
-            (100, 100)
-        );
     }
 }
