@@ -8,7 +8,6 @@ pub mod check;
 pub mod cli;
 pub mod cris_cmd;
 pub mod engine;
-pub mod netns;
 pub mod new;
 pub mod wakeup;
 

@@ -20,7 +20,7 @@ use rt_executor::port::{
     InputPolicy, PayloadType, PortDecl, PortDirection, PortKind, PortPayload, PortProvider,
     ServiceDecl, ServiceMethod, Wake, WakeTarget,
 };
-use shm_ports::{Connection, ShmTransport, remove_namespace};
+use shm_ports::{Connection, ShmPorts, remove_namespace};
 
 const BIG: usize = 4 << 20;
 
@@ -76,9 +76,9 @@ fn ports(c: &mut Criterion) {
         Connection::data(("w", "big"), ("r", "big")).with_queue(InputPolicy::Fifo { size: 1 }),
         Connection::service(("r", "calc"), ("w", "calc")),
     ];
-    let make = || -> Arc<ShmTransport> {
+    let make = || -> Arc<ShmPorts> {
         Arc::new(
-            ShmTransport::builder()
+            ShmPorts::builder()
                 .namespace(&ns)
                 .connections(conns.iter().cloned())
                 .call_wait(shm_ports::CallWait::Spin)
@@ -98,8 +98,8 @@ fn ports(c: &mut Criterion) {
 /// Group `pubsub`: one `u64` and 4 MiB, loaned, sent, received, read and released.
 fn pubsub(
     c: &mut Criterion,
-    tw: &ShmTransport,
-    tr: &ShmTransport,
+    tw: &ShmPorts,
+    tr: &ShmPorts,
     nw: &Node<ipc::Service>,
     nr: &Node<ipc::Service>,
 ) {
@@ -219,8 +219,8 @@ fn pubsub(
 /// Group `call`: a service call round trip.
 fn call(
     c: &mut Criterion,
-    tw: &ShmTransport,
-    tr: &ShmTransport,
+    tw: &ShmPorts,
+    tr: &ShmPorts,
     nw: &Node<ipc::Service>,
     nr: &Node<ipc::Service>,
 ) {
