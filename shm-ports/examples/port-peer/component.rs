@@ -25,7 +25,8 @@ impl Component for Srv {
     fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {
         self.kick = Some(ctx.event_input::<u64>("kick").open()?);
         self.echo = Some(ctx.data_output::<u64>("echo").open()?);
-        ctx.service_provided(&calc::decl("calc", "Calc", PortDirection::Provided)).open()?;
+        ctx.service_provided(&calc::decl("calc", "Calc", PortDirection::Provided))
+            .open()?;
         Ok(())
     }
     fn on_execute(&mut self, _: &mut Context) -> ComponentResult {

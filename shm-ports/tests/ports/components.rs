@@ -28,7 +28,9 @@ impl Component for Cli {
     fn on_initialize(&mut self, ctx: &mut Context) -> ComponentResult {
         self.kick = Some(ctx.event_output::<u64>("kick").open()?);
         self.echo = Some(ctx.data_input::<u64>("echo").open()?);
-        let calc = ctx.service_required(&calc("calc", PortDirection::Required)).open()?;
+        let calc = ctx
+            .service_required(&calc("calc", PortDirection::Required))
+            .open()?;
         self.add = Some(calc.method::<Add>()?);
         self.calc = Some(calc);
         Ok(())
