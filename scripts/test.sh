@@ -39,21 +39,50 @@ export OPROS_PY="$PWD/.venv/bin/python"
 # Boot the PREEMPT_RT guest for the SocketCAN test (about 20 s once its kernel is cached).
 export OPROS_RT_GUEST="${OPROS_RT_GUEST:-1}"
 
-cargo test --workspace --locked "$@"
+# Every step runs even when an earlier one fails (and `cargo test --no-fail-fast` runs every test
+# binary even when one fails); the failures are listed at the end and make the exit status 1.
+failed=()
+step() {
+    local name="$1"; shift
+    echo "scripts/test.sh: == $name"
+    if ! "$@"; then
+        failed+=("$name")
+    fi
+}
+
+# The layout rules of ARCHITECTURE.md: file and function sizes, no import cycle between modules.
+step "layout check" python3 scripts/layout-check.py
+
+step "workspace tests" cargo test --workspace --locked --no-fail-fast "$@"
 
 # A single-host build: shm-ports and the root package without the `remote` feature (no Zenoh, no
 # tokio in their tree), linted and tested; only the crates whose features change are rebuilt.
-for tree in opros-shm-ports opros; do
-    if cargo tree -p "$tree" --no-default-features --locked | grep -E 'tokio|zenoh'; then
-        echo "scripts/test.sh: $tree without the remote feature still depends on the above" >&2
-        exit 1
-    fi
-done
-cargo clippy -p opros-shm-ports -p opros --no-default-features --all-targets --locked -- -D warnings
-cargo test -p opros-shm-ports --no-default-features --locked "$@"
-cargo test -p opros --no-default-features --locked "$@"
+single_host_tree() {
+    for tree in opros-shm-ports opros; do
+        if cargo tree -p "$tree" --no-default-features --locked | grep -E 'tokio|zenoh'; then
+            echo "scripts/test.sh: $tree without the remote feature still depends on the above" >&2
+            return 1
+        fi
+    done
+}
+step "single-host dependency tree" single_host_tree
+step "single-host clippy" \
+    cargo clippy -p opros-shm-ports -p opros --no-default-features --all-targets --locked -- -D warnings
+step "single-host shm-ports tests" \
+    cargo test -p opros-shm-ports --no-default-features --locked --no-fail-fast "$@"
+step "single-host opros tests" cargo test -p opros --no-default-features --locked --no-fail-fast "$@"
 
 # The slot handoff protocol under loom (every interleaving within the preemption bound); it
 # needs `--cfg loom`, hence its own target directory.
-RUSTFLAGS="--cfg loom" CARGO_TARGET_DIR=target/loom \
-    cargo test -p opros-rt-executor --test loom --release --locked
+loom() {
+    RUSTFLAGS="--cfg loom" CARGO_TARGET_DIR=target/loom \
+        cargo test -p opros-rt-executor --test loom --release --locked
+}
+step "loom" loom
+
+if [ ${#failed[@]} -gt 0 ]; then
+    echo "scripts/test.sh: FAILED: ${failed[*]}" >&2
+    echo "scripts/test.sh: (cargo's own summary of each failed step, 'failures:', is above it)" >&2
+    exit 1
+fi
+echo "scripts/test.sh: every step passed"

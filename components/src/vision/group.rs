@@ -9,7 +9,44 @@
 //! margin of `eps` of the outer box's size) when the outer one has more than `max(3, n)` members
 //! or the inner one fewer than 3. Classes come out in the order of their first member.
 
-use super::FaceBox;
+/// A detected face, in the pixels of the frame given to [`FaceDetector::detect`](super::FaceDetector::detect).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FaceBox {
+    /// Left edge.
+    pub x: i32,
+    /// Top edge.
+    pub y: i32,
+    /// Width.
+    pub width: i32,
+    /// Height.
+    pub height: i32,
+    /// How many raw detections were grouped into this box (OpenCV's `numDetections`); 1 when
+    /// `min_neighbors` is 0.
+    pub neighbors: u32,
+}
+
+impl FaceBox {
+    /// Intersection over union of two boxes (0 when they do not overlap).
+    pub fn iou(&self, other: &FaceBox) -> f64 {
+        let x0 = self.x.max(other.x);
+        let y0 = self.y.max(other.y);
+        let x1 = (self.x + self.width).min(other.x + other.width);
+        let y1 = (self.y + self.height).min(other.y + other.height);
+        let inter = f64::from((x1 - x0).max(0)) * f64::from((y1 - y0).max(0));
+        let union = f64::from(self.width) * f64::from(self.height)
+            + f64::from(other.width) * f64::from(other.height)
+            - inter;
+        if union > 0.0 { inter / union } else { 0.0 }
+    }
+
+    /// Centre of the box.
+    pub fn center(&self) -> (f64, f64) {
+        (
+            f64::from(self.x) + f64::from(self.width) / 2.0,
+            f64::from(self.y) + f64::from(self.height) / 2.0,
+        )
+    }
+}
 
 /// A rectangle in frame pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -115,9 +115,10 @@ mod xml;
 
 pub use cascade::{Cascade, CascadeError};
 pub use detector::{
-    DetectParams, DetectStats, DetectorConfigError, FaceBox, FaceDetectError, FaceDetector,
-    MAX_FRAME_SIDE, WindowVerdict,
+    DetectParams, DetectStats, DetectorConfigError, FaceDetectError, FaceDetector, MAX_FRAME_SIDE,
+    WindowVerdict,
 };
+pub use group::FaceBox;
 pub use image::{FrameLayoutError, LinearResizer, ResizeError, rgb_to_gray};
 
 #[cfg(test)]

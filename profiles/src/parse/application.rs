@@ -3,7 +3,7 @@
 
 use super::component::read_cris_device;
 use super::fields::{Fields, parse_ms};
-use super::{Resolver, file_stem};
+use super::resolver::{Resolver, file_stem};
 use crate::diag::Diags;
 use crate::model::{
     ApplicationProfile, CompositeComponentProfile, Endpoint, ExportPort, NodeDecl, NodeSpec,

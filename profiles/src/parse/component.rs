@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use super::execution::{placeholder_execution, read_execution};
 use super::fields::{Fields, leaf_text};
 use super::ports::{read_flow_port, read_service_port};
-use super::{Resolver, file_stem};
+use super::resolver::{Resolver, file_stem};
 use crate::diag::{Diags, Location};
 use crate::model::{
     ComponentProfile, DataPort, EventPort, ExportedVar, PortKind, Property, ServicePort,

@@ -5,11 +5,13 @@ use std::time::Duration;
 
 use rt_executor::spec::{CoreSelection, ExecutionMode, MigrationPolicy, PeriodicSpec, SchedPolicy};
 
-use super::DEFAULT_PRIORITY;
 use super::fields::{Fields, Value, fmt_duration, leaf_text, parse_ms};
 use crate::diag::{Diags, Location};
 use crate::model::{ExecutionSemantics, ExecutionType};
 use crate::xml::{Element, shorten};
+
+/// Default priority of a real-time component whose profile names none.
+pub const DEFAULT_PRIORITY: u8 = 50;
 
 /// The semantics of a component whose profile has none (an error already reported).
 pub(super) fn placeholder_execution(loc: &Location) -> ExecutionSemantics {

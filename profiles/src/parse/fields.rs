@@ -8,9 +8,22 @@
 
 use std::time::Duration;
 
-use super::TOOL_ELEMENTS;
 use crate::diag::{Diags, Location};
 use crate::xml::{Attr, Element, shorten};
+
+/// Elements written by the OPRoS graphical tools: accepted and ignored wherever they appear.
+pub(crate) const TOOL_ELEMENTS: &[&str] = &[
+    "layout",
+    "id",
+    "bend_points",
+    "port_layouts",
+    "copyright",
+    "execution_environment",
+    "version",
+    "app_domain",
+    "subcomponentview",
+    "export_portview",
+];
 
 /// A value read from an attribute or a child element.
 #[derive(Debug, Clone)]

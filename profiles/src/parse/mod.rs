@@ -5,98 +5,28 @@
 //! rest of a `component_profile`), [`ports`] (data, event and service ports and their queues),
 //! [`types`] (`service_port_type_profile` and `data_type`), and [`application`]
 //! (`application_profile` and `composite_component_profile`: subcomponents, connections, nodes,
-//! export ports).
+//! export ports); [`resolver`] is what they need from the files around the one being read.
 
 mod application;
 mod component;
 mod execution;
 mod fields;
 mod ports;
+mod resolver;
 mod types;
 
-use std::path::{Path, PathBuf};
+#[cfg(test)]
+use std::path::Path;
 
-use crate::diag::{Diags, Location};
+use crate::diag::Diags;
 use crate::model::{Profile, ProfileKind};
 use crate::xml::Document;
 
+pub use execution::DEFAULT_PRIORITY;
 pub use fields::fmt_duration;
+pub use ports::DEFAULT_QUEUE_SIZE;
 pub(crate) use ports::apply_queue;
-
-/// Elements written by the OPRoS graphical tools: accepted and ignored wherever they appear.
-pub(crate) const TOOL_ELEMENTS: &[&str] = &[
-    "layout",
-    "id",
-    "bend_points",
-    "port_layouts",
-    "copyright",
-    "execution_environment",
-    "version",
-    "app_domain",
-    "subcomponentview",
-    "export_portview",
-];
-
-/// Default priority of a real-time component whose profile names none.
-pub const DEFAULT_PRIORITY: u8 = 50;
-/// Default capacity of a FIFO or LIFO queue whose profile names a policy but no size.
-pub const DEFAULT_QUEUE_SIZE: u32 = 16;
-
-/// What the readers need from the loader: other files.
-pub(crate) trait Resolver {
-    /// Resolves a reference relative to the directory of the file being read.
-    fn resolve(&self, reference: &str) -> PathBuf;
-    /// Loads the `data_type_list/reference` files of the component being read.
-    fn data_type_refs(&mut self, refs: &[(String, Location)], diags: &mut Diags) -> Vec<PathBuf>;
-    /// Whether `name` is a struct in scope (from the data type list, or found beside the file).
-    fn is_struct(&mut self, name: &str, at: &Location, element: &str, diags: &mut Diags) -> bool;
-    /// Loads a service port's `reference`; returns the path if it is a valid service profile.
-    fn service_ref(
-        &mut self,
-        reference: &str,
-        type_name: &str,
-        at: &Location,
-        diags: &mut Diags,
-    ) -> Option<PathBuf>;
-}
-
-/// A resolver that loads nothing (parsing one file on its own).
-pub(crate) struct NoFiles<'a> {
-    pub dir: &'a Path,
-}
-
-impl Resolver for NoFiles<'_> {
-    fn resolve(&self, reference: &str) -> PathBuf {
-        resolve_reference(self.dir, reference)
-    }
-    fn data_type_refs(&mut self, refs: &[(String, Location)], _: &mut Diags) -> Vec<PathBuf> {
-        refs.iter().map(|(r, _)| self.resolve(r)).collect()
-    }
-    fn is_struct(&mut self, _: &str, _: &Location, _: &str, _: &mut Diags) -> bool {
-        false
-    }
-    fn service_ref(
-        &mut self,
-        reference: &str,
-        _: &str,
-        _: &Location,
-        _: &mut Diags,
-    ) -> Option<PathBuf> {
-        Some(self.resolve(reference))
-    }
-}
-
-/// `dir` joined with `reference`, with Windows separators (written by OPRoS's Windows tools)
-/// turned into `/`.
-pub(crate) fn resolve_reference(dir: &Path, reference: &str) -> PathBuf {
-    let r = reference.trim().replace('\\', "/");
-    let p = Path::new(&r);
-    if p.is_absolute() {
-        p.to_path_buf()
-    } else {
-        dir.join(p)
-    }
-}
+pub(crate) use resolver::{NoFiles, Resolver, resolve_reference};
 
 /// Reads a profile of any kind.
 pub(crate) fn read_profile(
@@ -131,15 +61,6 @@ pub(crate) fn read_profile(
             Profile::Application(application::read_application(root, diags, resolver))
         }
     })
-}
-
-/// The name of a profile that has none: its file's stem.
-fn file_stem(loc: &Location) -> String {
-    loc.file
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("unnamed")
-        .to_string()
 }
 
 /// Reads a whole document with a resolver that loads nothing (the readers' unit tests).

@@ -1,11 +1,14 @@
 //! `data_port`, `event_port` (with their queue settings) and `service_port`.
 
 use super::fields::{Fields, Value};
-use super::{DEFAULT_QUEUE_SIZE, Resolver};
+use super::resolver::Resolver;
 use crate::diag::{Diags, Location};
 use crate::model::{PortDirection, PortKind, QueuePolicy, QueueSpec, ServicePort};
 use crate::types::{self, TypeKind, TypeName};
 use crate::xml::{Element, shorten};
+
+/// Default capacity of a FIFO or LIFO queue whose profile names a policy but no size.
+pub const DEFAULT_QUEUE_SIZE: u32 = 16;
 
 /// A data or event port as read (both have the same fields).
 pub(super) struct FlowPort {

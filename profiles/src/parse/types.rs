@@ -2,7 +2,7 @@
 //! their items).
 
 use super::fields::Fields;
-use super::{Resolver, file_stem};
+use super::resolver::{Resolver, file_stem};
 use crate::diag::{Diags, Location};
 use crate::model::{
     CallType, DataTypeProfile, Method, Param, ServicePortTypeProfile, StructDef, StructItem,
