@@ -86,12 +86,19 @@ publish = false
 opros = {{ path = "{platform}" }}
 opros-rt-executor = {{ path = "{platform}/rt-executor" }}
 
-# Debug builds that still hold a 1 kHz period (the platform's own setting).
+# Debug builds that still hold a 1 kHz period, with line tables for backtraces and no debug
+# information for dependencies (the platform's own settings, so a shared target directory
+# reuses the platform's compiled dependencies).
 [profile.dev]
 opt-level = 1
+debug = "line-tables-only"
+
+[profile.dev.package."*"]
+debug = false
 
 [profile.release]
 debug = 1
+codegen-units = 4
 "#
     )
 }
