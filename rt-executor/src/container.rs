@@ -644,6 +644,9 @@ impl Container {
                     cycles: s.cycles.load(Ordering::Relaxed),
                     overruns: s.overruns.load(Ordering::Relaxed),
                     skipped_releases: s.skipped_releases.load(Ordering::Relaxed),
+                    host_stalls: s.host_stalls.load(Ordering::Relaxed),
+                    host_stall_total_us: s.host_stall_total_ns.load(Ordering::Relaxed) as f64 / 1e3,
+                    host_stall_max_us: s.host_stall_max_ns.load(Ordering::Relaxed) as f64 / 1e3,
                     wakeup,
                     cycle,
                     members: lock(&s.members).clone(),
@@ -728,10 +731,13 @@ impl Container {
         if members.is_empty() {
             return Err(err("the executor has no members".into()));
         }
-        let first_cycle = if e.in_cycle.load(Ordering::Acquire) {
-            e.current_cycle.load(Ordering::Acquire)
-        } else {
-            e.next_cycle.load(Ordering::Acquire)
+        // The cycle it runs or sleeps for, read as one snapshot (retried while the executor is
+        // mid-write).
+        let first_cycle = loop {
+            if let Some(k) = e.cycle_to_take_over() {
+                break k;
+            }
+            crate::os::sleep_for(Duration::from_micros(10));
         };
         let core = core.or_else(|| monitor::choose_core(&self.registry, &e));
         monitor::move_to_successor(

@@ -21,7 +21,7 @@
 //! Passive components have no executor: the port service thread (or [`crate::Container::trigger`])
 //! runs them when something arrives.
 
-use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering, fence};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
@@ -94,21 +94,19 @@ pub struct ExecutorShared {
     pub(crate) overruns: AtomicU64,
     /// Releases skipped after an overrun.
     pub(crate) skipped_releases: AtomicU64,
-    /// Release time of the cycle in progress (ns), for the monitor.
-    pub(crate) current_release: AtomicU64,
-    /// Index of the cycle in progress.
-    pub(crate) current_cycle: AtomicU64,
-    /// Slot index + 1 of the member inside a callback right now (0: none).
-    pub(crate) current_member: AtomicU32,
-    /// When that callback started (ns).
-    pub(crate) callback_start: AtomicU64,
+    /// Where the thread is in its cycle, for the monitor and rehoming (one consistent snapshot).
+    pub(crate) state: CycleState,
+    /// The thread's CPU-time clock (`(1 << 32) | clock id`; 0 until the thread has set up).
+    cpu_clock: AtomicU64,
+    /// Host stalls the monitor saw on this executor (see [`crate::monitor`]).
+    pub(crate) host_stalls: AtomicU64,
+    /// Their total time (ns).
+    pub(crate) host_stall_total_ns: AtomicU64,
+    /// The longest (ns).
+    pub(crate) host_stall_max_ns: AtomicU64,
     pub(crate) hist: Reader<ExecutorHistograms>,
     pub(crate) members: Mutex<Vec<String>>,
     pub(crate) running: AtomicBool,
-    /// Whether a cycle is in progress (between its wakeup and the end of its last `on_update`).
-    pub(crate) in_cycle: AtomicBool,
-    /// The cycle the executor sleeps for, or runs.
-    pub(crate) next_cycle: AtomicU64,
     /// Start of the first cycle this executor ran (ns; 0 until then).
     pub(crate) first_cycle_start: AtomicU64,
     /// Index of the second cycle it ran (`u64::MAX` until then): after a migration, the first
@@ -143,6 +141,167 @@ impl ExecutorShared {
     pub(crate) fn request_stop(&self) {
         self.stop.store(true, Ordering::Release);
     }
+
+    /// The executor thread's CPU-time clock (`None` before the thread has set up, or where the
+    /// system refused it).
+    pub(crate) fn cpu_clock(&self) -> Option<crate::os::ThreadCpuClock> {
+        let w = self.cpu_clock.load(Ordering::Acquire);
+        (w >> 32 == 1).then(|| crate::os::ThreadCpuClock::from_raw(w as u32 as i32))
+    }
+
+    /// The cycle this executor runs now, or sleeps for (a successor taking its members over
+    /// starts there). `None` if the thread was inside an update for the whole read.
+    pub(crate) fn cycle_to_take_over(&self) -> Option<u64> {
+        self.state.read().map(|s| s.cycle)
+    }
+}
+
+/// One instant of an executor's cycle, as [`CycleState::read`] returns it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct CycleSnapshot {
+    /// Between the cycle's wakeup and the end of its last `on_update`.
+    pub(crate) in_cycle: bool,
+    /// The cycle in progress, or the one the thread sleeps for.
+    pub(crate) cycle: u64,
+    /// Its release (ns; 0 before the first cycle was scheduled).
+    pub(crate) release_ns: u64,
+    /// Whether the thread went to sleep for that release (false: the release had already passed,
+    /// the cycle runs late at once).
+    pub(crate) slept: bool,
+    /// When the thread woke for the cycle (ns; valid while `in_cycle`).
+    pub(crate) wake_ns: u64,
+    /// The thread's CPU time at that wakeup (ns), if its CPU clock is readable.
+    pub(crate) wake_cpu_ns: Option<u64>,
+    /// Slot index + 1 of the member inside a cycle callback (0: none).
+    pub(crate) member: u32,
+    /// When that callback started (ns).
+    pub(crate) callback_start_ns: u64,
+}
+
+/// The executor's cycle state behind a sequence counter (a seqlock with one writer, the executor
+/// thread): a reader retries until it read every field between two equal even counts, so it never
+/// mixes the member of one cycle with the release of another. Writing costs two extra stores and
+/// never waits.
+pub(crate) struct CycleState {
+    seq: AtomicU64,
+    in_cycle: AtomicBool,
+    cycle: AtomicU64,
+    release_ns: AtomicU64,
+    slept: AtomicBool,
+    wake_ns: AtomicU64,
+    /// `u64::MAX`: unknown.
+    wake_cpu_ns: AtomicU64,
+    member: AtomicU32,
+    callback_start_ns: AtomicU64,
+}
+
+impl CycleState {
+    fn new() -> Self {
+        CycleState {
+            seq: AtomicU64::new(0),
+            in_cycle: AtomicBool::new(false),
+            cycle: AtomicU64::new(0),
+            release_ns: AtomicU64::new(0),
+            slept: AtomicBool::new(false),
+            wake_ns: AtomicU64::new(0),
+            wake_cpu_ns: AtomicU64::new(u64::MAX),
+            member: AtomicU32::new(0),
+            callback_start_ns: AtomicU64::new(0),
+        }
+    }
+
+    /// Only the executor thread writes.
+    #[inline]
+    fn write(&self, f: impl FnOnce(&Self)) {
+        let s = self.seq.load(Ordering::Relaxed);
+        self.seq.store(s.wrapping_add(1), Ordering::Relaxed);
+        fence(Ordering::Release);
+        f(self);
+        self.seq.store(s.wrapping_add(2), Ordering::Release);
+    }
+
+    /// The thread sleeps for (or, late, goes straight to) cycle `k` released at `release`.
+    #[inline]
+    fn sleep_for(&self, k: u64, release: MonoTime, slept: bool) {
+        self.write(|s| {
+            s.in_cycle.store(false, Ordering::Relaxed);
+            s.cycle.store(k, Ordering::Relaxed);
+            s.release_ns.store(release.as_nanos(), Ordering::Relaxed);
+            s.slept.store(slept, Ordering::Relaxed);
+            s.member.store(0, Ordering::Relaxed);
+        });
+    }
+
+    /// The thread woke for cycle `k` at `wake`, having used `cpu` ns of CPU so far.
+    #[inline]
+    fn begin(&self, k: u64, release: MonoTime, wake: MonoTime, cpu: Option<u64>) {
+        self.write(|s| {
+            s.in_cycle.store(true, Ordering::Relaxed);
+            s.cycle.store(k, Ordering::Relaxed);
+            s.release_ns.store(release.as_nanos(), Ordering::Relaxed);
+            s.wake_ns.store(wake.as_nanos(), Ordering::Relaxed);
+            s.wake_cpu_ns
+                .store(cpu.unwrap_or(u64::MAX), Ordering::Relaxed);
+            s.member.store(0, Ordering::Relaxed);
+        });
+    }
+
+    /// The cycle is over; the next one is `next` released at `release` (unless releases are
+    /// skipped: [`CycleState::sleep_for`] then says which). Not asleep yet.
+    #[inline]
+    fn end(&self, next: u64, release: MonoTime) {
+        self.write(|s| {
+            s.in_cycle.store(false, Ordering::Relaxed);
+            s.cycle.store(next, Ordering::Relaxed);
+            s.release_ns.store(release.as_nanos(), Ordering::Relaxed);
+            s.slept.store(false, Ordering::Relaxed);
+            s.member.store(0, Ordering::Relaxed);
+        });
+    }
+
+    /// Member `index` enters a cycle callback at `start`.
+    #[inline]
+    fn enter(&self, index: usize, start: MonoTime) {
+        self.write(|s| {
+            s.callback_start_ns
+                .store(start.as_nanos(), Ordering::Relaxed);
+            s.member.store(index as u32 + 1, Ordering::Relaxed);
+        });
+    }
+
+    /// The callback returned.
+    #[inline]
+    fn leave(&self) {
+        self.write(|s| s.member.store(0, Ordering::Relaxed));
+    }
+
+    /// A consistent snapshot; `None` if the writer was mid-write for every one of a few tries (the
+    /// reader looks again later).
+    pub(crate) fn read(&self) -> Option<CycleSnapshot> {
+        for _ in 0..64 {
+            let s1 = self.seq.load(Ordering::Acquire);
+            if s1 & 1 == 1 {
+                std::hint::spin_loop();
+                continue;
+            }
+            let wake_cpu = self.wake_cpu_ns.load(Ordering::Relaxed);
+            let snap = CycleSnapshot {
+                in_cycle: self.in_cycle.load(Ordering::Relaxed),
+                cycle: self.cycle.load(Ordering::Relaxed),
+                release_ns: self.release_ns.load(Ordering::Relaxed),
+                slept: self.slept.load(Ordering::Relaxed),
+                wake_ns: self.wake_ns.load(Ordering::Relaxed),
+                wake_cpu_ns: (wake_cpu != u64::MAX).then_some(wake_cpu),
+                member: self.member.load(Ordering::Relaxed),
+                callback_start_ns: self.callback_start_ns.load(Ordering::Relaxed),
+            };
+            fence(Ordering::Acquire);
+            if self.seq.load(Ordering::Relaxed) == s1 {
+                return Some(snap);
+            }
+        }
+        None
+    }
 }
 
 /// A running executor thread.
@@ -163,7 +322,7 @@ impl ExecutorHandle {
         let start = MonoTime::now();
         while !t.is_finished() {
             if start.elapsed() >= timeout {
-                let inside = self.shared.current_member.load(Ordering::Acquire);
+                let inside = self.shared.state.read().map_or(0, |s| s.member);
                 let msg = format!(
                     "executor '{}' did not stop within {} ms: a component is still inside a                      callback (slot {}); its thread is left running until the process exits",
                     self.shared.config.name,
@@ -217,15 +376,14 @@ fn new_shared_with(
         cycles: AtomicU64::new(0),
         overruns: AtomicU64::new(0),
         skipped_releases: AtomicU64::new(0),
-        current_release: AtomicU64::new(0),
-        current_cycle: AtomicU64::new(0),
-        current_member: AtomicU32::new(0),
-        callback_start: AtomicU64::new(0),
+        state: CycleState::new(),
+        cpu_clock: AtomicU64::new(0),
+        host_stalls: AtomicU64::new(0),
+        host_stall_total_ns: AtomicU64::new(0),
+        host_stall_max_ns: AtomicU64::new(0),
         hist: reader,
         members: Mutex::new(members),
         running: AtomicBool::new(false),
-        in_cycle: AtomicBool::new(false),
-        next_cycle: AtomicU64::new(0),
         first_cycle_start: AtomicU64::new(0),
         second_cycle: AtomicU64::new(u64::MAX),
         second_cycle_start: AtomicU64::new(0),
@@ -391,6 +549,15 @@ fn setup_thread(shared: &ExecutorShared) {
     if let Ok(mut g) = shared.obtained.lock() {
         *g = Some(obtained);
     }
+    match crate::os::ThreadCpuClock::current() {
+        Ok(c) => shared
+            .cpu_clock
+            .store((1 << 32) | u64::from(c.raw() as u32), Ordering::Release),
+        Err(e) => tracing::warn!(
+            "executor '{}': no CPU-time clock ({e}); the deadline monitor falls back to wall time",
+            shared.config.name
+        ),
+    }
     shared.running.store(true, Ordering::Release);
 }
 
@@ -468,14 +635,9 @@ fn run_member(
         deadline,
     };
     let start = MonoTime::now();
-    shared
-        .callback_start
-        .store(start.as_nanos(), Ordering::Relaxed);
-    shared
-        .current_member
-        .store(slot.index as u32 + 1, Ordering::Release);
+    shared.state.enter(slot.index, start);
     let ok = slot.run_cycle_callback(inner, cb, Some(k));
-    shared.current_member.store(0, Ordering::Release);
+    shared.state.leave();
     slot.apply_overrun_stop(inner, cb);
     let end = MonoTime::now();
     let spent = nanos(end.saturating_since(start));
@@ -514,17 +676,24 @@ fn periodic_main(
     let period = shared.config.period;
     let period_ns = nanos(period).max(1);
     let t0 = shared.t0();
+    let cpu_clock = shared.cpu_clock();
     let mut k = first_cycle;
     let mut ran = 0u64;
     loop {
         let release = MonoTime::from_nanos(t0.as_nanos() + k * period_ns);
-        shared.next_cycle.store(k, Ordering::Release);
+        shared
+            .state
+            .sleep_for(k, release, MonoTime::now() < release);
         crate::os::sleep_until_ns(release.as_nanos());
         if shared.stop.load(Ordering::Acquire) {
             break;
         }
         let start = MonoTime::now();
-        shared.in_cycle.store(true, Ordering::Release);
+        // The thread's CPU time at its wakeup, read after `start` (the monitor's bound on a
+        // member's own CPU time relies on that order). One system call per cycle: the CPU-time
+        // clocks are not served by the vDSO.
+        let cpu = cpu_clock.and_then(|c| c.now_ns());
+        shared.state.begin(k, release, start, cpu);
         match ran {
             0 => shared
                 .first_cycle_start
@@ -541,10 +710,6 @@ fn periodic_main(
         rec.live()
             .wakeup
             .saturating_record(nanos(start.saturating_since(release)));
-        shared.current_cycle.store(k, Ordering::Relaxed);
-        shared
-            .current_release
-            .store(release.as_nanos(), Ordering::Release);
 
         for m in members.iter_mut() {
             run_member(&shared, m, Callback::Execute, k, release, period);
@@ -560,7 +725,9 @@ fn periodic_main(
         }
 
         let end = MonoTime::now();
-        shared.in_cycle.store(false, Ordering::Release);
+        shared
+            .state
+            .end(k + 1, MonoTime::from_nanos(release.as_nanos() + period_ns));
         if shared.demoted.swap(false, Ordering::AcqRel) {
             // The overrunning cycle is over: back to the configured priority.
             let _ = crate::os::set_current_thread_scheduler(
@@ -699,16 +866,10 @@ fn non_periodic_main(
                     period: Duration::ZERO,
                     deadline: start,
                 };
-                shared.current_cycle.store(iteration, Ordering::Relaxed);
-                shared
-                    .callback_start
-                    .store(start.as_nanos(), Ordering::Relaxed);
-                shared
-                    .current_member
-                    .store(slot.index as u32 + 1, Ordering::Release);
+                shared.state.enter(slot.index, start);
                 let _ = slot.run_cycle_callback(inner, Callback::Execute, Some(iteration))
                     && slot.run_cycle_callback(inner, Callback::Update, Some(iteration));
-                shared.current_member.store(0, Ordering::Release);
+                shared.state.leave();
                 let end = MonoTime::now();
                 rec.live()
                     .cycle

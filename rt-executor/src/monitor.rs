@@ -1,16 +1,54 @@
-//! The deadline monitor: detects a member past its deadline while it is still running, and
-//! applies its overrun policy.
+//! The deadline monitor: detects a member past its deadline while it is still running by its own
+//! execution, tells a host stall apart, and applies its overrun policy.
 //!
 //! # Detection
 //!
 //! One monitor thread per container, at a `SCHED_FIFO` priority one above the highest executor
 //! priority (capped at 99), unpinned. It does not poll at a fixed rate: for every periodic
 //! executor it computes the next instant at which a member could be late — the release of the
-//! cycle in progress (or of the next one) plus the smallest deadline among the executor's
-//! members — and sleeps until the earliest such instant over all executors
-//! (`clock_nanosleep TIMER_ABSTIME`). At that instant, if the executor is still inside a callback
-//! of member X of that cycle and `now ≥ release + deadline(X)`, X has overrun. Detection latency is
-//! therefore the monitor's own wakeup latency, far below one period.
+//! cycle in progress (or of the next one) plus the member's deadline — and sleeps until the
+//! earliest such instant over all executors (`clock_nanosleep TIMER_ABSTIME`). Each look reads
+//! the executor's cycle state as one snapshot (cycle, release, wakeup, member inside, callback
+//! start: a seqlock written by the executor thread), so a member is never judged against the
+//! release of another cycle.
+//!
+//! # Overrun or host stall: the rule
+//!
+//! An overrun is the member's **own execution**. Besides the wall clock the monitor reads the
+//! executor thread's CPU-time clock (`pthread_getcpuclockid`, readable from the monitor thread;
+//! the executor reads its own once per cycle, at its wakeup). When a deadline `release + D` of
+//! member X has passed and the cycle is not done:
+//!
+//! * X, inside its callback since `s`, **overruns** when its own CPU time in that callback is at
+//!   least its budget `B` (the declared `budget`, else `D`), or is at least `D/2` and X had the
+//!   CPU for at least 3/4 of the time since `s`. X's own CPU time is bounded from below, never
+//!   guessed: what the thread used since its wakeup minus the wall time of the cycle's earlier
+//!   callbacks. While neither holds the monitor looks again at the earliest instant one could
+//!   (CPU time grows at most as fast as the wall clock), at most a quarter period apart.
+//! * Otherwise, if the executor thread was **off the CPU** for more than a quarter of the time
+//!   since the release — it slept past its release, or was preempted or descheduled during the
+//!   cycle — it is a **host stall**: counted and timed for the executor (`host_stalls`,
+//!   `host_stall_total_us`, `host_stall_max_us` in its report; one stall per cycle, its time the
+//!   longest off-CPU time seen in that cycle), never a migration, never blamed on a member.
+//! * Otherwise the cycle is late because of its own earlier members, none of which has overrun
+//!   yet: nothing is recorded (the executor counts the deadline misses).
+//!
+//! Limits:
+//! * A member that blocks inside its callback (a sleep, a lock, I/O) is off the CPU: past its
+//!   deadline that is a host stall of its executor, not an overrun. So is a cycle waiting for a
+//!   member another thread holds (an event handler running long).
+//! * CPU time is what the kernel accounts to the thread: time stolen by a hypervisor counts only
+//!   where the guest kernel accounts steal time apart; interrupt handling may be charged to the
+//!   thread it interrupted.
+//! * A stall is seen only while it lasts and while the monitor runs: a stall of the whole host
+//!   that ends before the monitor looks, or one that ends within a member's slack, is not counted.
+//! * Without a CPU-time clock (refused by the system; logged once per executor) the monitor
+//!   falls back to the wall clock: the member inside its callback at its deadline overran.
+//!
+//! Detection latency of a spinning member is the monitor's own wakeup latency after the instant
+//! the rule holds (at its deadline when it ran from the start of the cycle), far below one
+//! period. Reading another thread's CPU clock is a system call; the monitor makes it only once a
+//! deadline has passed, the executor once per cycle.
 //!
 //! # Policies (per component, `PeriodicSpec::on_overrun`)
 //!
@@ -42,7 +80,9 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::executor::{self, ExecutorConfig, ExecutorHandle, ExecutorShared, Member};
+use crate::executor::{
+    self, CycleSnapshot, ExecutorConfig, ExecutorHandle, ExecutorShared, Member,
+};
 
 use crate::handoff::OwnerId;
 use crate::realtime::{self, ThreadRtRequest};
@@ -255,6 +295,7 @@ pub(crate) fn spawn(
                 stop: s,
                 prefault_stack,
                 handled: HashMap::new(),
+                stalls: HashMap::new(),
             }
             .run()
         })?;
@@ -271,6 +312,8 @@ struct Monitor {
     prefault_stack: usize,
     /// Executor id → last cycle whose overrun was handled.
     handled: HashMap<OwnerId, u64>,
+    /// Executor id → (cycle, off-CPU ns already counted) of its latest host stall.
+    stalls: HashMap<OwnerId, (u64, u64)>,
 }
 
 /// The monitor never sleeps longer than this (it notices new executors and stop requests).
@@ -278,11 +321,116 @@ const MAX_SLEEP: Duration = Duration::from_millis(20);
 /// Nor shorter than this when something is imminent, so that it never spins.
 const MIN_STEP: Duration = Duration::from_micros(20);
 
+/// "Most of the time": a thread that had the CPU for at least 3/4 of an interval ran through it.
+const SHARE_NUM: u64 = 3;
+const SHARE_DEN: u64 = 4;
+
+/// What one look at an executor found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    /// Nothing due before this instant.
+    Until(MonoTime),
+    /// The member inside its callback overran by its own execution.
+    Overrun,
+    /// A deadline passed while the thread did not get the CPU: off-CPU for this many ns since
+    /// the release. Look again at the instant given.
+    Stall(u64, MonoTime),
+}
+
+/// The executor thread's CPU time, as the monitor reads it: `(now, at the cycle's wakeup)`.
+type Cpu = Option<(u64, u64)>;
+
+/// Judges one snapshot of executor `e` at `now` (pure: the rule of the module doc).
+/// `member` gives (deadline, CPU budget) of the member of slot index + 1 `snap.member`.
+fn judge(
+    snap: &CycleSnapshot,
+    now: MonoTime,
+    period: Duration,
+    dmin: Duration,
+    member: Option<(Duration, Duration)>,
+    cpu: Cpu,
+) -> Verdict {
+    let now_ns = now.as_nanos();
+    let release = snap.release_ns;
+    let recheck = |need_ns: u64| {
+        now + Duration::from_nanos(need_ns).clamp(MIN_STEP, (period / 4).max(MIN_STEP))
+    };
+    if release == 0 {
+        // Not scheduled a cycle yet.
+        return Verdict::Until(now + (period / 2).clamp(MIN_STEP, MAX_SLEEP));
+    }
+    if !snap.in_cycle {
+        let due = MonoTime::from_nanos(release) + dmin;
+        if now < due {
+            return Verdict::Until(due);
+        }
+        if !snap.slept {
+            // Between a cycle's end and the next (late) one: nothing asleep, nothing inside.
+            return Verdict::Until(now + MIN_STEP);
+        }
+        // Asleep past a deadline of a cycle it should have woken for: it did not get the CPU.
+        return Verdict::Stall(now_ns.saturating_sub(release), recheck(nanos(period) / 4));
+    }
+    let (deadline, budget) = member.unwrap_or((dmin, Duration::MAX));
+    let due = MonoTime::from_nanos(release) + deadline;
+    if now < due {
+        return Verdict::Until(due);
+    }
+    let Some((cpu_now, cpu_wake)) = cpu else {
+        // No CPU clock: wall time only, the member inside at its deadline overran.
+        return if snap.member != 0 {
+            Verdict::Overrun
+        } else {
+            Verdict::Until(now + MIN_STEP)
+        };
+    };
+    let wake = snap.wake_ns;
+    let used = cpu_now.saturating_sub(cpu_wake);
+    // When to look again if nothing is decided: when the member inside could reach its
+    // threshold (its CPU time grows at most as fast as the wall clock), at most a quarter period.
+    let mut need = nanos(period) / 4;
+    if snap.member != 0 {
+        // The member's own CPU time in this callback, at least: what the thread used since its
+        // wakeup minus what the earlier callbacks of the cycle can have used (at most their wall
+        // time).
+        let start = snap.callback_start_ns;
+        let own = used.saturating_sub(start.saturating_sub(wake));
+        let inside = now_ns.saturating_sub(start);
+        let (b, d) = (nanos(budget), nanos(deadline));
+        if own >= b || (own >= d / 2 && own * SHARE_DEN >= inside * SHARE_NUM) {
+            return Verdict::Overrun;
+        }
+        let threshold = if own >= d / 2 { b } else { b.min(d / 2) };
+        need = need.min(threshold - own);
+    }
+    let since_release = now_ns.saturating_sub(release);
+    let late_wake = if snap.slept {
+        wake.saturating_sub(release)
+    } else {
+        0
+    };
+    let off = late_wake + now_ns.saturating_sub(wake).saturating_sub(used);
+    let at = recheck(need);
+    if off * SHARE_DEN > since_release * (SHARE_DEN - SHARE_NUM) {
+        Verdict::Stall(off, at)
+    } else {
+        Verdict::Until(at)
+    }
+}
+
 impl Monitor {
     fn deadline_of(&self, slot: &Slot) -> Duration {
         slot.periodic_spec()
             .map(|p| p.deadline())
             .unwrap_or(Duration::MAX)
+    }
+
+    /// (deadline, CPU budget) of a member: the budget is the declared one, else the deadline.
+    fn contract_of(&self, slot: &Slot) -> (Duration, Duration) {
+        slot.periodic_spec()
+            .map_or((Duration::MAX, Duration::MAX), |p| {
+                (p.deadline(), p.budget.unwrap_or(p.deadline()))
+            })
     }
 
     /// Smallest deadline among the members an executor owns now.
@@ -317,32 +465,7 @@ impl Monitor {
                 let Some(dmin) = self.min_deadline(e) else {
                     continue;
                 };
-                let period_ns = nanos(e.config.period).max(1);
-                let candidate = if e.in_cycle.load(Ordering::Acquire) {
-                    let k = e.current_cycle.load(Ordering::Acquire);
-                    let release = MonoTime::from_nanos(e.current_release.load(Ordering::Acquire));
-                    let inside = e.current_member.load(Ordering::Acquire) as usize;
-                    let already = self.handled.get(&e.id) == Some(&k);
-                    match self.slots.get(inside.wrapping_sub(1)) {
-                        Some(x) if inside != 0 && !already => {
-                            let deadline = release + self.deadline_of(x);
-                            if now >= deadline {
-                                self.handled.insert(e.id, k);
-                                let x = x.clone();
-                                self.on_overrun(e, &x, k, deadline, now);
-                                now + e.config.period
-                            } else {
-                                deadline
-                            }
-                        }
-                        // Handled and still stuck: look again in a period (it is demoted).
-                        _ if already => now + e.config.period,
-                        _ => release + dmin,
-                    }
-                } else {
-                    let k = e.next_cycle.load(Ordering::Acquire);
-                    MonoTime::from_nanos(e.t0().as_nanos() + k * period_ns) + dmin
-                };
+                let candidate = self.look_at(e, dmin, now);
                 let candidate = if candidate <= now {
                     now + MIN_STEP
                 } else {
@@ -353,6 +476,73 @@ impl Monitor {
                 }
             }
             crate::os::sleep_until_ns(wake.as_nanos());
+        }
+    }
+
+    /// Looks at one executor: handles an overrun or a host stall; returns when to look again.
+    fn look_at(&mut self, e: &ExecutorShared, dmin: Duration, now: MonoTime) -> MonoTime {
+        let Some(snap) = e.state.read() else {
+            return now + MIN_STEP;
+        };
+        let k = snap.cycle;
+        let inside = (snap.member as usize)
+            .checked_sub(1)
+            .and_then(|i| self.slots.get(i))
+            .cloned();
+        if snap.in_cycle && inside.is_some() && self.handled.get(&e.id) == Some(&k) {
+            // Handled and still stuck: look again in a period (it is demoted).
+            return now + e.config.period;
+        }
+        let contract = inside.as_deref().map(|x| self.contract_of(x));
+        // The CPU clock is read only once a deadline has passed (one system call, on this thread).
+        let due = MonoTime::from_nanos(snap.release_ns) + contract.map_or(dmin, |(d, _)| d);
+        // Without a CPU clock (or its reading at the wakeup) `judge` falls back to the wall clock.
+        let mut cpu = None;
+        if snap.in_cycle
+            && now >= due
+            && let (Some(clock), Some(at_wake)) = (e.cpu_clock(), snap.wake_cpu_ns)
+        {
+            match clock.now_ns() {
+                Some(c) => cpu = Some((c, at_wake)),
+                // The thread has just ended.
+                None => return now + MIN_STEP,
+            }
+        }
+        match judge(&snap, now, e.config.period, dmin, contract, cpu) {
+            Verdict::Until(t) => t,
+            Verdict::Overrun => {
+                let Some(x) = inside else {
+                    return now + MIN_STEP;
+                };
+                self.handled.insert(e.id, k);
+                let deadline = MonoTime::from_nanos(snap.release_ns) + self.deadline_of(&x);
+                self.on_overrun(e, &x, k, deadline, now);
+                now + e.config.period
+            }
+            Verdict::Stall(off, t) => {
+                self.note_stall(e, k, off);
+                t
+            }
+        }
+    }
+
+    /// Counts a host stall of executor `e` in cycle `k` (`off` ns without the CPU so far); a
+    /// stall seen again in the same cycle only extends its time.
+    fn note_stall(&mut self, e: &ExecutorShared, k: u64, off: u64) {
+        let counted = match self.stalls.get(&e.id) {
+            Some(&(cycle, counted)) if cycle == k => counted,
+            _ => {
+                e.host_stalls.fetch_add(1, Ordering::Relaxed);
+                0
+            }
+        };
+        if off > counted {
+            e.host_stall_total_ns
+                .fetch_add(off - counted, Ordering::Relaxed);
+            e.host_stall_max_ns.fetch_max(off, Ordering::Relaxed);
+            self.stalls.insert(e.id, (k, off));
+        } else if counted == 0 {
+            self.stalls.insert(e.id, (k, 0));
         }
     }
 
@@ -558,4 +748,126 @@ pub(crate) fn move_to_successor(
     registry.add_executor(h);
     registry.replenish();
     Ok(Successor { name, moved })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+    const P: Duration = Duration::from_millis(2);
+
+    /// A snapshot of cycle 7 released at 100 ms, woken at `wake`, member 1 inside since `start`.
+    fn inside(wake: u64, start: u64) -> CycleSnapshot {
+        CycleSnapshot {
+            in_cycle: true,
+            cycle: 7,
+            release_ns: 100 * MS,
+            slept: true,
+            wake_ns: wake,
+            wake_cpu_ns: Some(50 * MS),
+            member: 1,
+            callback_start_ns: start,
+        }
+    }
+
+    fn at(ns: u64) -> MonoTime {
+        MonoTime::from_nanos(ns)
+    }
+
+    fn contract() -> Option<(Duration, Duration)> {
+        Some((P, P))
+    }
+
+    #[test]
+    fn a_member_that_spun_through_its_deadline_overran() {
+        let snap = inside(100 * MS + 10_000, 100 * MS + 20_000);
+        // At its deadline it has used all but the first 20 µs of the window.
+        let cpu = Some((50 * MS + 2 * MS - 20_000, 50 * MS));
+        let v = judge(&snap, at(102 * MS), P, P, contract(), cpu);
+        assert_eq!(v, Verdict::Overrun);
+    }
+
+    #[test]
+    fn a_member_off_the_cpu_at_its_deadline_is_a_host_stall() {
+        let snap = inside(100 * MS + 10_000, 100 * MS + 20_000);
+        // 96 ms after its deadline, it had the CPU for 30 µs.
+        let now = 198 * MS;
+        let v = judge(
+            &snap,
+            at(now),
+            P,
+            P,
+            contract(),
+            Some((50 * MS + 30_000, 50 * MS)),
+        );
+        let Verdict::Stall(off, next) = v else {
+            panic!("{v:?}");
+        };
+        assert_eq!(off, 10_000 + (now - 100 * MS - 10_000) - 30_000);
+        assert!(next > at(now) && next <= at(now) + P / 4);
+    }
+
+    #[test]
+    fn asleep_past_a_deadline_is_a_host_stall_and_running_late_is_not() {
+        let mut snap = inside(0, 0);
+        snap.in_cycle = false;
+        snap.member = 0;
+        let v = judge(&snap, at(103 * MS), P, P, None, None);
+        assert!(
+            matches!(v, Verdict::Stall(off, _) if off == 3 * MS),
+            "{v:?}"
+        );
+        // The release had passed when the thread got there: a late cycle, not a stall.
+        snap.slept = false;
+        assert_eq!(
+            judge(&snap, at(103 * MS), P, P, None, None),
+            Verdict::Until(at(103 * MS) + MIN_STEP)
+        );
+        // Before the deadline: nothing to do until then.
+        assert_eq!(
+            judge(&snap, at(101 * MS), P, P, None, None),
+            Verdict::Until(at(102 * MS))
+        );
+    }
+
+    #[test]
+    fn a_member_started_late_by_the_cycle_s_earlier_members_is_neither() {
+        // Earlier members ran 1.9 ms on the CPU; this one started 100 µs before the deadline.
+        let snap = inside(100 * MS, 101 * MS + 900_000);
+        let cpu = Some((50 * MS + 2 * MS + 10_000, 50 * MS));
+        let v = judge(&snap, at(102 * MS + 10_000), P, P, contract(), cpu);
+        let Verdict::Until(next) = v else {
+            panic!("{v:?}");
+        };
+        // It could reach D/2 of its own CPU time 890 µs later at the earliest: the monitor looks
+        // again a quarter period later, its cap.
+        assert_eq!(next, at(102 * MS + 10_000) + P / 4);
+    }
+
+    #[test]
+    fn a_declared_budget_is_the_cpu_threshold() {
+        // Budget 300 µs: 400 µs of own CPU time past the deadline is an overrun although the
+        // member had the CPU for only a fifth of its 2 ms inside.
+        let snap = inside(100 * MS, 100 * MS);
+        let cpu = Some((50 * MS + 400_000, 50 * MS));
+        let budget = Some((P, Duration::from_micros(300)));
+        assert_eq!(
+            judge(&snap, at(102 * MS), P, P, budget, cpu),
+            Verdict::Overrun
+        );
+        assert!(matches!(
+            judge(&snap, at(102 * MS), P, P, contract(), cpu),
+            Verdict::Stall(..)
+        ));
+    }
+
+    #[test]
+    fn without_a_cpu_clock_the_wall_clock_decides() {
+        let snap = inside(100 * MS, 100 * MS);
+        assert_eq!(
+            judge(&snap, at(102 * MS), P, P, contract(), None),
+            Verdict::Overrun
+        );
+    }
 }

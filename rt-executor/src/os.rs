@@ -55,6 +55,52 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// The CPU-time clock of one thread of this process (`pthread_getcpuclockid`): the time the
+/// kernel has accounted to that thread, readable from any thread of the process while the thread
+/// lives. Reading it is a system call (the vDSO serves only the wall clocks).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ThreadCpuClock(libc::clockid_t);
+
+impl ThreadCpuClock {
+    /// The calling thread's CPU-time clock.
+    pub fn current() -> Result<ThreadCpuClock, OsError> {
+        let mut id: libc::clockid_t = 0;
+        // SAFETY: pthread_self() is the calling thread, alive during the call; `id` is writable.
+        let rc = unsafe { libc::pthread_getcpuclockid(libc::pthread_self(), &mut id) };
+        if rc == 0 {
+            Ok(ThreadCpuClock(id))
+        } else {
+            Err(OsError {
+                call: "pthread_getcpuclockid",
+                errno: rc,
+            })
+        }
+    }
+
+    /// The raw clock id (to keep it in an atomic).
+    pub fn raw(self) -> i32 {
+        self.0
+    }
+
+    /// A clock from an id [`ThreadCpuClock::raw`] gave.
+    pub fn from_raw(id: i32) -> ThreadCpuClock {
+        ThreadCpuClock(id)
+    }
+
+    /// CPU time the thread has used, in nanoseconds; `None` once the thread has ended (the kernel
+    /// refuses the clock with EINVAL).
+    pub fn now_ns(self) -> Option<u64> {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `ts` is a valid, writable timespec; an invalid clock id yields EINVAL, not
+        // memory unsafety.
+        let rc = unsafe { libc::clock_gettime(self.0, &mut ts) };
+        (rc == 0).then(|| ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
+    }
+}
+
 /// Sleeps until the absolute `CLOCK_MONOTONIC` time `ns` nanoseconds (`clock_nanosleep` with
 /// `TIMER_ABSTIME`; a [`MonoTime`](crate::time::MonoTime) gives them with `as_nanos`).
 /// Interruptions by signals are resumed; returns at once if `ns` has passed.

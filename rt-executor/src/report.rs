@@ -128,6 +128,16 @@ pub struct ExecutorReport {
     pub overruns: u64,
     /// Releases skipped after overruns.
     pub skipped_releases: u64,
+    /// Host stalls: cycles whose deadline passed while the executor's thread did not get the CPU
+    /// (see the deadline monitor). Never a migration, never blamed on a member.
+    #[serde(default)]
+    pub host_stalls: u64,
+    /// Their total time off the CPU as the monitor measured it (µs).
+    #[serde(default)]
+    pub host_stall_total_us: f64,
+    /// The longest of them (µs).
+    #[serde(default)]
+    pub host_stall_max_us: f64,
     /// Wakeup latency (start − release).
     pub wakeup: LatencySummary,
     /// Cycle time.
@@ -191,7 +201,8 @@ impl ContainerReport {
             };
             let _ = writeln!(
                 s,
-                "executor {} ({}): obtained {ob}; cycles {}, overruns {}, skipped {}",
+                "executor {} ({}): obtained {ob}; cycles {}, overruns {}, skipped {}, host stalls \
+                 {} ({:.1} µs in all, longest {:.1} µs)",
                 e.name,
                 if e.periodic {
                     format!("{} ms", e.period_ms)
@@ -200,7 +211,10 @@ impl ContainerReport {
                 },
                 e.cycles,
                 e.overruns,
-                e.skipped_releases
+                e.skipped_releases,
+                e.host_stalls,
+                e.host_stall_total_us,
+                e.host_stall_max_us
             );
             if e.periodic {
                 let _ = writeln!(s, "  wakeup latency: {}", e.wakeup);

@@ -20,11 +20,14 @@ use crate::common::*;
 /// What a member did: (cycle, callback, time ns).
 type Runs = Arc<Mutex<Vec<(u64, Callback, u64)>>>;
 
-/// A member that records its cycles and, when told, spins in `on_execute`.
+/// A member that records its cycles and, when told, spins (burns CPU) or sleeps (leaves the CPU)
+/// in `on_execute`.
 struct Worker {
     runs: Runs,
     /// Spin this many ms at these execution counts (1-based).
     spins: Vec<(u64, u64)>,
+    /// Sleep this many ms at these execution counts (1-based).
+    sleeps: Vec<(u64, u64)>,
     /// Or spin while this flag is set (checked at execution `hold_at`).
     hold: Option<(u64, Arc<AtomicBool>)>,
     executions: u64,
@@ -35,6 +38,7 @@ impl Worker {
         Worker {
             runs,
             spins: Vec::new(),
+            sleeps: Vec::new(),
             hold: None,
             executions: 0,
         }
@@ -58,6 +62,9 @@ impl Component for Worker {
             .push((ctx.cycle().index, Callback::Execute, now));
         if let Some(&(_, ms)) = self.spins.iter().find(|(at, _)| *at == self.executions) {
             spin_for(Duration::from_millis(ms));
+        }
+        if let Some(&(_, ms)) = self.sleeps.iter().find(|(at, _)| *at == self.executions) {
+            std::thread::sleep(Duration::from_millis(ms));
         }
         if let Some((at, flag)) = &self.hold
             && *at == self.executions
@@ -157,10 +164,29 @@ fn an_overrun_migrates_the_other_members_which_keep_their_period() {
     }));
     c.stop().unwrap();
     let r = c.report();
-    assert_eq!(r.overruns.len(), 1, "{:?}", r.overruns);
+    // Only the member that burnt CPU past its deadline is an offender, once. On a busy host the
+    // executors may also have been kept off the CPU past a deadline: those are host stalls,
+    // counted per executor and never a migration.
+    let stalls: Vec<(&str, u64, f64)> = r
+        .executors
+        .iter()
+        .map(|e| (e.name.as_str(), e.host_stalls, e.host_stall_max_us))
+        .collect();
+    assert_eq!(
+        r.overruns.len(),
+        1,
+        "overruns {:?}; host stalls {stalls:?}",
+        r.overruns
+    );
     let ev = &r.overruns[0];
-    assert_eq!(ev.offender, "w1");
+    assert_eq!(ev.offender, "w1", "host stalls {stalls:?}");
     assert_eq!(ev.executor, original);
+    let migrations: usize = r.executors.iter().map(|e| e.migrations.len()).sum();
+    assert_eq!(migrations, 1, "a host stall never migrates: {stalls:?}");
+    for e in &r.executors {
+        assert!(e.host_stall_total_us >= e.host_stall_max_us, "{e:?}");
+        assert_eq!(e.host_stalls == 0, e.host_stall_total_us == 0.0, "{e:?}");
+    }
     let OverrunAction::Migrated {
         moved, to_executor, ..
     } = &ev.action
@@ -286,6 +312,48 @@ fn overrun_policies_stop_and_ignore() {
     // Nothing moved: still two executors.
     assert_eq!(r.executors.len(), 2);
     assert!(r.executors.iter().all(|e| e.migrations.is_empty()));
+}
+
+#[test]
+fn a_member_off_the_cpu_past_its_deadline_is_a_host_stall_not_an_overrun() {
+    let _serial = serial();
+    let runs: Vec<Runs> = (0..3).map(|_| Arc::default()).collect();
+    let mut c = container();
+    for (i, r) in runs.iter().enumerate() {
+        let mut w = Worker::new(r.clone());
+        if i == 1 {
+            // 20 ms asleep in on_execute at a 2 ms deadline: late, but not by its own execution.
+            w.sleeps = vec![(50, 20)];
+        }
+        c.add(
+            ComponentSpec::new(&format!("h{i}"), fifo(2, 20, MigrationPolicy::Migrate)),
+            Box::new(w),
+        )
+        .unwrap();
+    }
+    c.initialize().unwrap();
+    c.start().unwrap();
+    let original = c.report().executors[0].name.clone();
+    assert!(wait_until(Duration::from_secs(30), || runs
+        .iter()
+        .all(|r| r.lock().unwrap().len() >= 2 * 150)));
+    c.stop().unwrap();
+    let r = c.report();
+    let e = r.executors.iter().find(|e| e.name == original).unwrap();
+    assert!(r.overruns.is_empty(), "{:?}", r.overruns);
+    assert_eq!(r.executors.len(), 1, "nothing moved");
+    assert!(e.migrations.is_empty());
+    assert!(e.host_stalls >= 1, "{e:?}");
+    assert!(e.host_stall_max_us > 0.0 && e.host_stall_total_us >= e.host_stall_max_us);
+    for comp in &r.components {
+        assert_eq!(comp.executor.as_deref(), Some(original.as_str()));
+        assert_eq!(comp.counters.overruns, 0, "{}", comp.name);
+    }
+    let h1 = r.components.iter().find(|x| x.name == "h1").unwrap();
+    assert!(
+        h1.counters.deadline_misses >= 1,
+        "the late cycle is still a miss"
+    );
 }
 
 #[test]
@@ -519,14 +587,38 @@ fn a_thousand_forced_migrations_never_run_a_cycle_twice_nor_miss_one() {
         std::thread::sleep(Duration::from_micros(rng % 3000));
         name = c.rehome(&name, None).unwrap();
     }
-    std::thread::sleep(Duration::from_millis(20));
+    // Wait for states: the last successor has run a regular cycle, and every member has run 500.
+    let last_ran = |c: &Container| {
+        c.report()
+            .executors
+            .iter()
+            .any(|e| e.name == name && e.cycles >= 2)
+    };
+    assert!(wait_until(Duration::from_secs(30), || last_ran(&c)));
+    assert!(wait_until(Duration::from_secs(30), || runs
+        .iter()
+        .all(|r| r.lock().unwrap().len() >= 2 * 500)));
     c.stop().unwrap();
     let r = c.report();
     assert!(r.executors.len() >= 1001);
+    // No member burns CPU: whatever the host did meanwhile, the monitor saw no overrun (and so
+    // moved nothing on its own), at most host stalls.
+    assert!(
+        r.overruns.is_empty(),
+        "overruns {:?}; host stalls {}",
+        r.overruns,
+        r.executors.iter().map(|e| e.host_stalls).sum::<u64>()
+    );
     assert!(
         r.components
             .iter()
-            .all(|x| x.executor.as_deref() == Some(name.as_str()))
+            .all(|x| x.executor.as_deref() == Some(name.as_str())),
+        "final executor {name}; components on {:?}; overruns {:?}",
+        r.components
+            .iter()
+            .map(|x| (x.name.as_str(), x.executor.as_deref()))
+            .collect::<Vec<_>>(),
+        r.overruns
     );
     let skipped = total_skipped(&c);
     for (i, rr) in runs.iter().enumerate() {
@@ -536,7 +628,6 @@ fn a_thousand_forced_migrations_never_run_a_cycle_twice_nor_miss_one() {
             gaps <= skipped,
             "f{i}: {gaps} cycles missed, only {skipped} releases skipped"
         );
-        assert!(v.len() >= 2 * 500);
     }
     // All members ran the same cycles: none missed one the others ran.
     let cycles = |v: &Runs| -> Vec<u64> {
