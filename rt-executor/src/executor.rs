@@ -149,6 +149,22 @@ impl ExecutorShared {
         (w >> 32 == 1).then(|| crate::os::ThreadCpuClock::from_raw(w as u32 as i32))
     }
 
+    /// Whether this executor may still be inside a callback of slot `index` (it is in a cycle,
+    /// and inside that member's callback or between callbacks, or its state is unreadable now).
+    fn may_hold(&self, index: usize) -> bool {
+        self.alive.load(Ordering::Acquire)
+            && self
+                .state
+                .read()
+                .is_none_or(|s| s.in_cycle && (s.member == 0 || s.member == index as u32 + 1))
+    }
+
+    /// Whether this executor may still be inside a callback of a cycle up to `k`.
+    fn may_hold_any(&self, k: u64) -> bool {
+        self.alive.load(Ordering::Acquire)
+            && self.state.read().is_none_or(|s| s.in_cycle && s.cycle <= k)
+    }
+
     /// The cycle this executor runs now, or sleeps for (a successor taking its members over
     /// starts there). `None` if the thread was inside an update for the whole read.
     pub(crate) fn cycle_to_take_over(&self) -> Option<u64> {
@@ -399,6 +415,8 @@ pub(crate) struct PeriodicJob {
     members: Vec<Member>,
     rec: Recorder<ExecutorHistograms>,
     first_cycle: u64,
+    /// The executor whose members this one took over (see [`claim_member`]).
+    predecessor: Option<Arc<ExecutorShared>>,
 }
 
 impl PeriodicJob {
@@ -432,12 +450,26 @@ impl PeriodicJob {
             members,
             rec,
             first_cycle,
+            predecessor: None,
         }
+    }
+
+    /// The job takes its members over from `predecessor`, which may still be inside one of their
+    /// callbacks of the cycle it completes.
+    pub(crate) fn after(mut self, predecessor: Arc<ExecutorShared>) -> PeriodicJob {
+        self.predecessor = Some(predecessor);
+        self
     }
 
     /// Runs the executor on the calling thread until it is stopped or has no members left.
     pub(crate) fn run(self) {
-        periodic_main(self.shared, self.members, self.rec, self.first_cycle)
+        periodic_main(
+            self.shared,
+            self.members,
+            self.rec,
+            self.first_cycle,
+            self.predecessor,
+        )
     }
 }
 
@@ -563,21 +595,34 @@ fn setup_thread(shared: &ExecutorShared) {
 
 /// How the executor reaches a member that another thread holds (an event handler or a lifecycle
 /// request): spin briefly, then sleep in short steps so that a lower-priority holder on the same
-/// core can finish, until the member's deadline. `Err(true)`: the member moved away.
-fn claim_member(
-    id: OwnerId,
-    slot: &Slot,
+/// core can finish, until the member's deadline; then the callback is skipped for this cycle and
+/// counted (`contention_skips`).
+///
+/// Except when the holder is the `predecessor` this executor took the member over from, still
+/// inside the cycle the successor completes: then the successor waits, past the deadline, for
+/// the predecessor to leave the member's callback (or the cycle), so that no callback of the
+/// interrupted cycle is lost (the predecessor's next claim of the member fails: handoff rule 4).
+/// `Err(true)`: the member moved away.
+fn claim_member<'s>(
+    shared: &ExecutorShared,
+    slot: &'s Slot,
     deadline: MonoTime,
-) -> Result<crate::slot::SlotGuard<'_>, bool> {
+    predecessor: Option<&ExecutorShared>,
+) -> Result<crate::slot::SlotGuard<'s>, bool> {
     let mut spins = 0u32;
     loop {
-        match slot.try_claim_as(id) {
+        match slot.try_claim_as(shared.id) {
             Ok(g) => return Ok(g),
             Err(ClaimError::Moved) => return Err(true),
             Err(ClaimError::Control) => return Err(false),
             Err(ClaimError::Busy) => {
-                if MonoTime::now() >= deadline {
+                if MonoTime::now() >= deadline
+                    && !predecessor.is_some_and(|p| p.may_hold(slot.index))
+                {
                     stats::bump(&slot.counters.contention_skips);
+                    return Err(false);
+                }
+                if shared.stop.load(Ordering::Acquire) {
                     return Err(false);
                 }
                 if spins < 200 {
@@ -595,6 +640,7 @@ fn claim_member(
 #[inline]
 fn run_member(
     shared: &ExecutorShared,
+    predecessor: Option<&ExecutorShared>,
     m: &mut Member,
     cb: Callback,
     k: u64,
@@ -603,7 +649,7 @@ fn run_member(
 ) {
     let deadline = release + m.deadline;
     let slot = &*m.slot;
-    let mut guard = match claim_member(shared.id, slot, deadline) {
+    let mut guard = match claim_member(shared, slot, deadline, predecessor) {
         Ok(g) => g,
         Err(moved) => {
             m.moved |= moved;
@@ -662,6 +708,7 @@ fn periodic_main(
     mut members: Vec<Member>,
     mut rec: Recorder<ExecutorHistograms>,
     first_cycle: u64,
+    mut predecessor: Option<Arc<ExecutorShared>>,
 ) {
     setup_thread(&shared);
     // Wait to be released: the container sets the time origin once every executor is set up.
@@ -711,11 +758,16 @@ fn periodic_main(
             .wakeup
             .saturating_record(nanos(start.saturating_since(release)));
 
+        let pred = predecessor.as_deref();
         for m in members.iter_mut() {
-            run_member(&shared, m, Callback::Execute, k, release, period);
+            run_member(&shared, pred, m, Callback::Execute, k, release, period);
         }
         for m in members.iter_mut() {
-            run_member(&shared, m, Callback::Update, k, release, period);
+            run_member(&shared, pred, m, Callback::Update, k, release, period);
+        }
+        if predecessor.as_ref().is_some_and(|p| !p.may_hold_any(k)) {
+            // The predecessor has left the cycles this executor took over: no wait for it again.
+            predecessor = None;
         }
         if members.iter().any(|m| m.moved) {
             members.retain(|m| !m.moved);
@@ -797,10 +849,10 @@ impl SteppedExecutor {
         let release = MonoTime::now();
         let period = self.shared.config.period;
         for m in self.members.iter_mut() {
-            run_member(&self.shared, m, Callback::Execute, k, release, period);
+            run_member(&self.shared, None, m, Callback::Execute, k, release, period);
         }
         for m in self.members.iter_mut() {
-            run_member(&self.shared, m, Callback::Update, k, release, period);
+            run_member(&self.shared, None, m, Callback::Update, k, release, period);
         }
         let end = MonoTime::now();
         self.rec

@@ -723,6 +723,11 @@ pub(crate) fn move_to_successor(
         }
     }
     let name = config.name.clone();
+    // The successor waits for its predecessor to leave a member's callback it is still in.
+    let predecessor = registry
+        .shared_executors()
+        .into_iter()
+        .find(|x| x.id == e.id);
     let standby = lock(&registry.standby).pop();
     let h = match standby {
         Some(mut s) => {
@@ -735,15 +740,18 @@ pub(crate) fn move_to_successor(
                 first_cycle,
                 hist,
             );
-            s.start(job)
+            s.start(match predecessor {
+                Some(p) => job.after(p),
+                None => job,
+            })
         }
-        None => executor::spawn_periodic(executor::PeriodicJob::new(
-            id,
-            config,
-            list,
-            Some(e.t0()),
-            first_cycle,
-        ))?,
+        None => {
+            let job = executor::PeriodicJob::new(id, config, list, Some(e.t0()), first_cycle);
+            executor::spawn_periodic(match predecessor {
+                Some(p) => job.after(p),
+                None => job,
+            })?
+        }
     };
     registry.add_executor(h);
     registry.replenish();

@@ -28,6 +28,8 @@ struct Worker {
     spins: Vec<(u64, u64)>,
     /// Sleep this many ms at these execution counts (1-based).
     sleeps: Vec<(u64, u64)>,
+    /// Set when the execution of this count (1-based) begins, which then sleeps this long.
+    nap: Option<(u64, Duration, Arc<AtomicBool>)>,
     /// Or spin while this flag is set (checked at execution `hold_at`).
     hold: Option<(u64, Arc<AtomicBool>)>,
     executions: u64,
@@ -39,6 +41,7 @@ impl Worker {
             runs,
             spins: Vec::new(),
             sleeps: Vec::new(),
+            nap: None,
             hold: None,
             executions: 0,
         }
@@ -65,6 +68,12 @@ impl Component for Worker {
         }
         if let Some(&(_, ms)) = self.sleeps.iter().find(|(at, _)| *at == self.executions) {
             std::thread::sleep(Duration::from_millis(ms));
+        }
+        if let Some((at, d, entered)) = &self.nap
+            && *at == self.executions
+        {
+            entered.store(true, Ordering::Release);
+            std::thread::sleep(*d);
         }
         if let Some((at, flag)) = &self.hold
             && *at == self.executions
@@ -121,13 +130,14 @@ fn check_runs(name: &str, runs: &[(u64, Callback, u64)]) -> u64 {
         );
     }
     // Every executed cycle is updated (the last one may still be in flight when the copy is made).
-    let missing_updates = execs
+    let missing: Vec<u64> = execs
         .iter()
         .filter(|k| updates.binary_search(k).is_err())
-        .count();
+        .copied()
+        .collect();
     assert!(
-        missing_updates <= 1,
-        "{name}: {missing_updates} executed cycles never updated"
+        missing.len() <= 1,
+        "{name}: executed cycles never updated: {missing:?}"
     );
     execs.windows(2).map(|w| w[1] - w[0] - 1).sum()
 }
@@ -564,6 +574,68 @@ fn an_offender_that_never_returns_does_not_block_the_others_or_stop() {
 }
 
 #[test]
+fn a_successor_completes_the_cycle_of_a_member_its_predecessor_still_holds() {
+    let _serial = serial();
+    let runs: Vec<Runs> = (0..2).map(|_| Arc::default()).collect();
+    let entered = Arc::new(AtomicBool::new(false));
+    let mut c = container();
+    for (i, r) in runs.iter().enumerate() {
+        let mut w = Worker::new(r.clone());
+        if i == 0 {
+            // Inside on_execute of its 50th cycle, off the CPU for 5 deadlines.
+            w.nap = Some((50, Duration::from_millis(10), entered.clone()));
+        }
+        c.add(
+            ComponentSpec::new(&format!("g{i}"), fifo(2, 20, MigrationPolicy::Migrate)),
+            Box::new(w),
+        )
+        .unwrap();
+    }
+    c.initialize().unwrap();
+    c.start().unwrap();
+    let original = c.report().executors[0].name.clone();
+    assert!(wait_until(Duration::from_secs(30), || entered.load(Ordering::Acquire)));
+    // The old executor is inside g0's on_execute: the successor starts on that cycle, past its
+    // deadline, while its predecessor still holds g0.
+    let name = c.rehome(&original, None).unwrap();
+    assert!(wait_until(Duration::from_secs(30), || runs
+        .iter()
+        .all(|r| r.lock().unwrap().len() >= 2 * 100)));
+    c.stop().unwrap();
+    let r = c.report();
+    assert!(r.overruns.is_empty(), "{:?}", r.overruns);
+    let g0 = runs[0].lock().unwrap().clone();
+    let nap_cycle = g0
+        .iter()
+        .filter(|x| x.1 == Callback::Execute)
+        .nth(49)
+        .unwrap()
+        .0;
+    assert!(
+        g0.contains_update(nap_cycle),
+        "g0's on_update of the interrupted cycle {nap_cycle} was lost"
+    );
+    for comp in &r.components {
+        assert_eq!(comp.executor.as_deref(), Some(name.as_str()));
+        assert_eq!(comp.counters.contention_skips, 0, "{}", comp.name);
+    }
+    let skipped = total_skipped(&c);
+    for (i, rr) in runs.iter().enumerate() {
+        let v = rr.lock().unwrap().clone();
+        assert!(check_runs(&format!("g{i}"), &v) <= skipped);
+    }
+}
+
+trait UpdateRecord {
+    fn contains_update(&self, k: u64) -> bool;
+}
+impl UpdateRecord for Vec<(u64, Callback, u64)> {
+    fn contains_update(&self, k: u64) -> bool {
+        self.iter().any(|x| x.0 == k && x.1 == Callback::Update)
+    }
+}
+
+#[test]
 fn a_thousand_forced_migrations_never_run_a_cycle_twice_nor_miss_one() {
     let _serial = serial();
     let runs: Vec<Runs> = (0..4).map(|_| Arc::default()).collect();
@@ -623,7 +695,7 @@ fn a_thousand_forced_migrations_never_run_a_cycle_twice_nor_miss_one() {
     let skipped = total_skipped(&c);
     for (i, rr) in runs.iter().enumerate() {
         let v = rr.lock().unwrap().clone();
-        let gaps = check_runs(&format!("f{i}"), &v);
+        let gaps = check_runs(&format!("f{i} ({:?})", r.components[i].counters), &v);
         assert!(
             gaps <= skipped,
             "f{i}: {gaps} cycles missed, only {skipped} releases skipped"
@@ -642,6 +714,16 @@ fn a_thousand_forced_migrations_never_run_a_cycle_twice_nor_miss_one() {
     for rr in &runs[1..] {
         let ci = cycles(rr);
         let n = c0.len().min(ci.len());
-        assert_eq!(&c0[..n - 1], &ci[..n - 1]);
+        let first = (0..n - 1).find(|&j| c0[j] != ci[j]);
+        assert!(
+            first.is_none(),
+            "updated cycles differ from index {first:?}: {:?} vs {:?}; counters {:?}",
+            &c0[first.unwrap_or(0).saturating_sub(3)..(first.unwrap_or(0) + 4).min(n)],
+            &ci[first.unwrap_or(0).saturating_sub(3)..(first.unwrap_or(0) + 4).min(n)],
+            r.components
+                .iter()
+                .map(|x| (x.name.as_str(), &x.counters))
+                .collect::<Vec<_>>()
+        );
     }
 }
