@@ -444,7 +444,15 @@ impl PeriodicJob {
         hist: (Recorder<ExecutorHistograms>, Reader<ExecutorHistograms>),
     ) -> PeriodicJob {
         let names = members.iter().map(|m| m.slot.name.to_string()).collect();
+        let period_ns = nanos(config.period);
         let (shared, rec) = new_shared_with(id, config, t0, names, hist);
+        // Before its thread first runs, the executor is due for `first_cycle`: a successor taken
+        // over at once must start there, not at cycle 0 (its release is 0 until the time origin
+        // is known).
+        let release = t0.map_or(0, |t| t.as_nanos() + first_cycle * period_ns);
+        shared
+            .state
+            .sleep_for(first_cycle, MonoTime::from_nanos(release), false);
         PeriodicJob {
             shared,
             members,

@@ -626,6 +626,63 @@ fn a_successor_completes_the_cycle_of_a_member_its_predecessor_still_holds() {
     }
 }
 
+#[test]
+fn back_to_back_rehomes_start_where_the_predecessor_is_due() {
+    // A successor rehomed again before its thread first ran must hand over the cycle it was
+    // given, not cycle 0 (which would let its own successor jump ahead of the interrupted cycle).
+    let _serial = serial();
+    let runs: Vec<Runs> = (0..3).map(|_| Arc::default()).collect();
+    let mut c = container();
+    for (i, r) in runs.iter().enumerate() {
+        c.add(
+            ComponentSpec::new(&format!("b{i}"), fifo(2, 20, MigrationPolicy::Migrate)),
+            Box::new(Worker::new(r.clone())),
+        )
+        .unwrap();
+    }
+    c.initialize().unwrap();
+    c.start().unwrap();
+    let mut name = c.report().executors[0].name.clone();
+    let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+    for _ in 0..200 {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        std::thread::sleep(Duration::from_micros(rng % 2500));
+        for _ in 0..3 {
+            name = c.rehome(&name, None).unwrap();
+        }
+    }
+    assert!(wait_until(Duration::from_secs(30), || runs
+        .iter()
+        .all(|r| r.lock().unwrap().len() >= 2 * 300)));
+    c.stop().unwrap();
+    let r = c.report();
+    assert!(r.overruns.is_empty(), "{:?}", r.overruns);
+    let skipped = total_skipped(&c);
+    let all: Vec<Vec<(u64, Callback, u64)>> =
+        runs.iter().map(|r| r.lock().unwrap().clone()).collect();
+    for (i, v) in all.iter().enumerate() {
+        let gaps = check_runs(&format!("b{i} ({:?})", r.components[i].counters), v);
+        assert!(
+            gaps <= skipped,
+            "b{i}: {gaps} cycles missed, {skipped} skipped"
+        );
+    }
+    let updated = |v: &[(u64, Callback, u64)]| -> Vec<u64> {
+        v.iter()
+            .filter(|x| x.1 == Callback::Update)
+            .map(|x| x.0)
+            .collect()
+    };
+    let u0 = updated(&all[0]);
+    for v in &all[1..] {
+        let ui = updated(v);
+        let n = u0.len().min(ui.len()) - 1;
+        assert_eq!(&u0[..n], &ui[..n], "members ran different cycles");
+    }
+}
+
 trait UpdateRecord {
     fn contains_update(&self, k: u64) -> bool;
 }
