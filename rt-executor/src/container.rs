@@ -731,21 +731,12 @@ impl Container {
         if members.is_empty() {
             return Err(err("the executor has no members".into()));
         }
-        // The cycle it runs or sleeps for, read as one snapshot (retried while the executor is
-        // mid-write).
-        let first_cycle = loop {
-            if let Some(k) = e.cycle_to_take_over() {
-                break k;
-            }
-            crate::os::sleep_for(Duration::from_micros(10));
-        };
         let core = core.or_else(|| monitor::choose_core(&self.registry, &e));
         monitor::move_to_successor(
             &self.registry,
             &e,
             members,
             core,
-            first_cycle,
             self.config.prefault_stack,
         )
         .map(|s| s.name)

@@ -119,6 +119,8 @@ pub struct ExecutorShared {
     pub(crate) demoted: AtomicBool,
     /// False once the thread has ended.
     pub(crate) alive: AtomicBool,
+    /// Moves of members away from this executor in progress: it starts no cycle meanwhile.
+    pub(crate) moving: AtomicU32,
 }
 
 impl ExecutorShared {
@@ -405,6 +407,7 @@ fn new_shared_with(
         second_cycle_start: AtomicU64::new(0),
         demoted: AtomicBool::new(false),
         alive: AtomicBool::new(true),
+        moving: AtomicU32::new(0),
     });
     (shared, rec)
 }
@@ -415,6 +418,9 @@ pub(crate) struct PeriodicJob {
     members: Vec<Member>,
     rec: Recorder<ExecutorHistograms>,
     first_cycle: u64,
+    /// Cycles up to this one run even late, none skipped: cycles some moved member has run (or
+    /// begun) and others not yet.
+    catch_up_until: u64,
     /// The executor whose members this one took over (see [`claim_member`]).
     predecessor: Option<Arc<ExecutorShared>>,
 }
@@ -458,14 +464,16 @@ impl PeriodicJob {
             members,
             rec,
             first_cycle,
+            catch_up_until: first_cycle,
             predecessor: None,
         }
     }
 
     /// The job takes its members over from `predecessor`, which may still be inside one of their
     /// callbacks of the cycle it completes.
-    pub(crate) fn after(mut self, predecessor: Arc<ExecutorShared>) -> PeriodicJob {
+    pub(crate) fn after(mut self, predecessor: Arc<ExecutorShared>, catch_up_until: u64) -> Self {
         self.predecessor = Some(predecessor);
+        self.catch_up_until = catch_up_until.max(self.first_cycle);
         self
     }
 
@@ -476,6 +484,7 @@ impl PeriodicJob {
             self.members,
             self.rec,
             self.first_cycle,
+            self.catch_up_until,
             self.predecessor,
         )
     }
@@ -689,9 +698,15 @@ fn run_member(
         deadline,
     };
     let start = MonoTime::now();
+    if cb == Callback::Execute {
+        slot.due_cycle.store(k, Ordering::Release);
+    }
     shared.state.enter(slot.index, start);
     let ok = slot.run_cycle_callback(inner, cb, Some(k));
     shared.state.leave();
+    if cb == Callback::Update {
+        slot.due_cycle.store(k + 1, Ordering::Release);
+    }
     slot.apply_overrun_stop(inner, cb);
     let end = MonoTime::now();
     let spent = nanos(end.saturating_since(start));
@@ -716,6 +731,7 @@ fn periodic_main(
     mut members: Vec<Member>,
     mut rec: Recorder<ExecutorHistograms>,
     first_cycle: u64,
+    catch_up_until: u64,
     mut predecessor: Option<Arc<ExecutorShared>>,
 ) {
     setup_thread(&shared);
@@ -740,6 +756,11 @@ fn periodic_main(
             .state
             .sleep_for(k, release, MonoTime::now() < release);
         crate::os::sleep_until_ns(release.as_nanos());
+        while shared.moving.load(Ordering::SeqCst) != 0 && !shared.stop.load(Ordering::Acquire) {
+            // Members are leaving: their successor takes the cycle over (see
+            // `monitor::move_to_successor`).
+            crate::os::sleep_for(Duration::from_micros(20));
+        }
         if shared.stop.load(Ordering::Acquire) {
             break;
         }
@@ -807,7 +828,7 @@ fn periodic_main(
             // whose whole period has passed are skipped and counted.
             let now = MonoTime::now().as_nanos();
             let current_window = (now - t0.as_nanos()) / period_ns;
-            if current_window > next_k {
+            if current_window > next_k && k >= catch_up_until {
                 shared
                     .skipped_releases
                     .fetch_add(current_window - next_k, Ordering::Relaxed);

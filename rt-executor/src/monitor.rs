@@ -601,7 +601,7 @@ impl Monitor {
                 event.action = OverrunAction::Stopped;
             }
             MigrationPolicy::Migrate => {
-                event.action = self.migrate(e, x, k);
+                event.action = self.migrate(e, x);
                 let demoted = self.demote(e);
                 if let OverrunAction::Migrated {
                     demoted_offender, ..
@@ -614,7 +614,7 @@ impl Monitor {
         self.record(event);
     }
 
-    fn migrate(&mut self, e: &ExecutorShared, x: &Arc<Slot>, k: u64) -> OverrunAction {
+    fn migrate(&mut self, e: &ExecutorShared, x: &Arc<Slot>) -> OverrunAction {
         let others: Vec<Arc<Slot>> = self
             .slots
             .iter()
@@ -625,7 +625,7 @@ impl Monitor {
             return OverrunAction::Alone;
         }
         let to_core = choose_core(&self.registry, e);
-        match move_to_successor(&self.registry, e, others, to_core, k, self.prefault_stack) {
+        match move_to_successor(&self.registry, e, others, to_core, self.prefault_stack) {
             Ok(s) => OverrunAction::Migrated {
                 moved: s.moved,
                 to_executor: s.name,
@@ -688,14 +688,23 @@ pub(crate) struct Successor {
 }
 
 /// Moves `members` from executor `e` to a fresh executor of the same period, priority and policy
-/// on `core`, on the same release timeline, starting with cycle `first_cycle` (a cycle already
-/// begun is completed: each member runs only the callbacks it has not run for it).
+/// on `core`, on the same release timeline, without a member losing or repeating a cycle the
+/// others ran:
+///
+/// * while the members leave, `e` starts no new cycle (it waits at its next cycle start), so it
+///   runs at most the cycle it is in, for the members not yet moved;
+/// * once all are moved (`e` can then start no callback of theirs: handoff rule 1), each
+///   member's `due_cycle` says which cycle it needs next; the successor starts with the earliest
+///   and runs every cycle up to the latest before it skips late releases, each member running
+///   only the callbacks it has not run for them (rule 5);
+/// * it never starts before the cycle `e` ran or slept for when the move began (a member due
+///   earlier lagged on `e` already, its callbacks skipped and counted there), nor, without a
+///   member that has run since it started, after it.
 pub(crate) fn move_to_successor(
     registry: &Registry,
     e: &ExecutorShared,
     members: Vec<Arc<Slot>>,
     core: Option<usize>,
-    first_cycle: u64,
     prefault_stack: usize,
 ) -> std::io::Result<Successor> {
     let id = registry.next_id();
@@ -708,6 +717,19 @@ pub(crate) fn move_to_successor(
         priority: e.config.priority,
         core,
         prefault_stack,
+    };
+    // `e` starts no new cycle while members leave it (it waits at its next cycle start), so that
+    // during the move it runs at most the cycle it is in and, if it began one just before this,
+    // that one: what the catch-up below completes for the members moved before it ran them.
+    e.moving.fetch_add(1, Ordering::SeqCst);
+    // The cycle `e` runs or sleeps for before the moves (one snapshot, retried while `e` is
+    // mid-write): a member that needs an earlier one lagged on `e` already (its callbacks were
+    // skipped and counted there) and joins at this cycle, as it would have on `e`.
+    let before = loop {
+        if let Some(k) = e.cycle_to_take_over() {
+            break k;
+        }
+        std::hint::spin_loop();
     };
     let mut moved = Vec::new();
     let mut list = Vec::new();
@@ -722,6 +744,18 @@ pub(crate) fn move_to_successor(
             list.push(Member::new(s, deadline, budget));
         }
     }
+    let dues = list
+        .iter()
+        .filter(|m| m.slot.state() == crate::lifecycle::State::Active)
+        .map(|m| m.slot.due_cycle.load(Ordering::Acquire))
+        .filter(|&d| d != u64::MAX);
+    // Moved members need cycles in [lo, hi]: `e` ran the one it was in (or had just begun) for
+    // some of them and not for the others, and started no other (it waits while `moving`).
+    let (first_cycle, catch_up_until) = match (dues.clone().min(), dues.max()) {
+        (Some(lo), Some(hi)) => (lo.max(before), hi.max(before)),
+        _ => (before, before),
+    };
+    e.moving.fetch_sub(1, Ordering::SeqCst);
     let name = config.name.clone();
     // The successor waits for its predecessor to leave a member's callback it is still in.
     let predecessor = registry
@@ -741,14 +775,14 @@ pub(crate) fn move_to_successor(
                 hist,
             );
             s.start(match predecessor {
-                Some(p) => job.after(p),
+                Some(p) => job.after(p, catch_up_until),
                 None => job,
             })
         }
         None => {
             let job = executor::PeriodicJob::new(id, config, list, Some(e.t0()), first_cycle);
             executor::spawn_periodic(match predecessor {
-                Some(p) => job.after(p),
+                Some(p) => job.after(p, catch_up_until),
                 None => job,
             })?
         }

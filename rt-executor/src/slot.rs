@@ -3,7 +3,7 @@
 
 use std::cell::UnsafeCell;
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
@@ -193,6 +193,11 @@ pub struct Slot {
     last_fault: Mutex<Option<Fault>>,
     /// Set by the deadline monitor under the `stop` overrun policy: fail when the callback returns.
     pub(crate) overrun_stop: AtomicBool,
+    /// The cycle this member needs next: `k` from the start of its `on_execute` for cycle `k`,
+    /// `k + 1` once its `on_update` for `k` has returned; `u64::MAX` until it runs a cycle after
+    /// (re)starting. Written by its executor while it holds BUSY; read by a move (a successor
+    /// starts at the earliest cycle a moved member needs).
+    pub(crate) due_cycle: AtomicU64,
     port_counters: PortCounterRegistry,
     user_counters: crate::stats::CounterRegistry,
 }
@@ -272,6 +277,7 @@ impl Slot {
                 hist_reader: reader,
                 last_fault: Mutex::new(None),
                 overrun_stop: AtomicBool::new(false),
+                due_cycle: AtomicU64::new(u64::MAX),
                 port_counters,
                 user_counters,
             }
@@ -534,6 +540,7 @@ impl Slot {
                     // A (re)started component runs every callback of the next cycle.
                     inner.last_execute_cycle = None;
                     inner.last_update_cycle = None;
+                    self.due_cycle.store(u64::MAX, Ordering::Release);
                 }
                 if req == Request::Stop || req == Request::Destroy {
                     inner.hist.maybe_publish(MonoTime::now(), true);

@@ -679,7 +679,13 @@ fn back_to_back_rehomes_start_where_the_predecessor_is_due() {
     for v in &all[1..] {
         let ui = updated(v);
         let n = u0.len().min(ui.len()) - 1;
-        assert_eq!(&u0[..n], &ui[..n], "members ran different cycles");
+        let j = (0..n).find(|&j| u0[j] != ui[j]).unwrap_or(n);
+        assert!(
+            j == n,
+            "members ran different cycles from index {j}: {:?} vs {:?}",
+            &u0[j.saturating_sub(3)..(j + 4).min(n)],
+            &ui[j.saturating_sub(3)..(j + 4).min(n)]
+        );
     }
 }
 
