@@ -488,7 +488,16 @@ fn out_of_cores_the_successor_shares_the_core_and_the_offender_is_demoted() {
         >= 2 * 250));
     c.stop().unwrap();
     let r = c.report();
-    assert_eq!(r.overruns.len(), 1);
+    assert_eq!(
+        r.overruns.len(),
+        1,
+        "{:?}; host stalls {:?}",
+        r.overruns,
+        r.executors
+            .iter()
+            .map(|e| (&e.name, e.host_stalls, e.host_stall_max_us))
+            .collect::<Vec<_>>()
+    );
     let OverrunAction::Migrated {
         from_core,
         to_core,
