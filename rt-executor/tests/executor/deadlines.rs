@@ -532,9 +532,20 @@ fn out_of_cores_the_successor_shares_the_core_and_the_offender_is_demoted() {
                 x.1 == Callback::Execute && x.2 > spin_start && x.2 < spin_start + 100_000_000
             })
             .count();
+        let around: Vec<i64> = v
+            .iter()
+            .filter(|x| x.1 == Callback::Execute)
+            .map(|x| (x.2 as i64 - spin_start as i64) / 1000)
+            .filter(|&us| us > -5_000 && us < 200_000)
+            .collect();
         assert!(
             during >= 15,
-            "moved members ran {during} cycles during the 100 ms overrun"
+            "moved members ran {during} cycles during the 100 ms overrun; o1's executes around \
+             it (µs from its start) {around:?}; overrun detected {} µs after the spin began: \
+             {:?}; migration {:?}",
+            (r.overruns[0].detected_at_ns as i64 - spin_start as i64) / 1000,
+            r.overruns[0],
+            r.executors[0].migrations
         );
     }
 }
