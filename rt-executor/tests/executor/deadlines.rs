@@ -20,11 +20,16 @@ use crate::common::*;
 /// What a member did: (cycle, callback, time ns).
 type Runs = Arc<Mutex<Vec<(u64, Callback, u64)>>>;
 
-/// A member that records its cycles and, when told, spins in `on_execute`.
+/// A member that records its cycles and, when told, spins (burns CPU) or sleeps (leaves the CPU)
+/// in `on_execute`.
 struct Worker {
     runs: Runs,
     /// Spin this many ms at these execution counts (1-based).
     spins: Vec<(u64, u64)>,
+    /// Sleep this many ms at these execution counts (1-based).
+    sleeps: Vec<(u64, u64)>,
+    /// Set when the execution of this count (1-based) begins, which then sleeps this long.
+    nap: Option<(u64, Duration, Arc<AtomicBool>)>,
     /// Or spin while this flag is set (checked at execution `hold_at`).
     hold: Option<(u64, Arc<AtomicBool>)>,
     executions: u64,
@@ -35,6 +40,8 @@ impl Worker {
         Worker {
             runs,
             spins: Vec::new(),
+            sleeps: Vec::new(),
+            nap: None,
             hold: None,
             executions: 0,
         }
@@ -58,6 +65,15 @@ impl Component for Worker {
             .push((ctx.cycle().index, Callback::Execute, now));
         if let Some(&(_, ms)) = self.spins.iter().find(|(at, _)| *at == self.executions) {
             spin_for(Duration::from_millis(ms));
+        }
+        if let Some(&(_, ms)) = self.sleeps.iter().find(|(at, _)| *at == self.executions) {
+            std::thread::sleep(Duration::from_millis(ms));
+        }
+        if let Some((at, d, entered)) = &self.nap
+            && *at == self.executions
+        {
+            entered.store(true, Ordering::Release);
+            std::thread::sleep(*d);
         }
         if let Some((at, flag)) = &self.hold
             && *at == self.executions
@@ -114,13 +130,14 @@ fn check_runs(name: &str, runs: &[(u64, Callback, u64)]) -> u64 {
         );
     }
     // Every executed cycle is updated (the last one may still be in flight when the copy is made).
-    let missing_updates = execs
+    let missing: Vec<u64> = execs
         .iter()
         .filter(|k| updates.binary_search(k).is_err())
-        .count();
+        .copied()
+        .collect();
     assert!(
-        missing_updates <= 1,
-        "{name}: {missing_updates} executed cycles never updated"
+        missing.len() <= 1,
+        "{name}: executed cycles never updated: {missing:?}"
     );
     execs.windows(2).map(|w| w[1] - w[0] - 1).sum()
 }
@@ -157,10 +174,29 @@ fn an_overrun_migrates_the_other_members_which_keep_their_period() {
     }));
     c.stop().unwrap();
     let r = c.report();
-    assert_eq!(r.overruns.len(), 1, "{:?}", r.overruns);
+    // Only the member that burnt CPU past its deadline is an offender, once. On a busy host the
+    // executors may also have been kept off the CPU past a deadline: those are host stalls,
+    // counted per executor and never a migration.
+    let stalls: Vec<(&str, u64, f64)> = r
+        .executors
+        .iter()
+        .map(|e| (e.name.as_str(), e.host_stalls, e.host_stall_max_us))
+        .collect();
+    assert_eq!(
+        r.overruns.len(),
+        1,
+        "overruns {:?}; host stalls {stalls:?}",
+        r.overruns
+    );
     let ev = &r.overruns[0];
-    assert_eq!(ev.offender, "w1");
+    assert_eq!(ev.offender, "w1", "host stalls {stalls:?}");
     assert_eq!(ev.executor, original);
+    let migrations: usize = r.executors.iter().map(|e| e.migrations.len()).sum();
+    assert_eq!(migrations, 1, "a host stall never migrates: {stalls:?}");
+    for e in &r.executors {
+        assert!(e.host_stall_total_us >= e.host_stall_max_us, "{e:?}");
+        assert_eq!(e.host_stalls == 0, e.host_stall_total_us == 0.0, "{e:?}");
+    }
     let OverrunAction::Migrated {
         moved, to_executor, ..
     } = &ev.action
@@ -289,6 +325,48 @@ fn overrun_policies_stop_and_ignore() {
 }
 
 #[test]
+fn a_member_off_the_cpu_past_its_deadline_is_a_host_stall_not_an_overrun() {
+    let _serial = serial();
+    let runs: Vec<Runs> = (0..3).map(|_| Arc::default()).collect();
+    let mut c = container();
+    for (i, r) in runs.iter().enumerate() {
+        let mut w = Worker::new(r.clone());
+        if i == 1 {
+            // 20 ms asleep in on_execute at a 2 ms deadline: late, but not by its own execution.
+            w.sleeps = vec![(50, 20)];
+        }
+        c.add(
+            ComponentSpec::new(&format!("h{i}"), fifo(2, 20, MigrationPolicy::Migrate)),
+            Box::new(w),
+        )
+        .unwrap();
+    }
+    c.initialize().unwrap();
+    c.start().unwrap();
+    let original = c.report().executors[0].name.clone();
+    assert!(wait_until(Duration::from_secs(30), || runs
+        .iter()
+        .all(|r| r.lock().unwrap().len() >= 2 * 150)));
+    c.stop().unwrap();
+    let r = c.report();
+    let e = r.executors.iter().find(|e| e.name == original).unwrap();
+    assert!(r.overruns.is_empty(), "{:?}", r.overruns);
+    assert_eq!(r.executors.len(), 1, "nothing moved");
+    assert!(e.migrations.is_empty());
+    assert!(e.host_stalls >= 1, "{e:?}");
+    assert!(e.host_stall_max_us > 0.0 && e.host_stall_total_us >= e.host_stall_max_us);
+    for comp in &r.components {
+        assert_eq!(comp.executor.as_deref(), Some(original.as_str()));
+        assert_eq!(comp.counters.overruns, 0, "{}", comp.name);
+    }
+    let h1 = r.components.iter().find(|x| x.name == "h1").unwrap();
+    assert!(
+        h1.counters.deadline_misses >= 1,
+        "the late cycle is still a miss"
+    );
+}
+
+#[test]
 fn repeated_overruns_first_migrate_then_find_the_offender_alone() {
     let _serial = serial();
     let runs: Vec<Runs> = (0..3).map(|_| Arc::default()).collect();
@@ -410,7 +488,16 @@ fn out_of_cores_the_successor_shares_the_core_and_the_offender_is_demoted() {
         >= 2 * 250));
     c.stop().unwrap();
     let r = c.report();
-    assert_eq!(r.overruns.len(), 1);
+    assert_eq!(
+        r.overruns.len(),
+        1,
+        "{:?}; host stalls {:?}",
+        r.overruns,
+        r.executors
+            .iter()
+            .map(|e| (&e.name, e.host_stalls, e.host_stall_max_us))
+            .collect::<Vec<_>>()
+    );
     let OverrunAction::Migrated {
         from_core,
         to_core,
@@ -445,9 +532,20 @@ fn out_of_cores_the_successor_shares_the_core_and_the_offender_is_demoted() {
                 x.1 == Callback::Execute && x.2 > spin_start && x.2 < spin_start + 100_000_000
             })
             .count();
+        let around: Vec<i64> = v
+            .iter()
+            .filter(|x| x.1 == Callback::Execute)
+            .map(|x| (x.2 as i64 - spin_start as i64) / 1000)
+            .filter(|&us| us > -5_000 && us < 200_000)
+            .collect();
         assert!(
             during >= 15,
-            "moved members ran {during} cycles during the 100 ms overrun"
+            "moved members ran {during} cycles during the 100 ms overrun; o1's executes around \
+             it (µs from its start) {around:?}; overrun detected {} µs after the spin began: \
+             {:?}; migration {:?}",
+            (r.overruns[0].detected_at_ns as i64 - spin_start as i64) / 1000,
+            r.overruns[0],
+            r.executors[0].migrations
         );
     }
 }
@@ -496,6 +594,131 @@ fn an_offender_that_never_returns_does_not_block_the_others_or_stop() {
 }
 
 #[test]
+fn a_successor_completes_the_cycle_of_a_member_its_predecessor_still_holds() {
+    let _serial = serial();
+    let runs: Vec<Runs> = (0..2).map(|_| Arc::default()).collect();
+    let entered = Arc::new(AtomicBool::new(false));
+    let mut c = container();
+    for (i, r) in runs.iter().enumerate() {
+        let mut w = Worker::new(r.clone());
+        if i == 0 {
+            // Inside on_execute of its 50th cycle, off the CPU for 5 deadlines.
+            w.nap = Some((50, Duration::from_millis(10), entered.clone()));
+        }
+        c.add(
+            ComponentSpec::new(&format!("g{i}"), fifo(2, 20, MigrationPolicy::Migrate)),
+            Box::new(w),
+        )
+        .unwrap();
+    }
+    c.initialize().unwrap();
+    c.start().unwrap();
+    let original = c.report().executors[0].name.clone();
+    assert!(wait_until(Duration::from_secs(30), || entered.load(Ordering::Acquire)));
+    // The old executor is inside g0's on_execute: the successor starts on that cycle, past its
+    // deadline, while its predecessor still holds g0.
+    let name = c.rehome(&original, None).unwrap();
+    assert!(wait_until(Duration::from_secs(30), || runs
+        .iter()
+        .all(|r| r.lock().unwrap().len() >= 2 * 100)));
+    c.stop().unwrap();
+    let r = c.report();
+    assert!(r.overruns.is_empty(), "{:?}", r.overruns);
+    let g0 = runs[0].lock().unwrap().clone();
+    let nap_cycle = g0
+        .iter()
+        .filter(|x| x.1 == Callback::Execute)
+        .nth(49)
+        .unwrap()
+        .0;
+    assert!(
+        g0.contains_update(nap_cycle),
+        "g0's on_update of the interrupted cycle {nap_cycle} was lost"
+    );
+    for comp in &r.components {
+        assert_eq!(comp.executor.as_deref(), Some(name.as_str()));
+        assert_eq!(comp.counters.contention_skips, 0, "{}", comp.name);
+    }
+    let skipped = total_skipped(&c);
+    for (i, rr) in runs.iter().enumerate() {
+        let v = rr.lock().unwrap().clone();
+        assert!(check_runs(&format!("g{i}"), &v) <= skipped);
+    }
+}
+
+#[test]
+fn back_to_back_rehomes_start_where_the_predecessor_is_due() {
+    // A successor rehomed again before its thread first ran must hand over the cycle it was
+    // given, not cycle 0 (which would let its own successor jump ahead of the interrupted cycle).
+    let _serial = serial();
+    let runs: Vec<Runs> = (0..3).map(|_| Arc::default()).collect();
+    let mut c = container();
+    for (i, r) in runs.iter().enumerate() {
+        c.add(
+            ComponentSpec::new(&format!("b{i}"), fifo(2, 20, MigrationPolicy::Migrate)),
+            Box::new(Worker::new(r.clone())),
+        )
+        .unwrap();
+    }
+    c.initialize().unwrap();
+    c.start().unwrap();
+    let mut name = c.report().executors[0].name.clone();
+    let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+    for _ in 0..200 {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        std::thread::sleep(Duration::from_micros(rng % 2500));
+        for _ in 0..3 {
+            name = c.rehome(&name, None).unwrap();
+        }
+    }
+    assert!(wait_until(Duration::from_secs(30), || runs
+        .iter()
+        .all(|r| r.lock().unwrap().len() >= 2 * 300)));
+    c.stop().unwrap();
+    let r = c.report();
+    assert!(r.overruns.is_empty(), "{:?}", r.overruns);
+    let skipped = total_skipped(&c);
+    let all: Vec<Vec<(u64, Callback, u64)>> =
+        runs.iter().map(|r| r.lock().unwrap().clone()).collect();
+    for (i, v) in all.iter().enumerate() {
+        let gaps = check_runs(&format!("b{i} ({:?})", r.components[i].counters), v);
+        assert!(
+            gaps <= skipped,
+            "b{i}: {gaps} cycles missed, {skipped} skipped"
+        );
+    }
+    let updated = |v: &[(u64, Callback, u64)]| -> Vec<u64> {
+        v.iter()
+            .filter(|x| x.1 == Callback::Update)
+            .map(|x| x.0)
+            .collect()
+    };
+    let u0 = updated(&all[0]);
+    for v in &all[1..] {
+        let ui = updated(v);
+        let n = u0.len().min(ui.len()) - 1;
+        let j = (0..n).find(|&j| u0[j] != ui[j]).unwrap_or(n);
+        assert!(
+            j == n,
+            "members ran different cycles from index {j}: {:?} vs {:?}",
+            &u0[j.saturating_sub(3)..(j + 4).min(n)],
+            &ui[j.saturating_sub(3)..(j + 4).min(n)]
+        );
+    }
+}
+
+trait UpdateRecord {
+    fn contains_update(&self, k: u64) -> bool;
+}
+impl UpdateRecord for Vec<(u64, Callback, u64)> {
+    fn contains_update(&self, k: u64) -> bool {
+        self.iter().any(|x| x.0 == k && x.1 == Callback::Update)
+    }
+}
+
+#[test]
 fn a_thousand_forced_migrations_never_run_a_cycle_twice_nor_miss_one() {
     let _serial = serial();
     let runs: Vec<Runs> = (0..4).map(|_| Arc::default()).collect();
@@ -519,24 +742,47 @@ fn a_thousand_forced_migrations_never_run_a_cycle_twice_nor_miss_one() {
         std::thread::sleep(Duration::from_micros(rng % 3000));
         name = c.rehome(&name, None).unwrap();
     }
-    std::thread::sleep(Duration::from_millis(20));
+    // Wait for states: the last successor has run a regular cycle, and every member has run 500.
+    let last_ran = |c: &Container| {
+        c.report()
+            .executors
+            .iter()
+            .any(|e| e.name == name && e.cycles >= 2)
+    };
+    assert!(wait_until(Duration::from_secs(30), || last_ran(&c)));
+    assert!(wait_until(Duration::from_secs(30), || runs
+        .iter()
+        .all(|r| r.lock().unwrap().len() >= 2 * 500)));
     c.stop().unwrap();
     let r = c.report();
     assert!(r.executors.len() >= 1001);
+    // No member burns CPU: whatever the host did meanwhile, the monitor saw no overrun (and so
+    // moved nothing on its own), at most host stalls.
+    assert!(
+        r.overruns.is_empty(),
+        "overruns {:?}; host stalls {}",
+        r.overruns,
+        r.executors.iter().map(|e| e.host_stalls).sum::<u64>()
+    );
     assert!(
         r.components
             .iter()
-            .all(|x| x.executor.as_deref() == Some(name.as_str()))
+            .all(|x| x.executor.as_deref() == Some(name.as_str())),
+        "final executor {name}; components on {:?}; overruns {:?}",
+        r.components
+            .iter()
+            .map(|x| (x.name.as_str(), x.executor.as_deref()))
+            .collect::<Vec<_>>(),
+        r.overruns
     );
     let skipped = total_skipped(&c);
     for (i, rr) in runs.iter().enumerate() {
         let v = rr.lock().unwrap().clone();
-        let gaps = check_runs(&format!("f{i}"), &v);
+        let gaps = check_runs(&format!("f{i} ({:?})", r.components[i].counters), &v);
         assert!(
             gaps <= skipped,
             "f{i}: {gaps} cycles missed, only {skipped} releases skipped"
         );
-        assert!(v.len() >= 2 * 500);
     }
     // All members ran the same cycles: none missed one the others ran.
     let cycles = |v: &Runs| -> Vec<u64> {
@@ -551,6 +797,16 @@ fn a_thousand_forced_migrations_never_run_a_cycle_twice_nor_miss_one() {
     for rr in &runs[1..] {
         let ci = cycles(rr);
         let n = c0.len().min(ci.len());
-        assert_eq!(&c0[..n - 1], &ci[..n - 1]);
+        let first = (0..n - 1).find(|&j| c0[j] != ci[j]);
+        assert!(
+            first.is_none(),
+            "updated cycles differ from index {first:?}: {:?} vs {:?}; counters {:?}",
+            &c0[first.unwrap_or(0).saturating_sub(3)..(first.unwrap_or(0) + 4).min(n)],
+            &ci[first.unwrap_or(0).saturating_sub(3)..(first.unwrap_or(0) + 4).min(n)],
+            r.components
+                .iter()
+                .map(|x| (x.name.as_str(), &x.counters))
+                .collect::<Vec<_>>()
+        );
     }
 }
