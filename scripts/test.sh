@@ -39,6 +39,27 @@ export OPROS_PY="$PWD/.venv/bin/python"
 # Boot the PREEMPT_RT guest for the SocketCAN test (about 20 s once its kernel is cached).
 export OPROS_RT_GUEST="${OPROS_RT_GUEST:-1}"
 
+# `scripts/test.sh --under-load`: the realtime and multi-process tests (executors, ports, the
+# engine and CLI, the robot peers) while `stress-ng --cpu 2` keeps both cores busy, built first
+# without the hog; the tests must hold on a busy machine (they wait for states, not times).
+if [ "${1:-}" = "--under-load" ]; then
+    shift
+    if ! command -v stress-ng >/dev/null; then
+        SUDO=""
+        [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+        $SUDO apt-get install -y -qq --no-install-recommends stress-ng
+    fi
+    loaded=(-p opros-rt-executor --test executor -p opros-shm-ports --test ports
+            -p opros --test cli -p opros-cris-sim --test sim)
+    cargo test --locked --no-run "${loaded[@]}"
+    stress-ng --cpu "$(nproc)" --timeout 3600s --quiet &
+    hog=$!
+    trap 'kill $hog 2>/dev/null || true' EXIT
+    echo "scripts/test.sh: under load (stress-ng --cpu $(nproc), pid $hog)"
+    cargo test --locked --no-fail-fast "${loaded[@]}" "$@"
+    exit $?
+fi
+
 # Every step runs even when an earlier one fails (and `cargo test --no-fail-fast` runs every test
 # binary even when one fails); the failures are listed at the end and make the exit status 1.
 failed=()
