@@ -570,6 +570,24 @@ pub enum DeviceError {
         /// What is wrong.
         reason: String,
     },
+    /// Another process owns the device (one owner per device, see [`crate::lock`]).
+    #[error("{device}: in use by {owner}; one owner per device (lock {})", .lock.display())]
+    InUse {
+        /// The link string.
+        device: String,
+        /// Who holds it.
+        owner: crate::lock::Owner,
+        /// The lock that is held (a lock file, or `/proc/locks` for a tty's own lock).
+        lock: std::path::PathBuf,
+    },
+    /// The device's lock could not be taken (the runtime directory is unusable, ...).
+    #[error("{device}: cannot lock the device: {reason}")]
+    Lock {
+        /// The link string.
+        device: String,
+        /// What failed.
+        reason: String,
+    },
     /// A device or link string could not be parsed.
     #[error(transparent)]
     Spec(#[from] SpecParseError),

@@ -9,6 +9,7 @@ pub mod create2;
 pub mod error;
 pub mod limit;
 pub mod link;
+pub mod lock;
 mod open;
 pub mod rng;
 pub mod rx_buffer;

@@ -1,7 +1,7 @@
 //! The serial tty: raw 8N1, non-blocking, configured through termios; a [`ByteLink`].
 
 use std::io;
-use std::os::fd::{AsFd, OwnedFd};
+use std::os::fd::AsFd;
 use std::path::{Path, PathBuf};
 
 use nix::errno::Errno;
@@ -14,11 +14,16 @@ use nix::sys::termios::{
 use crate::byte_link::ByteLink;
 use crate::error::{DeviceError, LinkIoError};
 use crate::link::Link;
+use crate::lock::{ExclusiveTty, LockFile, busy_tty, exclusive_tty, lock_tty};
 
-/// A serial tty opened raw, 8 data bits, no parity, 1 stop bit, no flow control, non-blocking.
+/// A serial tty opened raw, 8 data bits, no parity, 1 stop bit, no flow control, non-blocking,
+/// and owned exclusively (see [`crate::lock`]): a lock file in the runtime directory naming this
+/// process, `TIOCEXCL` and a `flock` on the tty. A second owner is refused with
+/// [`DeviceError::InUse`] naming the first one's pid.
 #[derive(Debug)]
 pub struct SerialPort {
-    fd: Option<OwnedFd>,
+    fd: Option<ExclusiveTty>,
+    _lock: LockFile,
     path: PathBuf,
     baud: u32,
     name: String,
@@ -113,31 +118,42 @@ impl SerialPort {
     /// Opens the tty at `path` at `baud`.
     pub fn open_path(path: &Path, baud: u32) -> Result<Self, DeviceError> {
         let name = format!("serial:{}@{baud}", path.display());
+        Self::open_named(path, baud, name)
+    }
+
+    /// Opens the tty at `path` at `baud`, naming it `name` in errors (an slcan adapter names
+    /// itself `slcan:...`).
+    pub fn open_named(path: &Path, baud: u32, name: String) -> Result<Self, DeviceError> {
+        let lock = lock_tty(path, &name)?;
         let fd = Self::open_fd(path, baud, &name)?;
         tracing::debug!(device = %name, "serial link open");
         Ok(SerialPort {
             fd: Some(fd),
+            _lock: lock,
             path: path.to_owned(),
             baud,
             name,
         })
     }
 
-    fn open_fd(path: &Path, baud: u32, name: &str) -> Result<OwnedFd, DeviceError> {
+    fn open_fd(path: &Path, baud: u32, name: &str) -> Result<ExclusiveTty, DeviceError> {
         let fd = nix::fcntl::open(
             path,
             OFlag::O_RDWR | OFlag::O_NOCTTY | OFlag::O_NONBLOCK | OFlag::O_CLOEXEC,
             Mode::empty(),
         )
-        .map_err(|e| DeviceError::Open {
-            device: name.to_owned(),
-            cause: io_err(e),
+        .map_err(|e| match e {
+            Errno::EBUSY => busy_tty(path, name),
+            e => DeviceError::Open {
+                device: name.to_owned(),
+                cause: io_err(e),
+            },
         })?;
         configure_raw(&fd, baud).map_err(|cause| DeviceError::Configure {
             device: name.to_owned(),
             cause,
         })?;
-        Ok(fd)
+        exclusive_tty(fd, name)
     }
 
     /// The device path.

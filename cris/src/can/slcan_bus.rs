@@ -47,7 +47,7 @@ impl SlcanBus<SerialPort> {
         };
         let name = link.to_string();
         let rate = check_bitrate(&name, bitrate)?;
-        let port = SerialPort::open_path(path, *baud).map_err(|e| rename(e, &name))?;
+        let port = SerialPort::open_named(path, *baud, name.clone())?;
         let mut bus = SlcanBus::with_byte_link_named(port, rate, name);
         bus.send_open_sequence()
             .map_err(|error| DeviceError::Write {

@@ -7,6 +7,7 @@ use socketcan::{CanSocket, EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions,
 use crate::can::bus::{CanBus, CanStats};
 use crate::can::frame::{CanFrame, CanId};
 use crate::error::{DeviceError, LinkIoError};
+use crate::lock::{LockFile, lock_can_interface};
 
 /// The size of a `struct can_frame` on the socket, counted as bytes received and sent.
 const WIRE_FRAME: u64 = 16;
@@ -17,10 +18,14 @@ const MAX_ERROR_FRAMES_PER_RECV: usize = 16;
 
 /// A raw CAN socket bound to one interface, non-blocking, receiving error frames (counted:
 /// `error_frames`, `bus_off`). The interface's bitrate is the system's business
-/// (`ip link set can0 type can bitrate 1000000 && ip link set can0 up`).
+/// (`ip link set can0 type can bitrate 1000000 && ip link set can0 up`). One driver owns an
+/// interface (a lock file in the runtime directory, see [`crate::lock`]); a second one is
+/// refused with [`DeviceError::InUse`] naming the first one's pid (listeners such as `candump`
+/// are not affected).
 #[derive(Debug)]
 pub struct SocketCanBus {
     socket: Option<CanSocket>,
+    _lock: LockFile,
     interface: String,
     name: String,
     stats: CanStats,
@@ -50,6 +55,7 @@ impl SocketCanBus {
     /// Opens `interface` (it must exist and be up). Cold path.
     pub fn open(interface: &str) -> Result<Self, DeviceError> {
         let name = format!("socketcan:{interface}");
+        let lock = lock_can_interface(interface, &name)?;
         let socket = open_socket(interface).map_err(|cause| DeviceError::Open {
             device: name.clone(),
             cause,
@@ -57,6 +63,7 @@ impl SocketCanBus {
         tracing::debug!(device = %name, "CAN socket open");
         Ok(SocketCanBus {
             socket: Some(socket),
+            _lock: lock,
             interface: interface.to_owned(),
             name,
             stats: CanStats::default(),
