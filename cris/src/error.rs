@@ -19,7 +19,7 @@ use std::fmt;
 use crate::canopen::emcy::code_name;
 use crate::canopen::nmt::NmtState;
 use crate::canopen::sdo::error::SdoError;
-use crate::cia402::state::Statusword;
+use crate::cia402::state::{Statusword, object_name};
 use crate::link::SpecParseError;
 use crate::world::WorldParseError;
 
@@ -138,6 +138,34 @@ pub enum BaseIoError {
         /// The statusword.
         statusword: u16,
     },
+    /// CANopen: a PDO whose mapping is fixed (read back from the drive) does not carry an
+    /// object the base needs.
+    PdoMappingLacks {
+        /// The node id.
+        node: u8,
+        /// The mapping object (0x1600, 0x1A00...); for a missing TPDO object, 0x1A00.
+        pdo: u16,
+        /// The object that is missing.
+        object: u16,
+    },
+    /// CANopen: a mapping read back from the drive cannot be used: an entry that is not whole
+    /// bytes of at most 32 bits, more than 8 bytes, or (RPDO) an object the base cannot fill.
+    PdoMappingUnusable {
+        /// The node id.
+        node: u8,
+        /// The mapping object.
+        pdo: u16,
+        /// The entry (`index << 16 | sub << 8 | bits`).
+        entry: u32,
+    },
+    /// CANopen: a TPDO has no event timer (0x18xx:05) and SYNC is off: it would not be sent
+    /// periodically.
+    PdoNoEventTimer {
+        /// The node id.
+        node: u8,
+        /// The communication parameter object (0x1800...).
+        pdo: u16,
+    },
     /// CANopen: the node left NMT Operational by itself (it reports another state, or booted).
     NmtStateLost {
         /// The node id.
@@ -163,7 +191,10 @@ impl BaseIoError {
             } => Fault::LinkLost,
             BaseIoError::Sdo { .. }
             | BaseIoError::WrongDevice { .. }
-            | BaseIoError::EnableTimeout { .. } => Fault::Protocol,
+            | BaseIoError::EnableTimeout { .. }
+            | BaseIoError::PdoMappingLacks { .. }
+            | BaseIoError::PdoMappingUnusable { .. }
+            | BaseIoError::PdoNoEventTimer { .. } => Fault::Protocol,
             BaseIoError::DriveFault { .. }
             | BaseIoError::DriveStateLost { .. }
             | BaseIoError::NmtStateLost { .. } => Fault::SafetyStop,
@@ -244,6 +275,27 @@ impl fmt::Display for BaseIoError {
                 "{}: node {node} left Operation enabled (statusword {})",
                 Fault::SafetyStop,
                 Statusword(*statusword)
+            ),
+            BaseIoError::PdoMappingLacks { node, pdo, object } => write!(
+                f,
+                "{}: node {node}: the fixed mapping 0x{pdo:04X} does not carry 0x{object:04X} ({})",
+                Fault::Protocol,
+                object_name(*object)
+            ),
+            BaseIoError::PdoMappingUnusable { node, pdo, entry } => write!(
+                f,
+                "{}: node {node}: the fixed mapping 0x{pdo:04X} has the entry 0x{entry:08X} \
+                 (0x{:04X}:{:02X}, {} bits), which the base cannot use",
+                Fault::Protocol,
+                entry >> 16,
+                (entry >> 8) & 0xFF,
+                entry & 0xFF
+            ),
+            BaseIoError::PdoNoEventTimer { node, pdo } => write!(
+                f,
+                "{}: node {node}: 0x{pdo:04X} has no event timer (sub-index 5) and SYNC is off: \
+                 the TPDO would not be sent periodically (enable SYNC, e.g. `#sync=10`)",
+                Fault::Protocol
             ),
             BaseIoError::NmtStateLost { node, state } => match NmtState::from_code(*state) {
                 Some(NmtState::BootUp) => write!(

@@ -278,7 +278,7 @@ impl Invert {
 
 /// The options of a `cia402:` device string (after `#`); unset options keep the values of
 /// the driver configuration ([`crate::cia402::Cia402Config`]).
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct Cia402Options {
     /// `left=`: node id of the left wheel's drive.
     pub left: Option<u8>,
@@ -298,21 +298,43 @@ pub struct Cia402Options {
     pub bitrate: Option<u32>,
     /// `invert=`: drives that count backwards.
     pub invert: Option<Invert>,
+    /// `master=`: the master's node id (its heartbeat's COB-ID is 0x700 + it).
+    pub master: Option<u8>,
+    /// `heartbeat=`: the master's heartbeat period \[ms\] (0: none).
+    pub heartbeat_ms: Option<u16>,
+    /// `consumer=`: the consumer time written to the drives' 0x1016 \[ms\].
+    pub consumer_ms: Option<u16>,
+    /// `sync=`: the SYNC period \[ms\] (0: no SYNC; otherwise the PDOs are synchronous).
+    pub sync_ms: Option<u16>,
+    /// `sync_tx=`: the TPDOs' transmission type with SYNC (every n-th SYNC, 1..240).
+    pub sync_tx: Option<u8>,
+    /// `eds=`: the drives' EDS or DCF file.
+    pub eds: Option<PathBuf>,
 }
 
 impl Cia402Options {
     fn key(&self) -> impl PartialEq + std::hash::Hash + '_ {
         let b = |v: Option<f64>| v.map(f64::to_bits);
         (
-            self.left,
-            self.right,
-            self.counts_per_rev,
-            b(self.gear_ratio),
-            b(self.wheel_diameter),
-            b(self.wheel_base),
-            b(self.max_wheel_speed),
-            self.bitrate,
-            self.invert,
+            (
+                self.left,
+                self.right,
+                self.counts_per_rev,
+                b(self.gear_ratio),
+                b(self.wheel_diameter),
+                b(self.wheel_base),
+                b(self.max_wheel_speed),
+                self.bitrate,
+                self.invert,
+            ),
+            (
+                self.master,
+                self.heartbeat_ms,
+                self.consumer_ms,
+                self.sync_ms,
+                self.sync_tx,
+                self.eds.as_deref(),
+            ),
         )
     }
 
@@ -370,6 +392,24 @@ impl fmt::Display for Cia402Options {
         }
         if let Some(v) = self.invert {
             item(f, "invert", &v.name())?;
+        }
+        if let Some(v) = self.master {
+            item(f, "master", &v)?;
+        }
+        if let Some(v) = self.heartbeat_ms {
+            item(f, "heartbeat", &v)?;
+        }
+        if let Some(v) = self.consumer_ms {
+            item(f, "consumer", &v)?;
+        }
+        if let Some(v) = self.sync_ms {
+            item(f, "sync", &v)?;
+        }
+        if let Some(v) = self.sync_tx {
+            item(f, "sync_tx", &v)?;
+        }
+        if let Some(v) = &self.eds {
+            item(f, "eds", &v.display())?;
         }
         Ok(())
     }
@@ -470,6 +510,15 @@ fn parse_option(
             _ => Err(err(format!("node id `{v}` is not in 1..127"))),
         }
     };
+    let millis = |v: &str, zero: bool| -> Result<u16, SpecParseError> {
+        match v.strip_suffix("ms").unwrap_or(v).parse::<u16>() {
+            Ok(n) if zero || n > 0 => Ok(n),
+            _ => Err(err(format!(
+                "`{v}` is not a time in ms ({}..65535)",
+                if zero { 0 } else { 1 }
+            ))),
+        }
+    };
     let dup = |set: bool| {
         if set {
             Err(SpecParseError::new(
@@ -544,13 +593,47 @@ fn parse_option(
                 }
             });
         }
+        "master" => {
+            dup(o.master.is_some())?;
+            o.master = Some(node(value)?);
+        }
+        "heartbeat" => {
+            dup(o.heartbeat_ms.is_some())?;
+            o.heartbeat_ms = Some(millis(value, true)?);
+        }
+        "consumer" => {
+            dup(o.consumer_ms.is_some())?;
+            o.consumer_ms = Some(millis(value, false)?);
+        }
+        "sync" => {
+            dup(o.sync_ms.is_some())?;
+            o.sync_ms = Some(millis(value, true)?);
+        }
+        "sync_tx" => {
+            dup(o.sync_tx.is_some())?;
+            o.sync_tx = Some(match value.parse::<u8>() {
+                Ok(n) if (1..=240).contains(&n) => n,
+                _ => {
+                    return Err(err(format!(
+                        "`{value}` is not a synchronous transmission type (1..240: every n-th SYNC)"
+                    )));
+                }
+            });
+        }
+        "eds" => {
+            dup(o.eds.is_some())?;
+            if value.is_empty() {
+                return Err(err("missing EDS file name after `eds=`".into()));
+            }
+            o.eds = Some(PathBuf::from(value));
+        }
         other => {
             return Err(SpecParseError::new(
                 whole,
                 at,
                 format!(
                     "unknown option `{other}` (expected left, right, cpr, gear, wheel, base, \
-                     max_speed, bitrate, invert)"
+                     max_speed, bitrate, invert, master, heartbeat, consumer, sync, sync_tx, eds)"
                 ),
             ));
         }

@@ -75,7 +75,9 @@ fn private_dir(dir: &Path) -> Result<(), RuntimeDirError> {
     }
     let m = std::fs::symlink_metadata(dir).map_err(|e| err(format!("cannot stat it: {e}")))?;
     if m.file_type().is_symlink() {
-        return Err(err("is a symbolic link (refused: it could point anywhere)".into()));
+        return Err(err(
+            "is a symbolic link (refused: it could point anywhere)".into()
+        ));
     }
     if !m.is_dir() {
         return Err(err("is not a directory".into()));

@@ -29,7 +29,7 @@ mod server;
 
 pub use bus::SimBus;
 pub use drive::{
-    DriveSim, DriveSimConfig, DriveSimCounters, DriveSimSnapshot, EMCY_RPDO_TIMEOUT, Out,
-    STRING_MAX,
+    CONSUMER_MAX, DriveSim, DriveSimConfig, DriveSimCounters, DriveSimSnapshot, EMCY_HEARTBEAT,
+    EMCY_RPDO_TIMEOUT, Out, STRING_MAX,
 };
 pub use server::SimServer;

@@ -4,7 +4,7 @@ use std::time::Duration;
 
 use cris::can::{CanBus, CanFrame};
 use cris::canopen::{NmtCommand, NmtState, NodeId, encode_nmt};
-use cris::cia402::{Cia402Base, Cia402Config, Side, State};
+use cris::cia402::{Cia402Base, Cia402Config, HostWatchdog, Side, State};
 use cris::{
     BaseCommandError, BaseIoError, Battery, Bumpers, Driver, Fault, LinkIoError, MobileBase,
     Timestamp, Twist,
@@ -498,7 +498,18 @@ fn quick_stop_brakes_both_drives_and_reconnect_re_enables() {
 
 #[test]
 fn the_drive_faults_itself_when_the_host_stops_refreshing() {
-    let mut r = Rig::enabled();
+    // The master's heartbeat off: the RPDO deadline (0x1400:5, 500 ms) catches the dead host.
+    let t = Timestamp::from_millis(1000);
+    let quiet = Cia402Config {
+        master_heartbeat: Duration::ZERO,
+        ..cfg()
+    };
+    let mut r = Rig::with(SimBus::pair(LEFT, RIGHT, t), quiet, t);
+    r.run_until(2000, None, |d| d.is_enabled()).unwrap();
+    assert_eq!(
+        r.drv.drive(Side::Left).caps.host_watchdog(),
+        HostWatchdog::RpdoDeadline
+    );
     r.run(100, Some(Twist::new(0.1, 0.0))).unwrap();
     // The host hangs: the simulated drives keep running on their own time.
     for _ in 0..200 {
@@ -510,6 +521,7 @@ fn the_drive_faults_itself_when_the_host_stops_refreshing() {
     assert_eq!(s.state, State::Fault);
     assert_eq!(s.error_code, cris_sim::cia402::EMCY_RPDO_TIMEOUT);
     assert_eq!(s.velocity, 0);
+    assert_eq!(s.counters.consumer_timeouts, 0, "nothing to consume");
     let e = r.run(10, None).unwrap_err();
     assert!(
         matches!(e, BaseIoError::DriveFault { code: 0x8250, .. }),
@@ -517,6 +529,29 @@ fn the_drive_faults_itself_when_the_host_stops_refreshing() {
     );
     r.drv.reconnect(r.t).unwrap();
     r.run_until(2000, None, |d| d.is_enabled()).unwrap();
+
+    // With the master's heartbeat (the default) the consumer (350 ms) is first.
+    let mut r = Rig::enabled();
+    let caps = r.drv.drive(Side::Left).caps;
+    assert_eq!(caps.consumer, Some((1, 350)));
+    assert_eq!(caps.host_watchdog(), HostWatchdog::Both);
+    assert_eq!(r.snap(LEFT).consumer[0], (0x7F << 16) | 350);
+    r.run(100, Some(Twist::new(0.1, 0.0))).unwrap();
+    for _ in 0..100 {
+        r.t += Duration::from_millis(5);
+        let t = r.t;
+        r.bus().advance(t);
+    }
+    let s = r.snap(LEFT);
+    assert_eq!(s.state, State::Fault);
+    assert_eq!(s.error_code, cris_sim::cia402::EMCY_HEARTBEAT);
+    assert_eq!(s.nmt, NmtState::PreOperational, "0x1029: pre-operational");
+    assert_eq!(s.counters.consumer_timeouts, 1);
+    let silence = s.last_consumer_silence.unwrap();
+    assert!(
+        silence > Duration::from_millis(350) && silence <= Duration::from_millis(355),
+        "timed out {silence:?} after the last heartbeat (consumer time 350 ms, steps of 5 ms)"
+    );
 }
 
 #[test]
@@ -627,5 +662,279 @@ fn sdo_server_of_the_simulator_answers_segmented_and_aborts_by_the_book() {
             sub: 0,
             code: SdoAbortCode::PARAMETER_INCOMPATIBLE
         })
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// Real object dictionaries: optional objects absent, fixed mappings, SYNC, EDS files.
+
+fn drives(cfg: impl Fn(u8) -> DriveSimConfig) -> Vec<DriveSim> {
+    [LEFT, RIGHT]
+        .into_iter()
+        .map(|n| DriveSim::new(&cfg(n)).unwrap())
+        .collect()
+}
+
+fn rig_of(cfg_of: impl Fn(u8) -> DriveSimConfig, base: Cia402Config) -> Rig {
+    let t = Timestamp::from_millis(1000);
+    Rig::with(SimBus::new(drives(cfg_of), t, "sim"), base, t)
+}
+
+/// A drive like many real ones: no RPDO event timer (0x1400:5), a heartbeat consumer with two
+/// entries.
+fn no_deadline(node: u8) -> DriveSimConfig {
+    DriveSimConfig {
+        node,
+        rpdo_event_timer: false,
+        consumer_entries: 2,
+        ..DriveSimConfig::default()
+    }
+}
+
+#[test]
+fn a_drive_without_rpdo_deadline_watches_the_masters_heartbeat() {
+    let mut r = rig_of(no_deadline, cfg());
+    r.run_until(2000, None, |d| d.is_enabled()).unwrap();
+    for side in [Side::Left, Side::Right] {
+        let caps = r.drv.drive(side).caps;
+        assert!(
+            caps.rpdo_deadline_absent && caps.rpdo_deadline_ms.is_none(),
+            "{caps:?}"
+        );
+        assert_eq!(caps.consumer, Some((1, 350)));
+        assert_eq!(caps.host_watchdog(), HostWatchdog::Heartbeat);
+        assert!(caps.heartbeat_producer && caps.velocity_measured);
+    }
+    let c = r.drv.can_stats();
+    assert_eq!(c.optional_absent, 2, "0x1400:05 of both drives: {c}");
+    assert_eq!(c.sdo_aborts, 2, "only those: {c}");
+    // Driven: the targets are exact; the consumer never times out while the master lives.
+    let k = r.drv.config().metres_per_count();
+    r.run(5000, Some(Twist::new(0.2, 0.5))).unwrap();
+    let w = cris::WheelSpeeds::from_twist(Twist::new(0.2, 0.5), r.drv.config().wheel_base);
+    assert_eq!(r.snap(LEFT).target_velocity, (w.left / k).round() as i32);
+    assert_eq!(r.snap(RIGHT).target_velocity, -(w.right / k).round() as i32);
+    assert_eq!(r.snap(LEFT).consumer[0], (0x7F << 16) | 350);
+    for node in [LEFT, RIGHT] {
+        assert_eq!(r.snap(node).counters.consumer_timeouts, 0);
+    }
+    assert!(r.drv.can_stats().master_heartbeats >= 50);
+    // Released in order: Shutdown, the consumer entry cleared, pre-operational; the master's
+    // silence afterwards is no lost host.
+    r.drv.shutdown().unwrap();
+    for _ in 0..400 {
+        r.t += Duration::from_millis(5);
+        let t = r.t;
+        r.bus().advance(t);
+    }
+    for node in [LEFT, RIGHT] {
+        let s = r.snap(node);
+        assert_eq!(s.state, State::ReadyToSwitchOn, "{s:?}");
+        assert_eq!(s.nmt, NmtState::PreOperational);
+        assert_eq!(s.consumer[0], 0, "cleared");
+        assert_eq!(s.counters.consumer_timeouts, 0);
+    }
+
+    // The host dies (the driver is gone without a shutdown): the drives stop by themselves.
+    let mut r = rig_of(no_deadline, cfg());
+    r.run_until(2000, None, |d| d.is_enabled()).unwrap();
+    r.run(200, Some(Twist::new(0.2, 0.0))).unwrap();
+    // The host dies: nothing more comes from it (no update, no heartbeat); the drives run on.
+    for _ in 0..200 {
+        r.t += Duration::from_millis(5);
+        let t = r.t;
+        r.bus().advance(t);
+    }
+    for node in [LEFT, RIGHT] {
+        let s = r.snap(node);
+        assert_eq!(s.counters.consumer_timeouts, 1, "{s:?}");
+        assert_eq!(s.state, State::Fault, "abort connection option 1: fault");
+        assert_eq!(s.error_code, cris_sim::cia402::EMCY_HEARTBEAT);
+        assert_eq!(s.velocity, 0);
+        let silence = s.last_consumer_silence.unwrap();
+        assert!(silence > Duration::from_millis(350) && silence <= Duration::from_millis(355));
+    }
+}
+
+const FIXED_RPDO: &[u32] = &[0x60FF_0020, 0x6040_0010];
+const FIXED_TPDO1: &[u32] = &[0x6041_0010, 0x606C_0020];
+const FIXED_TPDO2: &[u32] = &[0x6064_0020];
+
+fn fixed(node: u8) -> DriveSimConfig {
+    DriveSimConfig {
+        node,
+        fixed_mappings: [Some(FIXED_RPDO), None, Some(FIXED_TPDO1), Some(FIXED_TPDO2)],
+        ..DriveSimConfig::default()
+    }
+}
+
+#[test]
+fn fixed_mappings_are_read_back_and_used() {
+    let mut r = rig_of(fixed, cfg());
+    r.run_until(2000, None, |d| d.is_enabled()).unwrap();
+    let caps = r.drv.drive(Side::Left).caps;
+    assert_eq!(caps.fixed_mapping, [true; 3]);
+    assert_eq!(
+        caps.mappings[0].entries()[0],
+        cris::canopen::PdoEntry::new(0x60FF, 0, 32)
+    );
+    assert!(caps.velocity_measured);
+    assert_eq!(r.drv.can_stats().fixed_mappings, 6);
+    let k = r.drv.config().metres_per_count();
+    let (l0, r0) = (r.snap(LEFT).position, r.snap(RIGHT).position);
+    r.run(1000, Some(Twist::new(0.2, 0.0))).unwrap();
+    let expect = (0.2 / k).round() as i32;
+    assert_eq!(r.snap(LEFT).target_velocity, expect);
+    assert_eq!(r.snap(RIGHT).target_velocity, -expect);
+    r.run_until(1000, Some(Twist::ZERO), |d| {
+        d.drive(Side::Left).velocity == 0 && d.drive(Side::Right).velocity == 0
+    })
+    .unwrap();
+    r.run(100, Some(Twist::ZERO)).unwrap();
+    let (tl, tr) = r.drv.wheel_travel();
+    let (sl, sr) = (r.snap(LEFT), r.snap(RIGHT));
+    assert!((tl - f64::from(sl.position.wrapping_sub(l0)) * k).abs() < 1e-9);
+    assert!((tr + f64::from(sr.position.wrapping_sub(r0)) * k).abs() < 1e-9);
+    assert!(tl > 0.15, "{tl}");
+}
+
+#[test]
+fn a_fixed_mapping_lacking_an_object_is_named() {
+    const NO_TARGET: &[u32] = &[0x6040_0010];
+    let mut r = rig_of(
+        |node| DriveSimConfig {
+            node,
+            fixed_mappings: [Some(NO_TARGET), None, None, None],
+            ..DriveSimConfig::default()
+        },
+        cfg(),
+    );
+    let e = r.run(1000, None).unwrap_err();
+    assert_eq!(
+        e,
+        BaseIoError::PdoMappingLacks {
+            node: LEFT,
+            pdo: 0x1600,
+            object: 0x60FF
+        }
+    );
+    assert_eq!(
+        e.to_string(),
+        "protocol fault: node 2: the fixed mapping 0x1600 does not carry 0x60FF (target velocity)"
+    );
+    assert_eq!(e.fault(), Fault::Protocol);
+    // A TPDO mapping carrying no position: named too.
+    const STATUS_ONLY: &[u32] = &[0x6041_0010];
+    const EMPTY: &[u32] = &[];
+    let mut r = rig_of(
+        |node| DriveSimConfig {
+            node,
+            fixed_mappings: [None, None, Some(STATUS_ONLY), Some(EMPTY)],
+            ..DriveSimConfig::default()
+        },
+        cfg(),
+    );
+    let e = r.run(1000, None).unwrap_err();
+    assert_eq!(
+        e,
+        BaseIoError::PdoMappingLacks {
+            node: LEFT,
+            pdo: 0x1A00,
+            object: 0x6064
+        }
+    );
+}
+
+#[test]
+fn without_velocity_actual_the_velocity_comes_from_the_position() {
+    const STATUS_POSITION: &[u32] = &[0x6041_0010, 0x6064_0020];
+    const EMPTY: &[u32] = &[];
+    let mut r = rig_of(
+        |node| DriveSimConfig {
+            node,
+            fixed_mappings: [None, None, Some(STATUS_POSITION), Some(EMPTY)],
+            ..DriveSimConfig::default()
+        },
+        cfg(),
+    );
+    r.run_until(2000, None, |d| d.is_enabled()).unwrap();
+    assert!(!r.drv.drive(Side::Left).caps.velocity_measured);
+    r.run(1000, Some(Twist::new(0.2, 0.0))).unwrap();
+    let v = r.drv.odometry().twist.linear;
+    assert!((v - 0.2).abs() < 0.01, "derived velocity {v}");
+}
+
+#[test]
+fn sync_makes_the_pdos_synchronous() {
+    let sync = Cia402Config {
+        sync_period: Duration::from_millis(10),
+        sync_tx_every: 2,
+        ..cfg()
+    };
+    let mut r = rig_of(
+        |node| DriveSimConfig {
+            node,
+            ..DriveSimConfig::default()
+        },
+        sync,
+    );
+    r.run_until(2000, None, |d| d.is_enabled()).unwrap();
+    let before = r.snap(LEFT).counters;
+    r.run(1000, Some(Twist::new(0.2, 0.0))).unwrap();
+    let after = r.snap(LEFT).counters;
+    let syncs = after.syncs - before.syncs;
+    let tpdos = after.tpdos - before.tpdos;
+    assert!((98..=102).contains(&syncs), "{syncs} SYNCs in 1 s at 10 ms");
+    // Two TPDOs every second SYNC, nothing else.
+    assert_eq!(tpdos, 2 * (syncs / 2), "{tpdos} TPDOs for {syncs} SYNCs");
+    let k = r.drv.config().metres_per_count();
+    assert_eq!(r.snap(LEFT).target_velocity, (0.2 / k).round() as i32);
+    assert!(r.snap(LEFT).velocity > 0, "applied at a SYNC");
+    // The drives count the SYNCs they saw while operational; the base counts every one.
+    assert!(r.drv.can_stats().syncs >= r.snap(LEFT).counters.syncs);
+}
+
+#[test]
+fn an_eds_file_tells_the_bring_up_what_exists_before_it_asks() {
+    let eds = test_kit::python::peer_script("eds/opros-drive402-hb.eds");
+    let with_eds = Cia402Config {
+        eds: Some(eds.clone()),
+        ..cfg()
+    };
+    let mut r = rig_of(no_deadline, with_eds);
+    r.run_until(2000, None, |d| d.is_enabled()).unwrap();
+    let c = r.drv.can_stats();
+    // Known absent from the file: 0x1400:05 is not even asked for.
+    assert_eq!(c.sdo_aborts, 0, "{c}");
+    assert_eq!(c.optional_absent, 2, "{c}");
+    assert_eq!(
+        r.drv.drive(Side::Left).caps.host_watchdog(),
+        HostWatchdog::Heartbeat
+    );
+    // An EDS of a drive that cannot do profile velocity is refused before the bus is touched.
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("io.eds");
+    let text = std::fs::read_to_string(&eds).unwrap();
+    let cut = text.find("[60FF]").unwrap();
+    std::fs::write(&bad, &text[..cut]).unwrap();
+    let t = Timestamp::from_millis(1000);
+    let e = Cia402Base::with_bus(
+        SimBus::pair(LEFT, RIGHT, t),
+        Cia402Config {
+            eds: Some(bad.clone()),
+            ..cfg()
+        },
+        t,
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert_eq!(
+        e,
+        format!(
+            "sim-can: invalid configuration: EDS {}: the drive has no 0x60FF (target velocity), \
+             which the base needs (profile velocity mode)",
+            bad.display()
+        )
     );
 }

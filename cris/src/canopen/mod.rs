@@ -17,6 +17,7 @@
 //! | `0x700+node`  | NMT error control: heartbeat, boot-up    |
 
 pub(crate) mod cob;
+pub mod eds;
 pub mod emcy;
 pub mod heartbeat;
 pub(crate) mod nmt;

@@ -75,6 +75,23 @@ pub struct Cia402Config {
     pub frame_gap: Duration,
     /// Read the drives' names (0x1008, segmented SDO) during the bring-up.
     pub read_device_name: bool,
+    /// The master's node id (1..127): its heartbeat goes out on 0x700 + it, and the drives'
+    /// heartbeat consumers (0x1016) watch it.
+    pub master_node: u8,
+    /// The master's heartbeat period (zero: no heartbeat, and no consumer configured).
+    pub master_heartbeat: Duration,
+    /// The consumer time written to each drive's 0x1016 entry for the master: a drive that hears
+    /// no heartbeat of the master for this long reacts by itself (the host died).
+    pub consumer_time: Duration,
+    /// The SYNC period (zero: no SYNC, event-driven PDOs). With SYNC the base produces SYNC
+    /// (COB-ID 0x080) and configures the PDOs synchronous: RPDO transmission type 1, TPDOs
+    /// [`Cia402Config::sync_tx_every`].
+    pub sync_period: Duration,
+    /// With SYNC, the TPDOs go out every n-th SYNC (transmission type n, 1..240).
+    pub sync_tx_every: u8,
+    /// The drives' EDS or DCF file: the bring-up then knows which objects exist, which mappings
+    /// are fixed and what is mappable before it asks (both drives are of this type).
+    pub eds: Option<std::path::PathBuf>,
 }
 
 impl Default for Cia402Config {
@@ -101,6 +118,12 @@ impl Default for Cia402Config {
             rpdo_deadline: Duration::from_millis(500),
             frame_gap: Duration::from_millis(50),
             read_device_name: true,
+            master_node: 0x7F,
+            master_heartbeat: Duration::from_millis(100),
+            consumer_time: Duration::from_millis(350),
+            sync_period: Duration::ZERO,
+            sync_tx_every: 1,
+            eds: None,
         }
     }
 }
@@ -135,7 +158,30 @@ impl Cia402Config {
         if let Some(v) = o.invert {
             (self.left_inverted, self.right_inverted) = v.sides();
         }
+        if let Some(v) = o.master {
+            self.master_node = v;
+        }
+        if let Some(v) = o.heartbeat_ms {
+            self.master_heartbeat = Duration::from_millis(u64::from(v));
+        }
+        if let Some(v) = o.consumer_ms {
+            self.consumer_time = Duration::from_millis(u64::from(v));
+        }
+        if let Some(v) = o.sync_ms {
+            self.sync_period = Duration::from_millis(u64::from(v));
+        }
+        if let Some(v) = o.sync_tx {
+            self.sync_tx_every = v;
+        }
+        if let Some(v) = &o.eds {
+            self.eds = Some(v.clone());
+        }
         self
+    }
+
+    /// Whether the base produces SYNC and the PDOs are synchronous.
+    pub fn sync_enabled(&self) -> bool {
+        !self.sync_period.is_zero()
     }
 
     /// Wheel travel per encoder increment \[m\]: π · diameter / (increments · gear ratio).
@@ -151,6 +197,7 @@ impl Cia402Config {
         for (name, id) in [
             ("left_node", self.left_node),
             ("right_node", self.right_node),
+            ("master_node", self.master_node),
         ] {
             if NodeId::new(id).is_none() {
                 return Err(bad(format!("{name} {id} is not a node id (1 to 127)")));
@@ -171,6 +218,24 @@ impl Cia402Config {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(format!("{name} must be a positive number, got {v}")));
             }
+        }
+        if self.master_node == self.left_node || self.master_node == self.right_node {
+            return Err(bad(format!(
+                "the master's node id {} is a drive's: its heartbeat would collide",
+                self.master_node
+            )));
+        }
+        if !self.master_heartbeat.is_zero() && self.consumer_time <= self.master_heartbeat {
+            return Err(bad(format!(
+                "consumer_time ({:?}) must exceed master_heartbeat ({:?})",
+                self.consumer_time, self.master_heartbeat
+            )));
+        }
+        if !(1..=240).contains(&self.sync_tx_every) {
+            return Err(bad(format!(
+                "sync_tx_every {} is not a synchronous transmission type (1..240)",
+                self.sync_tx_every
+            )));
         }
         if self.counts_per_rev == 0 {
             return Err(bad("counts_per_rev must be positive".into()));
@@ -194,6 +259,9 @@ impl Cia402Config {
             ("heartbeat_period", self.heartbeat_period),
             ("tpdo_period", self.tpdo_period),
             ("rpdo_deadline", self.rpdo_deadline),
+            ("master_heartbeat", self.master_heartbeat),
+            ("consumer_time", self.consumer_time),
+            ("sync_period", self.sync_period),
         ] {
             if d.as_millis() > u128::from(u16::MAX) {
                 return Err(bad(format!("{name} must be at most 65535 ms")));

@@ -7,9 +7,10 @@ use crate::canopen::cob::NodeId;
 use crate::canopen::emcy::Emcy;
 use crate::canopen::heartbeat::HeartbeatConsumer;
 use crate::canopen::nmt::NmtState;
+use crate::canopen::pdo::PdoMapping;
 use crate::canopen::sdo::SdoClient;
 use crate::cia402::config::{Cia402Config, Side};
-use crate::cia402::plan::{Plan, build_plan};
+use crate::cia402::plan::{OdHints, Plan, Slot, build_plan, mapping};
 use crate::cia402::state::{State, command};
 use crate::time::Timestamp;
 
@@ -45,6 +46,15 @@ pub struct Cia402Stats {
     pub fault_resets: u64,
     /// Times both drives reached Operation enabled.
     pub enables: u64,
+    /// Heartbeats the master sent (COB-ID 0x700 + master node).
+    pub master_heartbeats: u64,
+    /// SYNC messages sent.
+    pub syncs: u64,
+    /// Optional objects the drives lack (an abort "object/sub-index does not exist" on an
+    /// optional object during the bring-up: a missing capability, not a failure).
+    pub optional_absent: u64,
+    /// Fixed PDO mappings read back and used.
+    pub fixed_mappings: u64,
 }
 
 impl fmt::Display for Cia402Stats {
@@ -52,7 +62,8 @@ impl fmt::Display for Cia402Stats {
         write!(
             f,
             "SDO {} done / {} aborted / {} timed out, EMCY {}, heartbeats {} (lost {}), TPDO {}, \
-             RPDO sent {}, NMT sent {}, ignored frames {}, bad length {}, fault resets {}, enables {}",
+             RPDO sent {}, NMT sent {}, ignored frames {}, bad length {}, fault resets {}, enables {}, \
+             master heartbeats {}, SYNC {}, optional objects absent {}, fixed mappings {}",
             self.sdo_transfers,
             self.sdo_aborts,
             self.sdo_timeouts,
@@ -65,8 +76,90 @@ impl fmt::Display for Cia402Stats {
             self.frames_ignored,
             self.bad_length,
             self.fault_resets,
-            self.enables
+            self.enables,
+            self.master_heartbeats,
+            self.syncs,
+            self.optional_absent,
+            self.fixed_mappings
         )
+    }
+}
+
+/// Why a drive's heartbeat consumer does not watch the master.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ConsumerMissing {
+    /// The master sends no heartbeat (configured off), so nothing was asked.
+    NotAsked,
+    /// The drive has no 0x1016 (or no entry in it).
+    NoObject,
+    /// Every entry of 0x1016 watches another producer (none was overwritten).
+    AllUsed {
+        /// The number of entries.
+        entries: u8,
+    },
+    /// The drive refused the write (the abort code).
+    Refused {
+        /// The SDO abort code.
+        code: u32,
+    },
+}
+
+/// What a drive can do, as the bring-up found it (see [`DriveInfo::caps`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct DriveCapabilities {
+    /// The RPDO deadline configured in 0x1400:5 \[ms\], `None` when none was configured.
+    pub rpdo_deadline_ms: Option<u16>,
+    /// The drive has no 0x1400:5 (the optional RPDO event timer of CiA 301).
+    pub rpdo_deadline_absent: bool,
+    /// The entry of 0x1016 watching the master: (sub-index, consumer time \[ms\]).
+    pub consumer: Option<(u8, u16)>,
+    /// Why no entry watches the master, when none does (`None` before the bring-up got there).
+    pub consumer_missing: Option<ConsumerMissing>,
+    /// The drive sends heartbeats (0x1017 was written).
+    pub heartbeat_producer: bool,
+    /// The TPDOs have no event timer: they go out on SYNC (or on a change only).
+    pub tpdo_timer_absent: bool,
+    /// Per PDO (RPDO1, TPDO1, TPDO2): the mapping was fixed and read back.
+    pub fixed_mapping: [bool; 3],
+    /// Per PDO: the mapping in use (empty: the PDO is not used).
+    pub mappings: [PdoMapping; 3],
+    /// The velocity comes from 0x606C; otherwise it is derived from the position.
+    pub velocity_measured: bool,
+}
+
+/// How a drive notices that its host died.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum HostWatchdog {
+    /// Both the RPDO deadline (0x1400:5) and the heartbeat consumer (0x1016) watch the host.
+    Both,
+    /// Only the RPDO deadline.
+    RpdoDeadline,
+    /// Only the heartbeat consumer watching the master.
+    Heartbeat,
+    /// Nothing: the drive keeps its last command when the host dies.
+    None,
+}
+
+impl DriveCapabilities {
+    /// How the drive notices that its host died.
+    pub fn host_watchdog(&self) -> HostWatchdog {
+        match (self.rpdo_deadline_ms.is_some(), self.consumer.is_some()) {
+            (true, true) => HostWatchdog::Both,
+            (true, false) => HostWatchdog::RpdoDeadline,
+            (false, true) => HostWatchdog::Heartbeat,
+            (false, false) => HostWatchdog::None,
+        }
+    }
+}
+
+impl fmt::Display for HostWatchdog {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            HostWatchdog::Both => "RPDO deadline and heartbeat consumer",
+            HostWatchdog::RpdoDeadline => "RPDO deadline (0x1400:05)",
+            HostWatchdog::Heartbeat => "heartbeat consumer (0x1016)",
+            HostWatchdog::None => "none (the drive keeps its last command if the host dies)",
+        })
     }
 }
 
@@ -97,6 +190,8 @@ pub struct DriveInfo {
     pub last_emcy: Option<Emcy>,
     /// Whether the drive is in Operation enabled and the driver commands it.
     pub enabled: bool,
+    /// What the bring-up found the drive can do.
+    pub caps: DriveCapabilities,
 }
 
 impl DriveInfo {
@@ -125,14 +220,63 @@ pub(super) enum Stage {
     Released,
 }
 
+/// Where the current bring-up step is (steps of several SDO transfers).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Phase {
+    /// The step has not begun.
+    Start,
+    /// A single-transfer step is running.
+    Single,
+    /// 0x1016: reading the number of entries.
+    ConsumerCount,
+    /// 0x1016: reading entry n.
+    ConsumerEntry(u8),
+    /// 0x1016: writing entry n.
+    ConsumerWrite(u8),
+    /// PDO: COB-ID with bit 31 (disabled).
+    Disable,
+    /// PDO: transmission type.
+    TxType,
+    /// TPDO: inhibit time.
+    Inhibit,
+    /// PDO: event timer (RPDO: deadline).
+    Timer,
+    /// PDO: mapping count 0.
+    MapClear,
+    /// PDO: mapping entry n.
+    MapEntry(u8),
+    /// PDO: mapping count.
+    MapCount,
+    /// PDO: COB-ID without bit 31 (enabled).
+    Enable,
+    /// Fixed PDO: reading the COB-ID.
+    ReadCob,
+    /// Fixed PDO: reading the mapping count.
+    ReadCount,
+    /// Fixed PDO: reading mapping entry n.
+    ReadEntry(u8),
+}
+
 #[derive(Clone, Debug)]
 pub(super) struct Drive {
     pub(super) id: NodeId,
     pub(super) side: Side,
     pub(super) inverted: bool,
     pub(super) sdo: SdoClient,
+    pub(super) hints: OdHints,
     pub(super) plan: Plan,
     pub(super) step: usize,
+    pub(super) phase: Phase,
+    /// Scratch of a multi-transfer step: entries read back, their count.
+    pub(super) scratch: [u32; 8],
+    pub(super) scratch_len: u8,
+    /// Whether the current PDO was disabled by us (and must be enabled again).
+    pub(super) pdo_disabled: bool,
+    /// Per slot: the COB-ID in use.
+    pub(super) cobs: [u16; 3],
+    pub(super) caps: DriveCapabilities,
+    /// The previous position and its time, to derive the velocity without 0x606C.
+    pub(super) last_position: Option<(i32, Timestamp)>,
     pub(super) stage: Stage,
     pub(super) started_at: Timestamp,
     pub(super) hb: HeartbeatConsumer,
@@ -157,6 +301,7 @@ impl Drive {
         side: Side,
         inverted: bool,
         cfg: &Cia402Config,
+        hints: OdHints,
         now: Timestamp,
     ) -> Self {
         Drive {
@@ -164,8 +309,16 @@ impl Drive {
             side,
             inverted,
             sdo: SdoClient::new(id, cfg.sdo_timeout),
-            plan: build_plan(cfg, id),
+            hints,
+            plan: build_plan(cfg, &hints),
             step: 0,
+            phase: Phase::Start,
+            scratch: [0; 8],
+            scratch_len: 0,
+            pdo_disabled: false,
+            cobs: Slot::ALL.map(|s| s.default_cob(id)),
+            caps: initial_caps(),
+            last_position: None,
             stage: Stage::Configuring,
             started_at: now,
             hb: HeartbeatConsumer::new(cfg.heartbeat_timeout),
@@ -188,6 +341,12 @@ impl Drive {
     pub(super) fn restart(&mut self, now: Timestamp) {
         self.sdo.reset();
         self.step = 0;
+        self.phase = Phase::Start;
+        self.scratch_len = 0;
+        self.pdo_disabled = false;
+        self.cobs = Slot::ALL.map(|s| s.default_cob(self.id));
+        self.caps = initial_caps();
+        self.last_position = None;
         self.stage = Stage::Configuring;
         self.started_at = now;
         self.hb.reset();
@@ -217,10 +376,27 @@ impl Drive {
             controlword: self.cw,
             last_emcy: self.last_emcy,
             enabled: self.stage == Stage::Enabled,
+            caps: self.caps,
         }
+    }
+
+    /// The slot of a TPDO with COB-ID `cob`, if it is one of ours in use.
+    pub(super) fn tpdo_slot(&self, cob: u16) -> Option<Slot> {
+        [Slot::Tpdo1, Slot::Tpdo2].into_iter().find(|&s| {
+            self.cobs[s as usize] == cob && !self.caps.mappings[s as usize].entries().is_empty()
+        })
     }
 
     pub(super) fn sign(&self) -> f64 {
         if self.inverted { -1.0 } else { 1.0 }
+    }
+}
+
+/// The capabilities before a bring-up: the mappings the base asks for.
+fn initial_caps() -> DriveCapabilities {
+    DriveCapabilities {
+        mappings: Slot::ALL.map(|s| mapping(s.wanted())),
+        velocity_measured: true,
+        ..DriveCapabilities::default()
     }
 }

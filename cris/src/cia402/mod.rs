@@ -35,9 +35,11 @@ pub(crate) mod state;
 
 pub use base::Cia402Base;
 pub use config::{Cia402Config, Side};
-pub use drive::{Cia402Stats, DriveInfo};
+pub use drive::{Cia402Stats, ConsumerMissing, DriveCapabilities, DriveInfo, HostWatchdog};
+pub use plan::{OdHints, Slot};
 pub use state::{
     CW_ENABLE_OPERATION, CW_ENABLE_VOLTAGE, CW_FAULT_RESET, CW_HALT, CW_QUICK_STOP, CW_SWITCH_ON,
     Command, DeviceStateMachine, MODE_PROFILE_VELOCITY, SW_REMOTE, SW_TARGET_REACHED,
     SW_VOLTAGE_ENABLED, SW_WARNING, State, Statusword, command, enable_controlword, object,
+    object_name,
 };

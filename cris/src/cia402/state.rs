@@ -62,6 +62,35 @@ pub mod object {
     pub const TARGET_VELOCITY: u16 = 0x60FF;
     /// Error code (u16): the last EMCY code.
     pub const ERROR_CODE: u16 = 0x603F;
+    /// Abort connection option code (i16): what the drive does when it loses its master
+    /// (0 nothing, 1 fault, 2 disable voltage, 3 quick stop).
+    pub const ABORT_CONNECTION_OPTION: u16 = 0x6007;
+}
+
+/// The name of an object the base uses (CiA 301 communication objects and CiA 402), for
+/// messages; `object` for any other.
+pub fn object_name(index: u16) -> &'static str {
+    match index {
+        0x1000 => "device type",
+        0x1008 => "device name",
+        0x1016 => "consumer heartbeat time",
+        0x1017 => "producer heartbeat time",
+        0x1400..=0x15FF => "RPDO communication parameter",
+        0x1600..=0x17FF => "RPDO mapping",
+        0x1800..=0x19FF => "TPDO communication parameter",
+        0x1A00..=0x1BFF => "TPDO mapping",
+        object::ERROR_CODE => "error code",
+        object::ABORT_CONNECTION_OPTION => "abort connection option code",
+        object::CONTROLWORD => "controlword",
+        object::STATUSWORD => "statusword",
+        object::QUICK_STOP_OPTION => "quick stop option code",
+        object::MODES_OF_OPERATION => "modes of operation",
+        object::MODES_DISPLAY => "modes of operation display",
+        object::POSITION_ACTUAL => "position actual value",
+        object::VELOCITY_ACTUAL => "velocity actual value",
+        object::TARGET_VELOCITY => "target velocity",
+        _ => "object",
+    }
 }
 
 /// Mode of operation 3: profile velocity.

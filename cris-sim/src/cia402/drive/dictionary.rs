@@ -33,13 +33,15 @@ impl DriveSim {
 
     pub(super) fn read(&self, index: u16, sub: u8) -> Result<Str, SdoAbortCode> {
         let n = |b: &[u8]| Ok(Str::new(b));
+        let timer = transmit_or(self.rpdo_event_timer);
         let pdo = |p: &Pdo, transmit: bool| -> Result<Str, SdoAbortCode> {
             match sub {
-                0 => n(&[5]),
+                0 if transmit || timer(false) => n(&[5]),
+                0 => n(&[2]),
                 1 => n(&p.comm.cob_id.to_le_bytes()),
                 2 => n(&[p.comm.transmission_type]),
                 3 if transmit => n(&p.comm.inhibit_time.to_le_bytes()),
-                5 => n(&p.comm.event_timer.to_le_bytes()),
+                5 if timer(transmit) => n(&p.comm.event_timer.to_le_bytes()),
                 _ => Err(SdoAbortCode::NO_SUBINDEX),
             }
         };
@@ -55,6 +57,14 @@ impl DriveSim {
             0x1001 if sub == 0 => n(&[self.error_register]),
             0x1008 if sub == 0 => Ok(self.cfg_name),
             0x1017 if sub == 0 => n(&self.heartbeat_ms.to_le_bytes()),
+            0x1016 if self.consumer_entries > 0 => match sub {
+                0 => n(&[self.consumer_entries]),
+                k if k <= self.consumer_entries => {
+                    n(&self.consumer[usize::from(k) - 1].to_le_bytes())
+                }
+                _ => Err(SdoAbortCode::NO_SUBINDEX),
+            },
+            object::ABORT_CONNECTION_OPTION if sub == 0 => n(&self.abort_connection.to_le_bytes()),
             0x1018 => match sub {
                 0 => n(&[4]),
                 1 => n(&0x0000_0F0Fu32.to_le_bytes()),
@@ -69,9 +79,13 @@ impl DriveSim {
             0x1A00 | 0x1A01 => map(&self.tpdo[usize::from(index - 0x1A00)]),
             0x2000 if sub == 0 => Ok(self.label),
             object::QUICK_STOP_OPTION if sub == 0 => n(&self.quick_stop_option.to_le_bytes()),
-            0x1000 | 0x1001 | 0x1008 | 0x1017 | 0x2000 | object::QUICK_STOP_OPTION => {
-                Err(SdoAbortCode::NO_SUBINDEX)
-            }
+            0x1000
+            | 0x1001
+            | 0x1008
+            | 0x1017
+            | 0x2000
+            | object::QUICK_STOP_OPTION
+            | object::ABORT_CONNECTION_OPTION => Err(SdoAbortCode::NO_SUBINDEX),
             _ => match self.mappable(index, sub) {
                 Some((v, len)) => n(&v[..len]),
                 None if self.mappable(index, 0).is_some() => Err(SdoAbortCode::NO_SUBINDEX),
@@ -99,6 +113,19 @@ impl DriveSim {
             (0x1017, 0) => {
                 self.heartbeat_ms = u16_of(data)?;
                 self.next_heartbeat = now;
+                Ok(())
+            }
+            (0x1016, 0) if self.consumer_entries > 0 => Err(SdoAbortCode::READ_ONLY),
+            (0x1016, k) if self.consumer_entries > 0 && k <= self.consumer_entries => {
+                let v = u32_of(data)?;
+                let i = usize::from(k) - 1;
+                self.consumer[i] = v;
+                // Timing starts again at the producer's next heartbeat.
+                self.consumer_last[i] = None;
+                Ok(())
+            }
+            (object::ABORT_CONNECTION_OPTION, 0) => {
+                self.abort_connection = u16_of(data)? as i16;
                 Ok(())
             }
             (0x1400 | 0x1401 | 0x1800 | 0x1801, _) => self.write_pdo_comm(index, sub, data),
@@ -179,7 +206,7 @@ impl DriveSim {
                 p.comm.inhibit_time = v;
                 Ok(())
             }
-            5 => {
+            5 if transmit || self.rpdo_event_timer => {
                 p.comm.event_timer = u16_of(data)?;
                 Ok(())
             }
@@ -195,6 +222,9 @@ impl DriveSim {
         let cur = if transmit { self.tpdo[i] } else { self.rpdo[i] };
         if sub > 8 {
             return Err(SdoAbortCode::NO_SUBINDEX);
+        }
+        if self.fixed_mappings[usize::from(transmit) * 2 + i].is_some() {
+            return Err(SdoAbortCode::READ_ONLY);
         }
         if cur.comm.cob_id & 0x8000_0000 == 0 {
             // Mapping changes need the PDO disabled first.
@@ -243,6 +273,11 @@ impl DriveSim {
         pdo.map = map;
         Ok(())
     }
+}
+
+/// Whether sub-index 5 exists: always for a TPDO, for an RPDO when the drive has it.
+fn transmit_or(rpdo_has_it: bool) -> impl Fn(bool) -> bool {
+    move |transmit| transmit || rpdo_has_it
 }
 
 fn check_len(data: &[u8], want: usize) -> Result<(), SdoAbortCode> {

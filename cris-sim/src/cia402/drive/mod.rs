@@ -21,6 +21,12 @@ pub const STRING_MAX: usize = 32;
 /// EMCY code of an RPDO deadline miss ("RPDO timeout").
 pub const EMCY_RPDO_TIMEOUT: u16 = 0x8250;
 
+/// EMCY code of a heartbeat consumer timeout ("life guard error or heartbeat error").
+pub const EMCY_HEARTBEAT: u16 = 0x8130;
+
+/// The most entries a simulated drive's heartbeat consumer (0x1016) can have.
+pub const CONSUMER_MAX: usize = 4;
+
 /// Configuration of a simulated drive.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct DriveSimConfig {
@@ -34,6 +40,18 @@ pub struct DriveSimConfig {
     pub initial_position: i32,
     /// 0x1017 at power-up (0: no heartbeat until configured).
     pub heartbeat_ms: u16,
+    /// Whether 0x1400/0x1401 have sub-index 5 (the RPDO deadline, optional in CiA 301).
+    pub rpdo_event_timer: bool,
+    /// The entries of the heartbeat consumer 0x1016 (0: the drive has no 0x1016; at most
+    /// [`CONSUMER_MAX`]).
+    pub consumer_entries: u8,
+    /// 0x6007 at power-up, what the drive does when its heartbeat consumer times out: 0 nothing,
+    /// 1 fault (EMCY 0x8130), 2 disable voltage, 3 quick stop. NMT goes to pre-operational
+    /// in every case (0x1029:1 = 0, the CiA 301 default).
+    pub abort_connection: i16,
+    /// Fixed (read-only) mappings of RPDO1, RPDO2, TPDO1, TPDO2, as their entries
+    /// (`index << 16 | sub << 8 | bits`); `None`: configurable.
+    pub fixed_mappings: [Option<&'static [u32]>; 4],
 }
 
 impl Default for DriveSimConfig {
@@ -44,6 +62,10 @@ impl Default for DriveSimConfig {
             device_type: 0x0002_0192,
             initial_position: 0,
             heartbeat_ms: 0,
+            rpdo_event_timer: true,
+            consumer_entries: 1,
+            abort_connection: 1,
+            fixed_mappings: [None; 4],
         }
     }
 }
@@ -92,6 +114,18 @@ fn default_pdos(node: NodeId, base: u16) -> [Pdo; 2] {
             entries: [0; 8],
         },
     })
+}
+
+/// The PDOs with the fixed mappings applied (their entries in place, the count set).
+fn fixed(mut pdos: [Pdo; 2], maps: &[Option<&'static [u32]>]) -> [Pdo; 2] {
+    for (p, m) in pdos.iter_mut().zip(maps) {
+        if let Some(entries) = m {
+            let n = entries.len().min(8);
+            p.map.entries[..n].copy_from_slice(&entries[..n]);
+            p.map.count = n as u8;
+        }
+    }
+    pdos
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -156,6 +190,10 @@ pub struct DriveSimCounters {
     pub controlwords: u64,
     /// RPDO deadline misses.
     pub rpdo_timeouts: u64,
+    /// Heartbeat consumer timeouts (a watched producer fell silent).
+    pub consumer_timeouts: u64,
+    /// SYNC messages received.
+    pub syncs: u64,
 }
 
 /// A copy of a simulated drive's state.
@@ -183,6 +221,10 @@ pub struct DriveSimSnapshot {
     pub heartbeat_ms: u16,
     /// 0x603F.
     pub error_code: u16,
+    /// 0x1016 entries 1.. (`node << 16 | ms`; 0 unused).
+    pub consumer: [u32; CONSUMER_MAX],
+    /// How long the watched producer had been silent when the consumer last timed out.
+    pub last_consumer_silence: Option<Duration>,
     /// Whether the drive plays dead.
     pub silent: bool,
     /// Counters.
@@ -209,6 +251,15 @@ pub struct DriveSim {
     label: Str,
     heartbeat_ms: u16,
     boot_heartbeat_ms: u16,
+    rpdo_event_timer: bool,
+    consumer_entries: u8,
+    consumer: [u32; CONSUMER_MAX],
+    consumer_last: [Option<Timestamp>; CONSUMER_MAX],
+    last_consumer_silence: Option<Duration>,
+    abort_connection: i16,
+    fixed_mappings: [Option<&'static [u32]>; 4],
+    sync_count: u32,
+    pending_rpdo: [Option<CanFrame>; 2],
     rpdo: [Pdo; 2],
     tpdo: [Pdo; 2],
     server: Server,
@@ -249,8 +300,17 @@ impl DriveSim {
             label: Str::new(b""),
             heartbeat_ms: cfg.heartbeat_ms,
             boot_heartbeat_ms: cfg.heartbeat_ms,
-            rpdo: default_pdos(node, 0x200),
-            tpdo: default_pdos(node, 0x180),
+            rpdo_event_timer: cfg.rpdo_event_timer,
+            consumer_entries: cfg.consumer_entries.min(CONSUMER_MAX as u8),
+            consumer: [0; CONSUMER_MAX],
+            consumer_last: [None; CONSUMER_MAX],
+            last_consumer_silence: None,
+            abort_connection: cfg.abort_connection,
+            fixed_mappings: cfg.fixed_mappings,
+            sync_count: 0,
+            pending_rpdo: [None; 2],
+            rpdo: fixed(default_pdos(node, 0x200), &cfg.fixed_mappings[..2]),
+            tpdo: fixed(default_pdos(node, 0x180), &cfg.fixed_mappings[2..]),
             server: Server::Idle,
             last_step: None,
             next_heartbeat: Timestamp::ZERO,
@@ -284,8 +344,12 @@ impl DriveSim {
     }
 
     fn reset_communication(&mut self, now: Timestamp, out: Out<'_>) {
-        self.rpdo = default_pdos(self.node, 0x200);
-        self.tpdo = default_pdos(self.node, 0x180);
+        self.rpdo = fixed(default_pdos(self.node, 0x200), &self.fixed_mappings[..2]);
+        self.tpdo = fixed(default_pdos(self.node, 0x180), &self.fixed_mappings[2..]);
+        self.consumer = [0; CONSUMER_MAX];
+        self.consumer_last = [None; CONSUMER_MAX];
+        self.pending_rpdo = [None; 2];
+        self.sync_count = 0;
         self.heartbeat_ms = self.boot_heartbeat_ms;
         self.server = Server::Idle;
         self.last_rpdo = None;
@@ -314,6 +378,8 @@ impl DriveSim {
             position: self.position,
             heartbeat_ms: self.heartbeat_ms,
             error_code: self.error_code,
+            consumer: self.consumer,
+            last_consumer_silence: self.last_consumer_silence,
             silent: self.silent,
             counters: self.counters,
         }
@@ -426,6 +492,7 @@ impl DriveSim {
             self.last_rpdo = None;
             self.inject_fault(EMCY_RPDO_TIMEOUT, out);
         }
+        self.check_consumers(now, out);
         if self.heartbeat_ms > 0 && now >= self.next_heartbeat {
             self.counters.heartbeats += 1;
             let f = encode_heartbeat(self.node, self.nmt);
@@ -436,7 +503,8 @@ impl DriveSim {
             let sw = self.statusword();
             for i in 0..2 {
                 let p = self.tpdo[i];
-                if !p.valid() {
+                // Synchronous TPDOs (transmission type 1..240) go out on SYNC only.
+                if !p.valid() || p.comm.transmission_type <= 240 {
                     continue;
                 }
                 let timer = p.comm.event_timer > 0 && now >= self.next_tpdo[i];
@@ -507,6 +575,54 @@ impl DriveSim {
         self.update_velocity();
     }
 
+    /// The heartbeat consumer (CiA 301): a watched producer silent for longer than its
+    /// consumer time (timing starts at its first heartbeat) is a heartbeat event: EMCY 0x8130,
+    /// the reaction of 0x6007, NMT pre-operational.
+    fn check_consumers(&mut self, now: Timestamp, out: Out<'_>) {
+        for k in 0..usize::from(self.consumer_entries) {
+            let e = self.consumer[k];
+            let ms = u64::from(e & 0xFFFF);
+            let Some(last) = self.consumer_last[k] else {
+                continue;
+            };
+            if e == 0 || ms == 0 {
+                continue;
+            }
+            let silence = now.saturating_since(last);
+            if silence <= Duration::from_millis(ms) {
+                continue;
+            }
+            self.counters.consumer_timeouts += 1;
+            self.consumer_last[k] = None;
+            self.last_consumer_silence = Some(silence);
+            match self.abort_connection {
+                1 => self.inject_fault(EMCY_HEARTBEAT, out),
+                other => {
+                    self.error_register |= 0x10;
+                    let emcy = Emcy {
+                        code: EMCY_HEARTBEAT,
+                        register: self.error_register,
+                        vendor: [0; 5],
+                    };
+                    self.counters.emcy += 1;
+                    let f = emcy.encode(self.node);
+                    self.emit(out, f);
+                    match other {
+                        2 => {
+                            self.sm.on_controlword(0x0000);
+                        }
+                        3 => self.sm.quick_stop(),
+                        _ => {}
+                    }
+                    self.update_velocity();
+                }
+            }
+            if self.nmt == NmtState::Operational {
+                self.nmt = NmtState::PreOperational;
+            }
+        }
+    }
+
     /// Handles a frame from the bus.
     pub fn receive(&mut self, frame: &CanFrame, now: Timestamp, out: Out<'_>) {
         if self.silent || !self.booted || frame.is_remote() {
@@ -545,7 +661,37 @@ impl DriveSim {
                 if let Some(i) = (0..2).find(|&i| self.rpdo[i].valid() && self.rpdo[i].cob() == cob)
                 {
                     self.counters.frames_received += 1;
-                    self.on_rpdo(i, frame, now, out);
+                    if self.rpdo[i].comm.transmission_type <= 240 {
+                        // Synchronous: applied at the next SYNC.
+                        self.pending_rpdo[i] = Some(*frame);
+                        self.last_rpdo = Some(now);
+                    } else {
+                        self.on_rpdo(i, frame, now, out);
+                    }
+                }
+            }
+            CanOpenFrame::Heartbeat(producer) => {
+                for k in 0..usize::from(self.consumer_entries) {
+                    let e = self.consumer[k];
+                    if e != 0 && (e >> 16) & 0xFF == u32::from(producer.get()) && e & 0xFFFF != 0 {
+                        self.consumer_last[k] = Some(now);
+                    }
+                }
+            }
+            CanOpenFrame::Sync if self.nmt == NmtState::Operational => {
+                self.counters.syncs += 1;
+                self.sync_count = self.sync_count.wrapping_add(1);
+                for i in 0..2 {
+                    if let Some(f) = self.pending_rpdo[i].take() {
+                        self.on_rpdo(i, &f, now, out);
+                    }
+                }
+                for i in 0..2 {
+                    let p = self.tpdo[i];
+                    let tt = u32::from(p.comm.transmission_type);
+                    if p.valid() && (1..=240).contains(&tt) && self.sync_count.is_multiple_of(tt) {
+                        self.send_tpdo(i, out);
+                    }
                 }
             }
             _ => {}

@@ -5,14 +5,14 @@ mod bring_up;
 use std::time::Duration;
 
 use crate::can::{CanBus, CanFrame, CanStats, open_bus};
-use crate::canopen::cob::{CanOpenFrame, NodeId, classify, encode_nmt, rpdo_cob_id};
+use crate::canopen::cob::{COB_SYNC, CanOpenFrame, NodeId, classify, encode_heartbeat, encode_nmt};
 use crate::canopen::emcy::Emcy;
 use crate::canopen::nmt::{NmtCommand, NmtState};
-use crate::canopen::pdo::PdoMapping;
+use crate::canopen::sdo::{SdoError, SdoProgress};
 use crate::cia402::config::{Cia402Config, Side};
 use crate::cia402::drive::{Cia402Stats, Drive, DriveInfo, Stage};
-use crate::cia402::plan::{RPDO1, TPDO1, TPDO2, mapping};
-use crate::cia402::state::command;
+use crate::cia402::plan::{OdHints, Slot};
+use crate::cia402::state::{MODE_PROFILE_VELOCITY, command, object};
 use crate::error::{BaseCommandError, BaseIoError, DeviceError, Fault, LinkIoError};
 use crate::limit::check_twist;
 use crate::link::Cia402Spec;
@@ -75,9 +75,11 @@ pub struct Cia402Base<B: CanBus = Box<dyn CanBus>> {
     fault: Option<BaseIoError>,
     last_frame_at: Timestamp,
     enabled: bool,
-    tpdo1: PdoMapping,
-    tpdo2: PdoMapping,
-    rpdo1: PdoMapping,
+    master: Option<NodeId>,
+    next_heartbeat: Timestamp,
+    next_sync: Timestamp,
+    /// After [`Driver::shutdown`]: the master's heartbeat stops (the drives no longer watch it).
+    silent: bool,
     stats: LinkStats,
     can: Cia402Stats,
 }
@@ -87,9 +89,12 @@ impl Cia402Base<Box<dyn CanBus>> {
     /// bring-up itself runs in [`Driver::update`].
     pub fn open(spec: &Cia402Spec, cfg: Cia402Config, now: Timestamp) -> Result<Self, DeviceError> {
         let cfg = cfg.with_options(&spec.options);
-        cfg.validate(&spec.link.to_string())?;
+        let name = spec.link.to_string();
+        cfg.validate(&name)?;
+        // Read the EDS before taking the bus: a bad file is reported without touching the drives.
+        let hints = hints_of(&cfg, &name)?;
         let bus = open_bus(&spec.link, cfg.bitrate)?;
-        Cia402Base::with_bus(bus, cfg, now)
+        Cia402Base::with_bus_and_hints(bus, cfg, hints, now)
     }
 }
 
@@ -97,6 +102,18 @@ impl<B: CanBus> Cia402Base<B> {
     /// Drives the base over any CAN bus (an slcan adapter, a SocketCAN socket, or an in-memory
     /// bus of simulated drives in tests).
     pub fn with_bus(bus: B, cfg: Cia402Config, now: Timestamp) -> Result<Self, DeviceError> {
+        let hints = hints_of(&cfg, bus.name())?;
+        Cia402Base::with_bus_and_hints(bus, cfg, hints, now)
+    }
+
+    /// Drives the base over any CAN bus, with what is known of the drives' object
+    /// dictionaries.
+    pub fn with_bus_and_hints(
+        bus: B,
+        cfg: Cia402Config,
+        hints: OdHints,
+        now: Timestamp,
+    ) -> Result<Self, DeviceError> {
         let device = bus.name().to_owned();
         cfg.validate(&device)?;
         let node = |id: u8| {
@@ -111,6 +128,7 @@ impl<B: CanBus> Cia402Base<B> {
                 Side::Left,
                 cfg.left_inverted,
                 &cfg,
+                hints,
                 now,
             ),
             Drive::new(
@@ -118,6 +136,7 @@ impl<B: CanBus> Cia402Base<B> {
                 Side::Right,
                 cfg.right_inverted,
                 &cfg,
+                hints,
                 now,
             ),
         ];
@@ -136,9 +155,14 @@ impl<B: CanBus> Cia402Base<B> {
             fault: None,
             last_frame_at: now,
             enabled: false,
-            tpdo1: mapping(&TPDO1),
-            tpdo2: mapping(&TPDO2),
-            rpdo1: mapping(&RPDO1),
+            master: if cfg.master_heartbeat.is_zero() {
+                None
+            } else {
+                NodeId::new(cfg.master_node)
+            },
+            next_heartbeat: now,
+            next_sync: now,
+            silent: false,
             stats: LinkStats::default(),
             can: Cia402Stats::default(),
             cfg,
@@ -212,13 +236,55 @@ impl<B: CanBus> Cia402Base<B> {
         self.drives.iter().position(|d| d.id == node)
     }
 
+    /// A TPDO of drive `i` in `slot`: its values by the mapping in use.
+    fn on_tpdo(&mut self, i: usize, slot: Slot, f: &CanFrame, now: Timestamp) {
+        let d = &mut self.drives[i];
+        let m = d.caps.mappings[slot as usize];
+        let mut v = [0u32; 8];
+        if m.unpack(f.data(), &mut v).is_err() {
+            self.can.bad_length += 1;
+            return;
+        }
+        let measured = d.caps.velocity_measured;
+        for (e, &x) in m.entries().iter().zip(v.iter()) {
+            match e.index {
+                object::STATUSWORD => d.statusword = Some(x as u16),
+                object::POSITION_ACTUAL => {
+                    let p = x as i32;
+                    if !measured {
+                        // No 0x606C: the velocity from the position's change over time.
+                        if let Some((p0, t0)) = d.last_position {
+                            let dt = now.secs_since(t0);
+                            if dt > 0.0 {
+                                d.velocity = (f64::from(p.wrapping_sub(p0)) / dt).round() as i32;
+                            }
+                        }
+                        d.last_position = Some((p, now));
+                    }
+                    d.position = Some(p);
+                }
+                object::VELOCITY_ACTUAL => d.velocity = x as i32,
+                _ => {}
+            }
+        }
+        d.tpdo_at = now;
+        self.can.tpdos += 1;
+    }
+
     fn on_frame(&mut self, f: &CanFrame, now: Timestamp) -> Result<(), BaseIoError> {
+        if !f.is_remote()
+            && let crate::can::CanId::Standard(cob) = f.id()
+        {
+            for i in 0..2 {
+                if let Some(slot) = self.drives[i].tpdo_slot(cob) {
+                    self.on_tpdo(i, slot, f, now);
+                    return Ok(());
+                }
+            }
+        }
         let kind = classify(f);
         let node = match kind {
-            CanOpenFrame::Tpdo(_, n)
-            | CanOpenFrame::SdoResponse(n)
-            | CanOpenFrame::Heartbeat(n)
-            | CanOpenFrame::Emcy(n) => n,
+            CanOpenFrame::SdoResponse(n) | CanOpenFrame::Heartbeat(n) | CanOpenFrame::Emcy(n) => n,
             _ => {
                 self.can.frames_ignored += 1;
                 return Ok(());
@@ -233,28 +299,6 @@ impl<B: CanBus> Cia402Base<B> {
             return Ok(());
         }
         match kind {
-            CanOpenFrame::Tpdo(1, _) => {
-                let mut v = [0u32; 2];
-                if self.tpdo1.unpack(f.data(), &mut v).is_err() {
-                    self.can.bad_length += 1;
-                    return Ok(());
-                }
-                let d = &mut self.drives[i];
-                d.statusword = Some(v[0] as u16);
-                d.position = Some(v[1] as i32);
-                d.tpdo_at = now;
-                self.can.tpdos += 1;
-            }
-            CanOpenFrame::Tpdo(2, _) => {
-                let mut v = [0u32; 1];
-                if self.tpdo2.unpack(f.data(), &mut v).is_err() {
-                    self.can.bad_length += 1;
-                    return Ok(());
-                }
-                self.drives[i].velocity = v[0] as i32;
-                self.can.tpdos += 1;
-            }
-            CanOpenFrame::Tpdo(..) => self.can.frames_ignored += 1,
             CanOpenFrame::Heartbeat(_) => {
                 let state = match f.data() {
                     [b] => NmtState::from_code(*b),
@@ -311,6 +355,51 @@ impl<B: CanBus> Cia402Base<B> {
         c.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
     }
 
+    /// The RPDO of drive `i` carrying `cw` and `target`, by the mapping in use.
+    fn rpdo_frame(&self, i: usize, cw: u16, target: i32) -> CanFrame {
+        let d = &self.drives[i];
+        let m = d.caps.mappings[Slot::Rpdo1 as usize];
+        let mut v = [0u32; 8];
+        for (e, x) in m.entries().iter().zip(v.iter_mut()) {
+            *x = match e.index {
+                object::CONTROLWORD => u32::from(cw),
+                object::TARGET_VELOCITY => target as u32,
+                object::MODES_OF_OPERATION => u32::from(MODE_PROFILE_VELOCITY as u8),
+                _ => 0,
+            };
+        }
+        m.pack(d.cobs[Slot::Rpdo1 as usize], &v[..m.entries().len()])
+    }
+
+    /// The master's heartbeat and SYNC, when due.
+    fn produce(&mut self, now: Timestamp) -> Result<(), LinkIoError> {
+        if let Some(master) = self.master
+            && !self.silent
+            && now >= self.next_heartbeat
+        {
+            if self
+                .bus
+                .send(&encode_heartbeat(master, NmtState::Operational))?
+            {
+                self.can.master_heartbeats += 1;
+            }
+            self.next_heartbeat = now + self.cfg.master_heartbeat;
+        }
+        if self.cfg.sync_enabled() && now >= self.next_sync {
+            if self.bus.send(&CanFrame::std(COB_SYNC, &[]))? {
+                self.can.syncs += 1;
+            }
+            // Keep the period; after a long gap, restart from now rather than send a burst.
+            let next = self.next_sync + self.cfg.sync_period;
+            self.next_sync = if next > now {
+                next
+            } else {
+                now + self.cfg.sync_period
+            };
+        }
+        Ok(())
+    }
+
     fn send_rpdos(&mut self, now: Timestamp) -> Result<(), BaseIoError> {
         for i in 0..2 {
             let d = &self.drives[i];
@@ -329,8 +418,7 @@ impl<B: CanBus> Cia402Base<B> {
             let due = d.sent != Some((d.cw, target))
                 || now.saturating_since(d.sent_at) >= self.cfg.rpdo_refresh;
             if due {
-                let cob = rpdo_cob_id(1, d.id);
-                let f = self.rpdo1.pack(cob, &[u32::from(d.cw), target as u32]);
+                let f = self.rpdo_frame(i, d.cw, target);
                 let sent = self.bus.send(&f)?;
                 let d = &mut self.drives[i];
                 d.target = target;
@@ -373,6 +461,7 @@ impl<B: CanBus> Cia402Base<B> {
     fn step(&mut self, now: Timestamp) -> Result<(), BaseIoError> {
         self.pump_rx(now)?;
         if self.drives.iter().all(|d| d.stage == Stage::Released) {
+            self.produce(now)?;
             self.bus.flush()?;
             return Ok(());
         }
@@ -394,7 +483,9 @@ impl<B: CanBus> Cia402Base<B> {
             }
             self.command = WheelSpeeds::default();
         }
+        // The RPDOs first: synchronous drives apply them at the SYNC that follows.
         self.send_rpdos(now)?;
+        self.produce(now)?;
         self.bus.flush()?;
         self.integrate(now);
         Ok(())
@@ -408,9 +499,7 @@ impl<B: CanBus> Cia402Base<B> {
         for i in 0..2 {
             let d = &self.drives[i];
             if matches!(d.stage, Stage::Enabling { .. } | Stage::Enabled) {
-                let f = self
-                    .rpdo1
-                    .pack(rpdo_cob_id(1, d.id), &[u32::from(command::QUICK_STOP), 0]);
+                let f = self.rpdo_frame(i, command::QUICK_STOP, 0);
                 self.bus.send(&f).map_err(|error| DeviceError::Write {
                     device: self.device.clone(),
                     error,
@@ -435,7 +524,7 @@ impl<B: CanBus> Cia402Base<B> {
         for i in 0..2 {
             let d = &self.drives[i];
             if matches!(d.stage, Stage::Enabling { .. } | Stage::Enabled) {
-                let f = self.rpdo1.pack(rpdo_cob_id(1, d.id), &[u32::from(d.cw), 0]);
+                let f = self.rpdo_frame(i, d.cw, 0);
                 if self.bus.send(&f).unwrap_or(false) {
                     self.can.rpdos_sent += 1;
                 }
@@ -445,6 +534,60 @@ impl<B: CanBus> Cia402Base<B> {
             }
         }
         let _ = self.bus.flush();
+    }
+
+    /// One SDO download to drive `i`, waiting for its answer (cold path: shutdown). The
+    /// master's heartbeat goes on meanwhile. Gives up after the SDO timeout.
+    fn sdo_write_blocking(
+        &mut self,
+        i: usize,
+        index: u16,
+        sub: u8,
+        data: &[u8],
+    ) -> Result<(), SdoError> {
+        let t = self.last_frame_at;
+        self.drives[i].sdo.reset();
+        let f = self.drives[i].sdo.download(index, sub, data, t)?;
+        let node = self.drives[i].id;
+        let send = |bus: &mut B, f: &CanFrame| bus.send(f).and_then(|_| bus.flush());
+        send(&mut self.bus, &f).map_err(|_| SdoError::Timeout { index, sub })?;
+        let hb_every = self.cfg.master_heartbeat.as_millis().max(1) as u64;
+        for ms in 0..self.cfg.sdo_timeout.as_millis().max(1) as u64 {
+            while let Ok(Some(r)) = self.bus.recv() {
+                if classify(&r) != CanOpenFrame::SdoResponse(node) {
+                    continue;
+                }
+                match self.drives[i].sdo.on_response(&r, t) {
+                    SdoProgress::Done => {
+                        self.can.sdo_transfers += 1;
+                        return Ok(());
+                    }
+                    SdoProgress::Send(next) => {
+                        let _ = send(&mut self.bus, &next);
+                    }
+                    SdoProgress::Failed { error, .. } => {
+                        self.can.sdo_aborts += 1;
+                        return Err(error);
+                    }
+                    SdoProgress::Ignored => {}
+                }
+            }
+            if let Some(master) = self.master
+                && ms % hb_every == 0
+                && ms > 0
+                && self
+                    .bus
+                    .send(&encode_heartbeat(master, NmtState::Operational))
+                    .unwrap_or(false)
+            {
+                self.can.master_heartbeats += 1;
+                let _ = self.bus.flush();
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        self.drives[i].sdo.reset();
+        self.can.sdo_timeouts += 1;
+        Err(SdoError::Timeout { index, sub })
     }
 
     fn raise(&mut self, e: BaseIoError) {
@@ -485,6 +628,9 @@ impl<B: CanBus> Driver for Cia402Base<B> {
                         _ => break,
                     }
                 }
+                // The host lives: its heartbeat goes on, so that the drives' consumers do not
+                // report a dead master while the fault is handled.
+                let _ = self.produce(now);
                 let _ = self.bus.flush();
             }
             return Err(e);
@@ -517,24 +663,46 @@ impl<B: CanBus> Driver for Cia402Base<B> {
         self.deadman_tripped = true;
         self.last_command = now;
         self.last_frame_at = now;
+        self.silent = false;
+        self.next_heartbeat = now;
+        self.next_sync = now;
         self.stats.reconnects += 1;
         tracing::info!(device = %self.device, "bring-up restarted");
         Ok(())
     }
 
+    /// Releases the drives in order: Shutdown (0x06) with target 0; each drive's heartbeat
+    /// consumer entry for the master cleared (so that the master's silence from now on is not
+    /// a lost host); NMT pre-operational; the master's heartbeat stops.
     fn shutdown(&mut self) -> Result<(), DeviceError> {
         for i in 0..2 {
             let d = &self.drives[i];
             if matches!(d.stage, Stage::Enabling { .. } | Stage::Enabled) {
-                let f = self
-                    .rpdo1
-                    .pack(rpdo_cob_id(1, d.id), &[u32::from(command::SHUTDOWN), 0]);
+                let f = self.rpdo_frame(i, command::SHUTDOWN, 0);
                 self.bus.send(&f).map_err(|error| DeviceError::Write {
                     device: self.device.clone(),
                     error,
                 })?;
                 self.can.rpdos_sent += 1;
             }
+        }
+        for i in 0..2 {
+            if let Some((sub, _)) = self.drives[i].caps.consumer
+                && self
+                    .fault
+                    .is_none_or(|e| !matches!(e, BaseIoError::Link(_)))
+            {
+                match self.sdo_write_blocking(i, 0x1016, sub, &[0; 4]) {
+                    Ok(()) => self.drives[i].caps.consumer = None,
+                    Err(e) => tracing::warn!(
+                        device = %self.device,
+                        node = %self.drives[i].id,
+                        "the heartbeat consumer was not cleared: {e}"
+                    ),
+                }
+            }
+        }
+        for i in 0..2 {
             let id = self.drives[i].id;
             self.bus
                 .send(&encode_nmt(NmtCommand::EnterPreOperational, Some(id)))
@@ -549,6 +717,7 @@ impl<B: CanBus> Driver for Cia402Base<B> {
             d.target = 0;
         }
         self.enabled = false;
+        self.silent = true;
         self.command = WheelSpeeds::default();
         // Cold path: give the link a moment if its output is full.
         for _ in 0..200 {
@@ -643,6 +812,14 @@ impl<B: CanBus> Battery for Cia402Base<B> {
             stamp: self.odometry_stamp,
             ..BatteryState::default()
         }
+    }
+}
+
+/// The hints of the configured EDS file, or none.
+fn hints_of(cfg: &Cia402Config, device: &str) -> Result<OdHints, DeviceError> {
+    match &cfg.eds {
+        Some(p) => OdHints::from_eds_file(p, device),
+        None => Ok(OdHints::default()),
     }
 }
 
