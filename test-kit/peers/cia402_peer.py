@@ -1,6 +1,6 @@
 """Two CiA 402 drives played by python-canopen LocalNodes over python-can's slcan interface.
 
-Usage: python cia402_peer.py <serial port> [--left 2] [--right 3] [--positions L,R]
+Usage: python cia402_peer.py <serial port> [--left 2] [--right 3] [--positions L,R] [--eds FILE]
 
 The drives follow the specification of cris_sim::cia402 (the Rust simulator), written from
 CiA 301 and CiA 402:
@@ -19,6 +19,13 @@ CiA 301 and CiA 402:
 - CiA 402 state machine on controlword writes (RPDO or SDO); in profile velocity mode and
   Operation enabled the velocity actual equals the target velocity; the position actual
   integrates it exactly (integer nanoseconds) and wraps at 32 bits.
+- With `--eds FILE` the object dictionary is the EDS file's (python-canopen's `import_od`):
+  what it lacks does not exist (LocalNode aborts 0x06020000 / 0x06090011), its `const` and
+  `ro` entries refuse writes (0x06010002: a fixed mapping), only its PDOMapping=1 objects can be
+  mapped. Then also: the heartbeat consumer (0x1016: timing starts at the producer's first
+  heartbeat; a timeout sends EMCY 0x8130, applies 0x6007 — 1 fault, 2 disable voltage, 3 quick
+  stop — and goes NMT pre-operational) and synchronous PDOs (transmission type 1..240: RPDOs
+  applied at the next SYNC, TPDOs sent every n-th SYNC).
 
 Standard input takes commands: `state` prints `STATE {json}` (both drives), `fault NODE CODE`
 injects a fault with that EMCY code, `quickstop NODE` a local quick stop, `quit` exits.
@@ -118,6 +125,20 @@ def record(name, index, members):
     return r
 
 
+FORMATS = {od.INTEGER8: "<b", od.INTEGER16: "<h", od.INTEGER32: "<i",
+           od.UNSIGNED8: "<B", od.UNSIGNED16: "<H", od.UNSIGNED32: "<I"}
+
+
+def mappable_of(d):
+    """The mappable objects of an object dictionary: index -> (struct format, writable)."""
+    out = {}
+    for index in list(d):
+        obj = d[index]
+        if isinstance(obj, od.ODVariable) and obj.pdo_mappable and obj.data_type in FORMATS:
+            out[index] = (FORMATS[obj.data_type], "w" in obj.access_type)
+    return out
+
+
 def dictionary(node_id):
     d = od.ObjectDictionary()
     d.add_object(variable("Device type", 0x1000, 0, od.UNSIGNED32, "ro", 0x00020192))
@@ -167,11 +188,20 @@ def dictionary(node_id):
 class Drive:
     """One CiA 402 drive on a LocalNode."""
 
-    def __init__(self, network, node_id, position, lock):
+    def __init__(self, network, node_id, position, lock, eds=None):
         self.network = network
         self.id = node_id
         self.lock = lock
-        self.node = canopen.LocalNode(node_id, dictionary(node_id))
+        d = canopen.import_od(eds, node_id) if eds else dictionary(node_id)
+        self.od = d
+        self.mappable = mappable_of(d) if eds else MAPPABLE
+        self.node = canopen.LocalNode(node_id, d)
+        self.consumer_last = {}
+        self.hb_subscriptions = set()
+        self.consumer_silence_ms = None
+        self.pending_rpdo = {}
+        self.sync_count = 0
+        self.emcy_log = []
         self.state = NOT_READY
         self.cw = 0
         self.mode = 0
@@ -187,16 +217,23 @@ class Drive:
         self.last_rpdo = None
         self.rpdo_subscriptions = {}
         self.counters = {"rpdos": 0, "tpdos": 0, "controlwords": 0, "emcy": 0, "rpdo_timeouts": 0,
-                         "sdo_writes": 0}
+                         "sdo_writes": 0, "consumer_timeouts": 0, "syncs": 0}
         self.node.add_read_callback(self.on_read)
         self.node.add_write_callback(self.on_write)
         network.add_node(self.node)
         network.subscribe(0, self.on_nmt)
+        network.subscribe(0x80, self.on_sync)
 
     # -- the object dictionary ---------------------------------------------------------------
 
     def raw(self, index, sub):
         return self.node.get_data(index, sub)
+
+    def has(self, index, sub=0):
+        if index not in self.od:
+            return False
+        obj = self.od[index]
+        return sub == 0 if isinstance(obj, od.ODVariable) else sub in obj
 
     def u32(self, index, sub):
         return struct.unpack("<I", self.raw(index, sub))[0]
@@ -218,10 +255,10 @@ class Drive:
             0x6040: self.cw, 0x6041: self.statusword(), 0x603F: self.error_code,
             0x6060: self.mode, 0x6061: self.mode, 0x6064: self.position,
             0x606C: self.velocity, 0x60FF: self.target,
-        }[index]
+        }.get(index)
 
     def on_read(self, index, subindex, od, **kwargs):
-        if subindex == 0 and index in MAPPABLE:
+        if subindex == 0 and index in self.mappable:
             return self.value(index)
         if index == 0x1001:
             return self.error_register
@@ -242,6 +279,16 @@ class Drive:
         elif index in (0x1800, 0x1801) and subindex == 3:
             if not self.u32(index, 1) & 0x80000000:
                 raise SdoAbortedError(ABORT_INVALID_VALUE)
+        elif index == 0x1016 and subindex > 0:
+            producer = (struct.unpack("<I", data)[0] >> 16) & 0xFF
+            self.consumer_last.pop(subindex, None)  # timing starts at the next heartbeat
+            if producer and producer not in self.hb_subscriptions:
+                self.hb_subscriptions.add(producer)
+
+                def heard(can_id, data, timestamp, producer=producer):
+                    self.on_producer_heartbeat(producer)
+
+                self.network.subscribe(0x700 + producer, heard)
         elif index in (0x1600, 0x1601, 0x1A00, 0x1A01):
             comm = (0x1400 if index < 0x1A00 else 0x1800) + (index & 0xFF)
             if not self.u32(comm, 1) & 0x80000000:
@@ -254,8 +301,8 @@ class Drive:
                 for s in range(1, count + 1):
                     entry = self.u32(index, s)
                     obj, bits = entry >> 16, entry & 0xFF
-                    if obj not in MAPPABLE or (entry >> 8) & 0xFF != 0 \
-                            or struct.calcsize(MAPPABLE[obj][0]) * 8 != bits:
+                    if obj not in self.mappable or (entry >> 8) & 0xFF != 0 \
+                            or struct.calcsize(self.mappable[obj][0]) * 8 != bits:
                         raise SdoAbortedError(ABORT_NOT_MAPPABLE)
                     total += bits // 8
                 if total > 8:
@@ -266,8 +313,9 @@ class Drive:
                 entry = struct.unpack("<I", data)[0]
                 obj, sub, bits = entry >> 16, (entry >> 8) & 0xFF, entry & 0xFF
                 receive = index < 0x1A00
-                if obj not in MAPPABLE or sub != 0 or struct.calcsize(MAPPABLE[obj][0]) * 8 != bits \
-                        or (receive and not MAPPABLE[obj][1]):
+                if obj not in self.mappable or sub != 0 \
+                        or struct.calcsize(self.mappable[obj][0]) * 8 != bits \
+                        or (receive and not self.mappable[obj][1]):
                     raise SdoAbortedError(ABORT_NOT_MAPPABLE)
         elif index == 0x6040:
             with self.lock:
@@ -308,8 +356,11 @@ class Drive:
                 self.reset_communication()
 
     def reset_communication(self):
-        for index in (0x1017, 0x1400, 0x1401, 0x1600, 0x1601, 0x1800, 0x1801, 0x1A00, 0x1A01):
+        for index in (0x1016, 0x1017, 0x1400, 0x1401, 0x1600, 0x1601, 0x1800, 0x1801, 0x1A00,
+                      0x1A01):
             self.node.data_store.pop(index, None)
+        self.consumer_last.clear()
+        self.pending_rpdo.clear()
         for cob in list(self.rpdo_subscriptions):
             self.network.unsubscribe(cob, self.rpdo_subscriptions.pop(cob))
         self.last_rpdo = None
@@ -328,7 +379,11 @@ class Drive:
             cob = cob_id & 0x7FF
 
             def callback(can_id, data, timestamp, n=n):
-                self.on_rpdo(n, data)
+                if self.u8(0x1400 + n, 2) <= 240:
+                    self.pending_rpdo[n] = bytes(data)  # synchronous: applied at the next SYNC
+                    self.last_rpdo = time.monotonic_ns()
+                else:
+                    self.on_rpdo(n, data)
 
             self.rpdo_subscriptions[cob] = (n, callback)
             self.network.subscribe(cob, callback)
@@ -347,7 +402,7 @@ class Drive:
         at = 0
         for entry in entries:
             obj = entry >> 16
-            fmt = MAPPABLE[obj][0]
+            fmt = self.mappable[obj][0]
             size = struct.calcsize(fmt)
             if at + size > len(data):
                 return  # shorter than the mapping: not processed
@@ -367,7 +422,9 @@ class Drive:
     def send_tpdo(self, n):
         data = b""
         for entry in self.mapping(0x1A00 + n):
-            data += struct.pack(MAPPABLE[entry >> 16][0], self.value(entry >> 16))
+            v = self.value(entry >> 16)
+            data += self.raw(entry >> 16, 0) if v is None else \
+                struct.pack(self.mappable[entry >> 16][0], v)
         self.counters["tpdos"] += 1
         self.network.send_message(self.u32(0x1800 + n, 1) & 0x7FF, data)
 
@@ -390,6 +447,7 @@ class Drive:
 
     def emcy(self, code, register):
         self.counters["emcy"] += 1
+        self.emcy_log.append(code)
         self.network.send_message(0x80 + self.id, struct.pack("<HB5s", code, register, b"\0" * 5))
 
     def fault(self, code):
@@ -405,6 +463,64 @@ class Drive:
             self.state = QUICK_STOP
         self.update_velocity()
 
+    # -- heartbeat consumer, SYNC -----------------------------------------------------------
+
+    def consumer_entries(self):
+        """(sub-index, producer node, time ms) of the used 0x1016 entries."""
+        if not self.has(0x1016, 0):
+            return []
+        out = []
+        for sub in range(1, self.u8(0x1016, 0) + 1):
+            if self.has(0x1016, sub):
+                v = self.u32(0x1016, sub)
+                if (v >> 16) & 0xFF and v & 0xFFFF:
+                    out.append((sub, (v >> 16) & 0xFF, v & 0xFFFF))
+        return out
+
+    def on_producer_heartbeat(self, producer):
+        now = time.monotonic_ns()
+        with self.lock:
+            for sub, node, _ in self.consumer_entries():
+                if node == producer:
+                    self.consumer_last[sub] = now
+
+    def check_consumers(self, now):
+        for sub, node, ms in self.consumer_entries():
+            last = self.consumer_last.get(sub)
+            if last is None or now - last <= ms * 1_000_000:
+                continue
+            self.counters["consumer_timeouts"] += 1
+            self.consumer_silence_ms = (now - last) / 1e6
+            self.consumer_last[sub] = None
+            option = struct.unpack("<h", self.raw(0x6007, 0))[0] if self.has(0x6007) else 1
+            if option == 1:
+                self.fault(0x8130)
+            else:
+                self.error_register |= 0x10
+                self.emcy(0x8130, self.error_register)
+                if option == 2 and self.state in (READY, SWITCHED_ON, ENABLED, QUICK_STOP):
+                    self.state = SWITCH_ON_DISABLED
+                elif option == 3:
+                    self.quick_stop_input()
+                self.update_velocity()
+            if self.nmt_state() == OPERATIONAL:
+                self.node.nmt.state = "PRE-OPERATIONAL"  # 0x1029:1 = 0
+
+    def on_sync(self, can_id, data, timestamp):
+        with self.lock:
+            if self.nmt_state() != OPERATIONAL:
+                return
+            self.counters["syncs"] += 1
+            self.sync_count += 1
+            for n, frame in list(self.pending_rpdo.items()):
+                del self.pending_rpdo[n]
+                self.on_rpdo(n, frame)
+            for n in range(2):
+                tt = self.u8(0x1800 + n, 2)
+                if (1 <= tt <= 240 and not self.u32(0x1800 + n, 1) & 0x80000000
+                        and self.u8(0x1A00 + n, 0) > 0 and self.sync_count % tt == 0):
+                    self.send_tpdo(n)
+
     def step(self, now):
         """Integrates, settles, checks the RPDO deadline, sends TPDOs (under the lock)."""
         dt = 0 if self.last_step is None else now - self.last_step
@@ -419,10 +535,11 @@ class Drive:
         elif self.state == QUICK_STOP:
             self.state = SWITCH_ON_DISABLED
             self.update_velocity()
+        self.check_consumers(now)
         if self.nmt_state() != OPERATIONAL:
             return
         rpdo1 = self.u32(0x1400, 1)
-        deadline = self.u16(0x1400, 5)
+        deadline = self.u16(0x1400, 5) if self.has(0x1400, 5) else 0
         if (self.state == ENABLED and not rpdo1 & 0x80000000 and self.u8(0x1600, 0) > 0
                 and deadline > 0 and self.last_rpdo is not None
                 and now - self.last_rpdo > deadline * 1_000_000):
@@ -433,7 +550,9 @@ class Drive:
         for n in range(2):
             if self.u32(0x1800 + n, 1) & 0x80000000 or self.u8(0x1A00 + n, 0) == 0:
                 continue
-            timer = self.u16(0x1800 + n, 5)
+            if self.u8(0x1800 + n, 2) <= 240:
+                continue  # synchronous: on SYNC only
+            timer = self.u16(0x1800 + n, 5) if self.has(0x1800 + n, 5) else 0
             maps_sw = any(e >> 16 == 0x6041 for e in self.mapping(0x1A00 + n))
             due = timer > 0 and now >= self.next_tpdo[n]
             changed = maps_sw and self.last_sw[n] != sw
@@ -448,8 +567,12 @@ class Drive:
             "statusword": self.statusword(), "controlword": self.cw, "mode": self.mode,
             "target": self.target, "velocity": self.velocity, "position": self.position,
             "error_code": self.error_code, "heartbeat_ms": self.u16(0x1017, 0),
-            "label": self.raw(0x2000, 0).decode(errors="replace"),
+            "label": self.raw(0x2000, 0).decode(errors="replace") if self.has(0x2000) else None,
             "rpdo1_cob": self.u32(0x1400, 1), "tpdo1_map": self.mapping(0x1A00),
+            "rpdo1_deadline": self.u16(0x1400, 5) if self.has(0x1400, 5) else None,
+            "consumer": [[s, n, ms] for s, n, ms in self.consumer_entries()],
+            "consumer_silence_ms": self.consumer_silence_ms,
+            "emcy_log": list(self.emcy_log),
             "counters": dict(self.counters),
         }
 
@@ -461,6 +584,7 @@ def main():
     ap.add_argument("--right", type=int, default=3)
     ap.add_argument("--positions", default="0,0")
     ap.add_argument("--bitrate", type=int, default=1000000)
+    ap.add_argument("--eds", default=None)
     args = ap.parse_args()
     positions = [int(p) for p in args.positions.split(",")]
 
@@ -469,8 +593,8 @@ def main():
     network.connect(interface="slcan", channel=args.port, bitrate=args.bitrate,
                     sleep_after_open=0.05)
     lock = threading.RLock()
-    drives = [Drive(network, args.left, positions[0], lock),
-              Drive(network, args.right, positions[1], lock)]
+    drives = [Drive(network, args.left, positions[0], lock, args.eds),
+              Drive(network, args.right, positions[1], lock, args.eds)]
     by_id = {d.id: d for d in drives}
     for d in drives:
         d.boot()

@@ -71,6 +71,63 @@ pub fn require(what: &str) -> Option<PathBuf> {
     py
 }
 
+/// The version of python-canopen whose source distribution ships the EDS files the tests read.
+pub const CANOPEN_SDIST: &str = "canopen-2.4.1";
+
+/// A file of python-canopen's source distribution (`rel`, e.g. `examples/eds/e35.eds` or
+/// `test/sample.eds`: EDS files that package ships, in its sdist only — its wheel has none),
+/// fetched once with pip (`pip download --no-binary :all: canopen==2.4.1`) into
+/// `<venv>/opros-data/canopen-2.4.1/`. Without an interpreter, or when pip cannot fetch it,
+/// prints `SKIPPED: ...` and returns `None`; under `CI=true` it panics instead.
+pub fn canopen_sdist_file(what: &str, rel: &str) -> Option<PathBuf> {
+    let py = require(what)?;
+    let venv = py
+        .parent()
+        .and_then(Path::parent)
+        .map_or_else(workspace, Path::to_owned);
+    let data = venv.join("opros-data");
+    let dir = data.join(CANOPEN_SDIST);
+    let file = dir.join(rel);
+    if file.is_file() {
+        return Some(file);
+    }
+    // Unpacked next to the final place, then renamed into it: tests running at the same time
+    // never see half a tree.
+    let script = r#"
+import os, subprocess, sys, tarfile, tempfile
+data, name = sys.argv[1], sys.argv[2]
+os.makedirs(data, exist_ok=True)
+with tempfile.TemporaryDirectory(dir=data) as t:
+    subprocess.check_call([sys.executable, "-m", "pip", "download", "-q", "--no-deps",
+                           "--no-binary", ":all:", name.replace("-", "==", 1), "-d", t])
+    with tarfile.open(os.path.join(t, name + ".tar.gz")) as tf:
+        tf.extractall(t, filter="data")
+    try:
+        os.rename(os.path.join(t, name), os.path.join(data, name))
+    except OSError:
+        pass  # another test was first
+"#;
+    let out = Command::new(&py)
+        .args(["-c", script])
+        .arg(&data)
+        .arg(CANOPEN_SDIST)
+        .output();
+    if file.is_file() {
+        return Some(file);
+    }
+    let why = match out {
+        Ok(o) => format!(
+            "{what}: cannot fetch {CANOPEN_SDIST}'s source distribution with pip ({}): {}",
+            o.status,
+            String::from_utf8_lossy(&o.stderr).trim()
+        ),
+        Err(e) => format!("{what}: cannot run {}: {e}", py.display()),
+    };
+    assert!(!ci(), "CI=true and a prerequisite is missing: {why}");
+    println!("SKIPPED: {why}");
+    None
+}
+
 /// A command running the peer script `script` with `py`.
 pub fn command(py: &Path, script: &str) -> Command {
     let mut c = Command::new(py);

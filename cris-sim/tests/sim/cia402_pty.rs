@@ -513,3 +513,204 @@ fn can_frame_io_does_not_allocate_per_frame() {
     );
     assert!(drv.can_stats().rpdos_sent > 10);
 }
+
+// ---------------------------------------------------------------------------------------------
+// Real object dictionaries: python-canopen LocalNodes built from EDS files.
+
+fn eds_file(name: &str) -> std::path::PathBuf {
+    python::peer_script(&format!("eds/{name}"))
+}
+
+/// Starts the two python-canopen drives of `eds` on end B of `cable`.
+fn eds_peer(py: &Path, cable: &PtyCable, eds: &Path) -> PyPeer {
+    let b = cable.b().display().to_string();
+    let e = eds.display().to_string();
+    let mut peer = PyPeer::spawn(py, "cia402_peer.py", &[&b, "--eds", &e]).unwrap();
+    peer.expect("READY ", Duration::from_secs(30));
+    peer
+}
+
+/// The target velocity of `side` for `twist`, in increments/s, as the base computes it.
+fn expected_target(cfg: &Cia402Config, twist: Twist, side: Side) -> i64 {
+    let w = cris::WheelSpeeds::from_twist(twist, cfg.wheel_base);
+    let (v, sign) = match side {
+        Side::Left => (w.left, if cfg.left_inverted { -1.0 } else { 1.0 }),
+        Side::Right => (w.right, if cfg.right_inverted { -1.0 } else { 1.0 }),
+    };
+    (v * sign / cfg.metres_per_count()).round() as i64
+}
+
+#[test]
+fn python_canopen_drives_without_rpdo_deadline_watch_the_masters_heartbeat() {
+    let Some(py) = python::require("CiA 402 base against python-canopen drives from an EDS") else {
+        return;
+    };
+    let eds = eds_file("opros-drive402-hb.eds");
+    let cable = PtyCable::new().unwrap();
+    let mut peer = eds_peer(&py, &cable, &eds);
+    // The consumer time is generous: a python peer on a loaded machine must never see a gap
+    // that long while the master lives.
+    let cfg = Cia402Config {
+        eds: Some(eds.clone()),
+        consumer_time: Duration::from_millis(1000),
+        ..relaxed()
+    };
+    let mut drv = open_base(cable.a(), cfg.clone());
+    run_until(&mut drv, Duration::from_secs(30), None, "enable", |d| {
+        d.is_enabled()
+    });
+    for side in [Side::Left, Side::Right] {
+        let d = drv.drive(side);
+        assert_eq!(d.name(), Some("opros EDS drive 402-hb"));
+        assert!(d.caps.rpdo_deadline_absent, "{:?}", d.caps);
+        assert_eq!(d.caps.consumer, Some((1, 1000)));
+        assert_eq!(
+            d.caps.host_watchdog(),
+            cris::cia402::HostWatchdog::Heartbeat
+        );
+    }
+    let s = state(&mut peer);
+    for node in [2u8, 3] {
+        assert_eq!(
+            s[node.to_string()]["rpdo1_deadline"],
+            serde_json::Value::Null
+        );
+        assert_eq!(
+            s[node.to_string()]["consumer"],
+            serde_json::json!([[1, 127, 1000]])
+        );
+    }
+    // Driven: the targets are exact for the commanded twist.
+    let twist = Twist::new(0.2, 0.3);
+    run(&mut drv, Duration::from_millis(1500), Some(twist)).unwrap();
+    let s = state(&mut peer);
+    for (node, side) in [(2u8, Side::Left), (3, Side::Right)] {
+        let want = expected_target(&cfg, twist, side);
+        let got = jnum(&s, node, "target");
+        assert!(
+            (got - want).abs() <= 1,
+            "node {node}: target {got}, expected {want}"
+        );
+        assert_eq!(jnum(&s, node, "velocity"), got);
+        assert_eq!(jstr(&s, node, "state"), "Operation enabled");
+    }
+    // Released in order; the consumer entry is cleared, so the master's silence afterwards is
+    // no lost host.
+    drv.shutdown().unwrap();
+    std::thread::sleep(Duration::from_millis(2500));
+    let s = quit(peer);
+    for node in [2u8, 3] {
+        assert_eq!(jstr(&s, node, "state"), "Ready to switch on", "{s}");
+        assert_eq!(jnum(&s, node, "nmt"), 127);
+        assert_eq!(jnum(&s, node, "target"), 0);
+        assert_eq!(s[node.to_string()]["consumer"], serde_json::json!([]));
+        assert_eq!(
+            s[node.to_string()]["counters"]["consumer_timeouts"],
+            0,
+            "the consumer never timed out: {s}"
+        );
+    }
+    let c = drv.can_stats();
+    assert!(c.master_heartbeats > 10, "{c}");
+    println!("python EDS drives: CANopen {c}");
+}
+
+#[test]
+fn python_canopen_drives_with_fixed_mappings_and_sync() {
+    let Some(py) = python::require("CiA 402 base against python-canopen drives with fixed PDOs")
+    else {
+        return;
+    };
+    let eds = eds_file("opros-drive402-fixed.eds");
+    let cable = PtyCable::new().unwrap();
+    let mut peer = eds_peer(&py, &cable, &eds);
+    // The TPDOs of this drive have no event timer: without SYNC the bring-up names that.
+    let cfg = Cia402Config {
+        eds: Some(eds.clone()),
+        consumer_time: Duration::from_millis(1000),
+        ..relaxed()
+    };
+    let mut drv = open_base(cable.a(), cfg.clone());
+    let e = run_until_fault(&mut drv, Duration::from_secs(30), None);
+    assert_eq!(
+        e,
+        BaseIoError::PdoNoEventTimer {
+            node: 2,
+            pdo: 0x1800
+        },
+        "{e}"
+    );
+    drop(drv);
+    let cfg = Cia402Config {
+        sync_period: Duration::from_millis(20),
+        ..cfg
+    };
+    let mut drv = open_base(cable.a(), cfg.clone());
+    run_until(&mut drv, Duration::from_secs(30), None, "enable", |d| {
+        d.is_enabled()
+    });
+    let caps = drv.drive(Side::Left).caps;
+    assert_eq!(caps.fixed_mapping, [true, true, true], "{caps:?}");
+    assert!(caps.velocity_measured, "0x606C in the fixed TPDO1");
+    let twist = Twist::new(-0.15, 0.2);
+    run(&mut drv, Duration::from_millis(1500), Some(twist)).unwrap();
+    let s = state(&mut peer);
+    for (node, side) in [(2u8, Side::Left), (3, Side::Right)] {
+        let want = expected_target(&cfg, twist, side);
+        let got = jnum(&s, node, "target");
+        assert!(
+            (got - want).abs() <= 1,
+            "node {node}: target {got}, expected {want}"
+        );
+        assert!(s[node.to_string()]["counters"]["syncs"].as_u64().unwrap() > 20);
+    }
+    let v = drv.odometry().twist;
+    assert!((v.linear + 0.15).abs() < 0.01, "velocity from TPDO1: {v:?}");
+    drv.shutdown().unwrap();
+    let s = quit(peer);
+    assert_eq!(jstr(&s, 2, "state"), "Ready to switch on");
+}
+
+#[test]
+fn python_canopen_drives_from_a_shipped_eds() {
+    // e35.eds of python-canopen's distribution: a CiA 402 servo with neither an RPDO deadline
+    // nor a heartbeat consumer, its RPDO synchronous by default (transmission type 1).
+    let Some(e35) = python::canopen_sdist_file("a shipped EDS", "examples/eds/e35.eds") else {
+        return;
+    };
+    let Some(py) = python::require("CiA 402 base against python-canopen drives from e35.eds")
+    else {
+        return;
+    };
+    let cable = PtyCable::new().unwrap();
+    let mut peer = eds_peer(&py, &cable, &e35);
+    let cfg = Cia402Config {
+        eds: Some(e35.clone()),
+        ..relaxed()
+    };
+    let mut drv = open_base(cable.a(), cfg.clone());
+    run_until(&mut drv, Duration::from_secs(30), None, "enable", |d| {
+        d.is_enabled()
+    });
+    let caps = drv.drive(Side::Left).caps;
+    assert_eq!(
+        caps.host_watchdog(),
+        cris::cia402::HostWatchdog::None,
+        "{caps:?}"
+    );
+    assert_eq!(
+        caps.consumer_missing, None,
+        "known from the EDS: nothing asked"
+    );
+    assert!(caps.rpdo_deadline_absent);
+    let twist = Twist::new(0.1, 0.0);
+    run(&mut drv, Duration::from_millis(1000), Some(twist)).unwrap();
+    let s = state(&mut peer);
+    assert_eq!(
+        jnum(&s, 2, "target"),
+        expected_target(&cfg, twist, Side::Left)
+    );
+    assert_eq!(drv.can_stats().sdo_aborts, 0, "{}", drv.can_stats());
+    drv.shutdown().unwrap();
+    quit(peer);
+}

@@ -371,6 +371,15 @@ impl<B: CanBus> Cia402Base<B> {
         m.pack(d.cobs[Slot::Rpdo1 as usize], &v[..m.entries().len()])
     }
 
+    /// With SYNC: one SYNC now, so that synchronous drives apply the RPDOs just sent (cold
+    /// path: shutdown, quick stop).
+    fn sync_now(&mut self) -> Result<(), LinkIoError> {
+        if self.cfg.sync_enabled() && self.bus.send(&CanFrame::std(COB_SYNC, &[]))? {
+            self.can.syncs += 1;
+        }
+        Ok(())
+    }
+
     /// The master's heartbeat and SYNC, when due.
     fn produce(&mut self, now: Timestamp) -> Result<(), LinkIoError> {
         if let Some(master) = self.master
@@ -511,6 +520,10 @@ impl<B: CanBus> Cia402Base<B> {
             d.cw = command::QUICK_STOP;
             d.target = 0;
         }
+        self.sync_now().map_err(|error| DeviceError::Write {
+            device: self.device.clone(),
+            error,
+        })?;
         self.enabled = false;
         self.command = WheelSpeeds::default();
         self.bus.flush().map_err(|error| DeviceError::Write {
@@ -686,6 +699,10 @@ impl<B: CanBus> Driver for Cia402Base<B> {
                 self.can.rpdos_sent += 1;
             }
         }
+        self.sync_now().map_err(|error| DeviceError::Write {
+            device: self.device.clone(),
+            error,
+        })?;
         for i in 0..2 {
             if let Some((sub, _)) = self.drives[i].caps.consumer
                 && self
