@@ -30,7 +30,7 @@ if [ ! -x .venv/bin/python ]; then
     echo "scripts/test.sh: creating .venv"
     python3 -m venv .venv
 fi
-if ! .venv/bin/python -c "import can, canopen, serial, pycreate2" 2>/dev/null; then
+if ! .venv/bin/python -c "import can, canopen, serial, pycreate2, odrive_can" 2>/dev/null; then
     .venv/bin/pip install -q -r scripts/requirements.txt
 fi
 export OPROS_PY="$PWD/.venv/bin/python"

@@ -2,4 +2,6 @@
 
 pub mod cia402;
 pub mod create2;
+pub mod node;
+pub mod odrive;
 pub mod pty;

@@ -21,6 +21,7 @@ use crate::canopen::nmt::NmtState;
 use crate::canopen::sdo::error::SdoError;
 use crate::cia402::state::{Statusword, object_name};
 use crate::link::SpecParseError;
+use crate::odrive::codec::{AxisErrors, Firmware, axis_state_name};
 use crate::world::WorldParseError;
 
 /// The class of a driver fault, as seen by the component lifecycle.
@@ -166,6 +167,43 @@ pub enum BaseIoError {
         /// The communication parameter object (0x1800...).
         pdo: u16,
     },
+    /// ODrive: the heartbeat reports an axis error (or, with firmware 0.5, an error flag of the
+    /// motor, encoder or controller).
+    AxisError {
+        /// The node id of the axis.
+        node: u8,
+        /// Axis_Error.
+        error: u32,
+        /// 0.5's error flags (bit 0 motor, 1 encoder, 2 controller).
+        flags: u8,
+        /// The firmware, whose table names the error bits.
+        fw: Firmware,
+    },
+    /// ODrive: the axis left closed-loop control by itself.
+    AxisStateLost {
+        /// The node id of the axis.
+        node: u8,
+        /// The axis state it reports.
+        state: u8,
+    },
+    /// ODrive: the axis did not report closed-loop control within the enable timeout.
+    ClosedLoopTimeout {
+        /// The node id of the axis.
+        node: u8,
+        /// The axis state it reports (0 if no heartbeat came).
+        state: u8,
+    },
+    /// ODrive: an enabled axis sends no encoder estimates.
+    EncoderTimeout {
+        /// The node id of the axis.
+        node: u8,
+    },
+    /// ODrive: a CANopen NMT frame (CAN id 0x000) is on the bus and an axis has node id 0, so
+    /// it takes that frame as its own command 0.
+    OdriveNodeZeroOnCanOpen {
+        /// The node id (0).
+        node: u8,
+    },
     /// CANopen: the node left NMT Operational by itself (it reports another state, or booted).
     NmtStateLost {
         /// The node id.
@@ -184,7 +222,13 @@ impl BaseIoError {
                 Fault::SafetyStop
             }
             BaseIoError::NoValidFrame | BaseIoError::ArmTimeout => Fault::Protocol,
-            BaseIoError::HeartbeatLost { .. } | BaseIoError::PdoTimeout { .. } => Fault::LinkLost,
+            BaseIoError::HeartbeatLost { .. }
+            | BaseIoError::PdoTimeout { .. }
+            | BaseIoError::EncoderTimeout { .. } => Fault::LinkLost,
+            BaseIoError::AxisError { .. } | BaseIoError::AxisStateLost { .. } => Fault::SafetyStop,
+            BaseIoError::ClosedLoopTimeout { .. } | BaseIoError::OdriveNodeZeroOnCanOpen { .. } => {
+                Fault::Protocol
+            }
             BaseIoError::Sdo {
                 error: SdoError::Timeout { .. },
                 ..
@@ -295,6 +339,51 @@ impl fmt::Display for BaseIoError {
                 f,
                 "{}: node {node}: 0x{pdo:04X} has no event timer (sub-index 5) and SYNC is off: \
                  the TPDO would not be sent periodically (enable SYNC, e.g. `#sync=10`)",
+                Fault::Protocol
+            ),
+            BaseIoError::AxisError {
+                node,
+                error,
+                flags,
+                fw,
+            } => {
+                write!(
+                    f,
+                    "{}: axis {node}: ODrive error {} (axis error 0x{error:X}, firmware {fw})",
+                    Fault::SafetyStop,
+                    AxisErrors {
+                        bits: *error,
+                        fw: *fw
+                    }
+                )?;
+                for (bit, what) in [(1, "motor"), (2, "encoder"), (4, "controller")] {
+                    if flags & bit != 0 {
+                        write!(f, ", {what} error flag")?;
+                    }
+                }
+                Ok(())
+            }
+            BaseIoError::AxisStateLost { node, state } => write!(
+                f,
+                "{}: axis {node} left closed-loop control (reports {})",
+                Fault::SafetyStop,
+                axis_state_name(*state)
+            ),
+            BaseIoError::ClosedLoopTimeout { node, state } => write!(
+                f,
+                "{}: axis {node} did not enter closed-loop control (reports {}; is it calibrated?)",
+                Fault::Protocol,
+                axis_state_name(*state)
+            ),
+            BaseIoError::EncoderTimeout { node } => write!(
+                f,
+                "{}: axis {node}: no encoder estimate within the timeout",
+                Fault::LinkLost
+            ),
+            BaseIoError::OdriveNodeZeroOnCanOpen { node } => write!(
+                f,
+                "{}: axis {node}: a CANopen NMT command (CAN id 0x000) is on the bus, which node 0 \
+                 takes as its command 0: give the axis another node id",
                 Fault::Protocol
             ),
             BaseIoError::NmtStateLost { node, state } => match NmtState::from_code(*state) {

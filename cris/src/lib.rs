@@ -10,6 +10,7 @@ pub mod error;
 pub mod limit;
 pub mod link;
 pub mod lock;
+pub mod odrive;
 mod open;
 pub mod rng;
 pub mod rx_buffer;
@@ -32,4 +33,6 @@ pub use serial::SerialPort;
 pub use stats::LinkStats;
 pub use time::Timestamp;
 pub use traits::{Battery, Bumpers, Driver, MobileBase, Robot};
-pub use types::{BaseLimits, BatteryState, BumperState, Odometry, Pose2D, Twist, WheelSpeeds};
+pub use types::{
+    BaseLimits, BatteryState, BumperState, Odometry, Pose2D, Side, Twist, WheelSpeeds,
+};

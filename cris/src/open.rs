@@ -4,6 +4,7 @@ use crate::cia402::{Cia402Base, Cia402Config};
 use crate::create2::{Create2, Create2Config};
 use crate::error::DeviceError;
 use crate::link::DeviceSpec;
+use crate::odrive::{OdriveBase, OdriveConfig};
 use crate::sim::{SimBase, SimConfig};
 use crate::time::Timestamp;
 use crate::traits::Robot;
@@ -17,6 +18,8 @@ pub struct RobotConfig {
     pub create2: Create2Config,
     /// For `cia402:...` (the device string's options override it).
     pub cia402: Cia402Config,
+    /// For `odrive:...` (the device string's options override it).
+    pub odrive: OdriveConfig,
 }
 
 /// Opens the robot named by a device string (the profile's `cris_device`: `sim`,
@@ -41,9 +44,10 @@ pub fn open_robot(
         DeviceSpec::Sim => Ok(Box::new(SimBase::open(cfg.sim.clone(), now)?)),
         DeviceSpec::Create2(link) => Ok(Box::new(Create2::open(link, cfg.create2.clone(), now)?)),
         DeviceSpec::Cia402(c) => Ok(Box::new(Cia402Base::open(c, cfg.cia402.clone(), now)?)),
-        DeviceSpec::ODrive(_) => Err(DeviceError::Unsupported {
+        DeviceSpec::ODrive(o) => Ok(Box::new(OdriveBase::open(o, cfg.odrive.clone(), now)?)),
+        DeviceSpec::Kobuki(_) => Err(DeviceError::Unsupported {
             device: spec.to_string(),
-            what: "the ODrive driver",
+            what: "the Kobuki driver",
         }),
     }
 }
@@ -79,14 +83,11 @@ mod tests {
             e.starts_with("slcan:/dev/no-such-adapter@115200: cannot open: No such file"),
             "{e}"
         );
-        let e = open_device("odrive:socketcan:can0", &RobotConfig::default(), now)
+        let e = open_device("odrive:socketcan:nosuchcan7", &RobotConfig::default(), now)
             .err()
             .unwrap()
             .to_string();
-        assert_eq!(
-            e,
-            "odrive:socketcan:can0: the ODrive driver is not supported yet"
-        );
+        assert!(e.starts_with("socketcan:nosuchcan7: cannot open:"), "{e}");
         let e = open_device(
             "create2:serial:/dev/nonexistent-tty",
             &RobotConfig::default(),

@@ -5,6 +5,24 @@
 
 use crate::time::Timestamp;
 
+/// Which wheel of a differential base.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Side {
+    /// The left wheel.
+    Left,
+    /// The right wheel.
+    Right,
+}
+
+impl std::fmt::Display for Side {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Side::Left => "left",
+            Side::Right => "right",
+        })
+    }
+}
+
 /// A velocity command or measurement of a planar base.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Twist {

@@ -22,7 +22,7 @@ pub mod emcy;
 pub mod heartbeat;
 pub(crate) mod nmt;
 pub mod pdo;
-mod probe;
+pub(crate) mod probe;
 pub mod sdo;
 
 pub use cob::{
@@ -34,5 +34,5 @@ pub use emcy::{Emcy, EmcyDecodeError};
 pub use heartbeat::HeartbeatConsumer;
 pub use nmt::{NmtCommand, NmtState};
 pub use pdo::{PdoEntry, PdoMapping};
-pub use probe::{NodeReport, ProbeReport, probe};
+pub use probe::{NodeReport, ProbeError, ProbeReport, probe};
 pub use sdo::{SdoAbortCode, SdoClient, SdoError};

@@ -143,6 +143,16 @@ pub enum ProbeError {
         /// The last dropped line.
         last: HexBytes,
     },
+    /// CAN traffic, but no ODrive axis sent a heartbeat.
+    #[error(
+        "{device}: {frames} CAN frames but no ODrive heartbeat (CAN Simple command 0x01, 8 bytes)"
+    )]
+    NoAxis {
+        /// The link string.
+        device: String,
+        /// Frames received.
+        frames: u64,
+    },
     /// CAN traffic, but no CANopen node answered the SDO scan or sent a heartbeat.
     #[error(
         "{device}: {frames} CAN frames but no CANopen node answered (SDO 0x1000 to nodes 1..127) \
@@ -204,6 +214,42 @@ fn listen(bus: &mut dyn CanBus, seen: &mut [Seen; 128], until: Instant) -> Resul
         }
     }
     Ok(())
+}
+
+/// Why nothing answered on a CAN link, from the bus counters: `frames_but_none` when frames
+/// came but none of the kind looked for.
+pub(crate) fn nothing_answered(
+    device: String,
+    stats: &CanStats,
+    start: Instant,
+    last_rejected: Option<crate::error::RejectedFrame>,
+    frames_but_none: impl FnOnce(String, u64) -> ProbeError,
+) -> ProbeError {
+    if stats.frames_received > 0 {
+        frames_but_none(device, stats.frames_received)
+    } else if stats.other_messages > 0 {
+        ProbeError::NoTraffic {
+            device,
+            answers: stats.other_messages,
+            adapter_errors: stats.adapter_errors,
+        }
+    } else if stats.bytes_received == 0 {
+        ProbeError::Silent {
+            device,
+            waited: start.elapsed(),
+        }
+    } else {
+        ProbeError::Garbage {
+            device,
+            bytes: stats.bytes_received,
+            malformed: stats.malformed + stats.truncated,
+            last: HexBytes(
+                last_rejected
+                    .map(|r| r.bytes().to_vec())
+                    .unwrap_or_default(),
+            ),
+        }
+    }
 }
 
 /// Reads the device name (0x1008) of `node`, if it has one.
@@ -313,34 +359,14 @@ pub fn probe(link: &Link, bitrate: u32, timeout: Duration) -> Result<ProbeReport
     }
     let stats = bus.stats();
     if nodes.is_empty() {
-        return Err(if stats.frames_received > 0 {
-            ProbeError::NoNode {
-                device,
-                frames: stats.frames_received,
-            }
-        } else if stats.other_messages > 0 {
-            ProbeError::NoTraffic {
-                device,
-                answers: stats.other_messages,
-                adapter_errors: stats.adapter_errors,
-            }
-        } else if stats.bytes_received == 0 {
-            ProbeError::Silent {
-                device,
-                waited: start.elapsed(),
-            }
-        } else {
-            ProbeError::Garbage {
-                device,
-                bytes: stats.bytes_received,
-                malformed: stats.malformed + stats.truncated,
-                last: HexBytes(
-                    bus.last_rejected()
-                        .map(|r| r.bytes().to_vec())
-                        .unwrap_or_default(),
-                ),
-            }
-        });
+        let last = bus.last_rejected();
+        return Err(nothing_answered(
+            device,
+            &stats,
+            start,
+            last,
+            |device, frames| ProbeError::NoNode { device, frames },
+        ));
     }
     Ok(ProbeReport {
         device,

@@ -1,7 +1,6 @@
 //! The configuration of the CiA 402 base and which wheel a drive turns.
 
 use std::f64::consts::PI;
-use std::fmt;
 use std::time::Duration;
 
 use crate::can::DEFAULT_BITRATE;
@@ -9,24 +8,7 @@ use crate::can::slcan::Bitrate;
 use crate::canopen::cob::NodeId;
 use crate::error::DeviceError;
 use crate::link::Cia402Options;
-
-/// Which wheel a drive turns.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Side {
-    /// The left wheel.
-    Left,
-    /// The right wheel.
-    Right,
-}
-
-impl fmt::Display for Side {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Side::Left => "left",
-            Side::Right => "right",
-        })
-    }
-}
+pub use crate::types::Side;
 
 /// Configuration of the CiA 402 differential base. The device string's options
 /// ([`Cia402Options`]) override the matching fields.

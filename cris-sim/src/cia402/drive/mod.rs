@@ -274,8 +274,7 @@ pub struct DriveSim {
     counters: DriveSimCounters,
 }
 
-/// Frames out of a simulated drive.
-pub type Out<'a> = &'a mut dyn FnMut(CanFrame);
+pub use crate::node::Out;
 
 impl DriveSim {
     /// A drive that has not booted yet (call [`DriveSim::boot`]). `None` if the node id is
@@ -696,5 +695,23 @@ impl DriveSim {
             }
             _ => {}
         }
+    }
+}
+
+impl crate::node::SimNode for DriveSim {
+    fn node_id(&self) -> u8 {
+        self.node.get()
+    }
+
+    fn boot(&mut self, now: Timestamp, out: Out<'_>) {
+        DriveSim::boot(self, now, out);
+    }
+
+    fn step(&mut self, now: Timestamp, out: Out<'_>) {
+        DriveSim::step(self, now, out);
+    }
+
+    fn receive(&mut self, frame: &CanFrame, now: Timestamp, out: Out<'_>) {
+        DriveSim::receive(self, frame, now, out);
     }
 }
