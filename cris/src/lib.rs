@@ -7,6 +7,7 @@ pub mod canopen;
 pub mod cia402;
 pub mod create2;
 pub mod error;
+pub mod kobuki;
 pub mod limit;
 pub mod link;
 pub mod lock;

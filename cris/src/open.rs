@@ -3,6 +3,7 @@
 use crate::cia402::{Cia402Base, Cia402Config};
 use crate::create2::{Create2, Create2Config};
 use crate::error::DeviceError;
+use crate::kobuki::{Kobuki, KobukiConfig};
 use crate::link::DeviceSpec;
 use crate::odrive::{OdriveBase, OdriveConfig};
 use crate::sim::{SimBase, SimConfig};
@@ -20,6 +21,8 @@ pub struct RobotConfig {
     pub cia402: Cia402Config,
     /// For `odrive:...` (the device string's options override it).
     pub odrive: OdriveConfig,
+    /// For `kobuki:...`.
+    pub kobuki: KobukiConfig,
 }
 
 /// Opens the robot named by a device string (the profile's `cris_device`: `sim`,
@@ -45,10 +48,7 @@ pub fn open_robot(
         DeviceSpec::Create2(link) => Ok(Box::new(Create2::open(link, cfg.create2.clone(), now)?)),
         DeviceSpec::Cia402(c) => Ok(Box::new(Cia402Base::open(c, cfg.cia402.clone(), now)?)),
         DeviceSpec::ODrive(o) => Ok(Box::new(OdriveBase::open(o, cfg.odrive.clone(), now)?)),
-        DeviceSpec::Kobuki(_) => Err(DeviceError::Unsupported {
-            device: spec.to_string(),
-            what: "the Kobuki driver",
-        }),
+        DeviceSpec::Kobuki(link) => Ok(Box::new(Kobuki::open(link, cfg.kobuki.clone(), now)?)),
     }
 }
 

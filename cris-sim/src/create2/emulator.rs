@@ -540,6 +540,34 @@ impl Emulator {
     }
 }
 
+impl crate::serial_robot::SerialRobot for Emulator {
+    type Snapshot = EmulatorSnapshot;
+
+    fn receive(&mut self, bytes: &[u8], now: Timestamp, out: &mut Vec<u8>) {
+        Emulator::receive(self, bytes, now, out);
+    }
+
+    fn advance(&mut self, now: Timestamp, out: &mut Vec<u8>) {
+        Emulator::advance(self, now, out);
+    }
+
+    fn count_unsent(&mut self, n: u64) {
+        Emulator::count_unsent(self, n);
+    }
+
+    fn snapshot(&self) -> EmulatorSnapshot {
+        Emulator::snapshot(self)
+    }
+
+    fn link_name(&self) -> &'static str {
+        "emulator:create2"
+    }
+
+    fn thread_name(&self) -> &'static str {
+        "create2-emu"
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,6 +9,8 @@ mod cia402_memory;
 mod cia402_pty;
 mod create2_memory;
 mod create2_pty;
+mod kobuki_memory;
+mod kobuki_pty;
 mod odrive_memory;
 mod odrive_pty;
 mod rt_guest;
