@@ -20,7 +20,9 @@ use rt_executor::{
 };
 
 use super::protocol::{self, EngineMsg, SupervisorCmd};
-use super::report::{EngineReport, ZenohReport};
+use super::report::EngineReport;
+#[cfg(feature = "remote")]
+use super::report::ZenohReport;
 use super::{DeclError, error_chain};
 
 /// Options of the hidden `opros engine` subcommand.
@@ -100,7 +102,7 @@ pub enum EngineError {
     Unreachable(Vec<(String, String)>),
     /// The ports could not be set up.
     #[error("cannot set up the ports")]
-    Ports(#[source] shm_ports::RoutedTransportError),
+    Ports(#[source] shm_ports::RoutedPortsError),
     /// A component could not be created.
     #[error(transparent)]
     Component(ComponentError),
@@ -178,7 +180,10 @@ fn engine(
     let destroyed = container.destroy();
     let report = EngineReport {
         container: container.report(),
+        #[cfg(feature = "remote")]
         zenoh: ports.zenoh().map(ZenohReport::of),
+        #[cfg(not(feature = "remote"))]
+        zenoh: None,
     };
     write_report(&args.report, &report)?;
     drop(container);
@@ -241,24 +246,30 @@ fn open_ports(
     args: &EngineArgs,
     plan: &profiles::Plan,
     decls: &BTreeMap<String, PortDecls>,
-) -> Result<Arc<shm_ports::RoutedTransport>, EngineError> {
+) -> Result<Arc<shm_ports::RoutedPorts>, EngineError> {
     let node = plan
         .node(&args.node)
         .ok_or_else(|| EngineError::UnknownNode(args.node.clone()))?;
     let service_thread = service_thread(node);
-    let shm = shm_ports::ShmTransport::builder()
+    let shm = shm_ports::ShmPorts::builder()
         .namespace(&args.namespace)
         .service_thread(service_thread.clone())
         .node_name(&format!("{}-{}", sanitize(&args.node), std::process::id()));
-    let mut builder = shm_ports::RoutedTransport::builder()
+    let mut builder = shm_ports::RoutedPorts::builder()
         .shm(shm)
-        .zenoh(zenoh_ports(args, plan, service_thread)?)
         .connections(super::connections(plan))
         .local_components(plan.components_on(&args.node).map(|c| c.name.clone()));
+    // Without the `remote` feature a connection of this node that needs Zenoh is refused by
+    // `create` below, naming it.
+    #[cfg(feature = "remote")]
+    {
+        builder = builder.zenoh(zenoh_ports(args, plan, service_thread)?);
+    }
     for (name, d) in decls {
         builder = builder.declarations(name, d.clone());
     }
     let ports = Arc::new(builder.create().map_err(EngineError::Ports)?);
+    #[cfg(feature = "remote")]
     if let Some(z) = ports.zenoh() {
         tracing::info!(
             "node {}: Zenoh peer {} listening on {:?}, connecting to {:?}",
@@ -273,18 +284,19 @@ fn open_ports(
 
 /// The Zenoh side of the ports: a peer session with the endpoints of this node in the
 /// application's mesh (no scouting), keys scoped by the application name.
+#[cfg(feature = "remote")]
 fn zenoh_ports(
     args: &EngineArgs,
     plan: &profiles::Plan,
     service_thread: shm_ports::ServiceThreadConfig,
-) -> Result<shm_ports::ZenohTransportBuilder, EngineError> {
+) -> Result<shm_ports::ZenohPortsBuilder, EngineError> {
     let mesh = super::mesh(plan, args.zenoh_port);
     let unreachable = mesh.unreachable_pairs();
     if !unreachable.is_empty() {
         return Err(EngineError::Unreachable(unreachable));
     }
     let endpoints = mesh.endpoints(&args.node);
-    Ok(shm_ports::ZenohTransport::builder()
+    Ok(shm_ports::ZenohPorts::builder()
         .application(&plan.name)
         .node_name(&args.node)
         .listen(endpoints.listen)

@@ -18,7 +18,7 @@ pub fn connections(plan: &profiles::Plan) -> Vec<shm_ports::Connection> {
                 PortKind::Service => shm_ports::Connection::service(from, to),
             };
             let conn = match c.route {
-                profiles::Route::Zenoh => conn.over(shm_ports::Transport::Zenoh),
+                profiles::Route::Zenoh => conn.over(shm_ports::Route::Zenoh),
                 profiles::Route::Shm => conn,
             };
             match c.queue {

@@ -5,5 +5,7 @@ mod cris;
 mod engine;
 mod latency;
 mod new;
+#[cfg(feature = "remote")]
 mod remote;
+mod routes;
 mod run;
