@@ -23,7 +23,7 @@
 //! (SYNC period, ms, and the TPDOs' transmission type), `eds` (the drives' EDS file). Two ODrive
 //! axes: `odrive:<CAN link>#left=0,right=1` ([`OdriveOptions`]: `left`, `right` (node ids
 //! 0..63), `fw` (`0.5` or `0.6`), `gear`, `wheel`, `base`, `max_speed`, `ramp`, `bitrate`,
-//! `invert`, `shared=canopen`). A Kobuki: `kobuki:serial:/dev/ttyUSB0@115200` or
+//! `invert`, `shared=canopen`, `timeout` (ms)). A Kobuki: `kobuki:serial:/dev/ttyUSB0@115200` or
 //! `kobuki:/dev/ttyUSB0`. A path cannot contain `#`.
 
 use std::fmt;
@@ -673,6 +673,9 @@ pub struct OdriveOptions {
     pub shared_with_canopen: Option<bool>,
     /// `ramp=`: the axes' velocity ramp \[rev/s²\] (input mode VEL_RAMP); `0`: passthrough.
     pub ramp: Option<f64>,
+    /// `timeout=`: no heartbeat (or, enabled, no encoder estimate) of an axis for this long
+    /// \[ms\] is a lost axis.
+    pub timeout_ms: Option<u16>,
 }
 
 impl OdriveOptions {
@@ -690,6 +693,7 @@ impl OdriveOptions {
             self.invert,
             self.shared_with_canopen,
             b(self.ramp),
+            self.timeout_ms,
         )
     }
 
@@ -753,6 +757,9 @@ impl fmt::Display for OdriveOptions {
         }
         if let Some(v) = self.ramp {
             item(f, "ramp", &v)?;
+        }
+        if let Some(v) = self.timeout_ms {
+            item(f, "timeout", &v)?;
         }
         Ok(())
     }
@@ -944,6 +951,13 @@ fn parse_odrive_option(
                 }
             });
         }
+        "timeout" => {
+            dup(o.timeout_ms.is_some())?;
+            o.timeout_ms = Some(match value.strip_suffix("ms").unwrap_or(value).parse::<u16>() {
+                Ok(n) if n > 0 => n,
+                _ => return Err(err(format!("`{value}` is not a time in ms (1..65535)"))),
+            });
+        }
         "shared" => {
             dup(o.shared_with_canopen.is_some())?;
             o.shared_with_canopen = Some(match value {
@@ -958,7 +972,7 @@ fn parse_odrive_option(
                 at,
                 format!(
                     "unknown option `{other}` (expected left, right, fw, gear, wheel, base, \
-                     max_speed, ramp, bitrate, invert, shared)"
+                     max_speed, ramp, bitrate, invert, shared, timeout)"
                 ),
             ));
         }
@@ -1255,5 +1269,50 @@ mod tests {
         assert!(e.message.contains("need a CAN link"), "{e}");
         let e = DeviceSpec::parse("cia402:socketcan:can#0").unwrap_err();
         assert!(e.message.contains("not `key=value`"), "{e}");
+    }
+
+    #[test]
+    fn odrive_kobuki_and_cia402_master_options() {
+        let all = "odrive:socketcan:can0#left=3,right=4,fw=0.5,gear=9.5,wheel=0.2,base=0.5,\
+                   max_speed=2,bitrate=500000,invert=left,shared=canopen,ramp=20,timeout=800";
+        let d = DeviceSpec::parse(all).unwrap();
+        let DeviceSpec::ODrive(o) = &d else { panic!() };
+        assert_eq!((o.options.left, o.options.right), (Some(3), Some(4)));
+        assert_eq!(o.options.firmware, Some(crate::odrive::Firmware::V05));
+        assert_eq!(o.options.shared_with_canopen, Some(true));
+        assert_eq!(o.options.timeout_ms, Some(800));
+        assert_eq!(d.to_string(), all, "round trip");
+        let d = DeviceSpec::parse("odrive:/dev/ttyACM0#left=0,right=1").unwrap();
+        assert_eq!(d.to_string(), "odrive:slcan:/dev/ttyACM0@115200#left=0,right=1");
+        let e = DeviceSpec::parse("odrive:socketcan:can0#left=64").unwrap_err();
+        assert!(e.message.contains("not in 0..63"), "{e}");
+        let e = DeviceSpec::parse("odrive:socketcan:can0#fw=0.4").unwrap_err();
+        assert!(e.message.contains("not a firmware version"), "{e}");
+        let e = DeviceSpec::parse("odrive:serial:/dev/x").unwrap_err();
+        assert!(e.message.contains("needs a CAN link"), "{e}");
+        let e = DeviceSpec::parse("odrive:socketcan:can0#left=1,right=1").unwrap_err();
+        assert!(e.message.contains("same axis (1)"), "{e}");
+        assert_eq!(
+            DeviceSpec::parse("kobuki:/dev/ttyUSB0").unwrap().to_string(),
+            "kobuki:serial:/dev/ttyUSB0@115200"
+        );
+        let e = DeviceSpec::parse("kobuki:socketcan:can0").unwrap_err();
+        assert!(e.message.contains("the Kobuki needs a serial link"), "{e}");
+        let c = "cia402:socketcan:can0#left=2,right=3,master=100,heartbeat=50,consumer=200,sync=10,\
+                 sync_tx=2,eds=/etc/opros/drive.eds";
+        let d = DeviceSpec::parse(c).unwrap();
+        assert_eq!(d.to_string(), c, "round trip");
+        let DeviceSpec::Cia402(s) = &d else { panic!() };
+        let cfg = crate::cia402::Cia402Config::default().with_options(&s.options);
+        assert_eq!(cfg.master_node, 100);
+        assert_eq!(cfg.master_heartbeat, std::time::Duration::from_millis(50));
+        assert_eq!(cfg.consumer_time, std::time::Duration::from_millis(200));
+        assert_eq!(cfg.sync_period, std::time::Duration::from_millis(10));
+        assert_eq!(cfg.sync_tx_every, 2);
+        assert_eq!(cfg.eds.as_deref(), Some(std::path::Path::new("/etc/opros/drive.eds")));
+        let e = DeviceSpec::parse("cia402:socketcan:can0#sync_tx=241").unwrap_err();
+        assert!(e.message.contains("1..240"), "{e}");
+        let e = DeviceSpec::parse("cia402:socketcan:can0#consumer=0").unwrap_err();
+        assert!(e.message.contains("not a time in ms (1..65535)"), "{e}");
     }
 }

@@ -496,4 +496,13 @@ mod tests {
         let again = exclusive_tty(open().unwrap(), "serial:again");
         assert!(again.is_ok(), "free again once the owner closed it");
     }
+
+    #[test]
+    fn a_can_interface_has_one_owner() {
+        let name = format!("test{}", std::process::id() % 100_000);
+        let a = lock_can_interface(&name, "socketcan:test").unwrap();
+        assert!(a.path().ends_with(format!("can-{name}.lock")));
+        let e = lock_can_interface(&name, "socketcan:test").unwrap_err().to_string();
+        assert!(e.contains("in use by pid"), "{e}");
+    }
 }

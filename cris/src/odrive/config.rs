@@ -120,6 +120,11 @@ impl OdriveConfig {
         if let Some(v) = o.shared_with_canopen {
             self.shared_with_canopen = v;
         }
+        if let Some(v) = o.timeout_ms {
+            let t = Duration::from_millis(u64::from(v));
+            self.heartbeat_timeout = t;
+            self.encoder_timeout = t;
+        }
         self
     }
 
