@@ -714,3 +714,181 @@ fn python_canopen_drives_from_a_shipped_eds() {
     drv.shutdown().unwrap();
     quit(peer);
 }
+
+// ---------------------------------------------------------------------------------------------
+// The host dies: `kill -9` of the master process while python-canopen drives watch its heartbeat.
+
+/// The environment variable that makes [`kill_9_master`] a master: the pty path of its end of
+/// the cable.
+const MASTER_LINK: &str = "OPROS_TEST_CIA402_MASTER_LINK";
+/// The consumer time the master configures in the drives for this test \[ms\].
+const KILL_CONSUMER_MS: u64 = 1000;
+
+fn kill_9_config(eds: &Path) -> Cia402Config {
+    Cia402Config {
+        eds: Some(eds.to_owned()),
+        consumer_time: Duration::from_millis(KILL_CONSUMER_MS),
+        ..relaxed()
+    }
+}
+
+const KILL_TWIST: Twist = Twist {
+    linear: 0.2,
+    angular: -0.3,
+};
+
+/// The master process of [`python_canopen_drives_stop_by_themselves_after_kill_9_of_the_master`]
+/// (run by it, in a process of its own): enables the drives on the pty named by
+/// `OPROS_TEST_CIA402_MASTER_LINK`, prints `MASTER ENABLED`, then drives until it is killed.
+#[test]
+#[ignore = "the master process of the kill -9 test, which runs it"]
+fn kill_9_master() {
+    let link = std::env::var_os(MASTER_LINK).expect("OPROS_TEST_CIA402_MASTER_LINK");
+    let eds = eds_file("opros-drive402-hb.eds");
+    let mut drv = open_base(Path::new(&link), kill_9_config(&eds));
+    run_until(&mut drv, Duration::from_secs(60), None, "enable", |d| {
+        d.is_enabled()
+    });
+    println!("MASTER ENABLED");
+    loop {
+        if let Err(e) = step(&mut drv, Some(KILL_TWIST)) {
+            // Printed on stderr: the test reports it if the master ends before it is killed.
+            panic!(
+                "master: {}",
+                drv.fault_report().map_or(e.to_string(), |r| r.to_string())
+            );
+        }
+    }
+}
+
+#[test]
+fn python_canopen_drives_stop_by_themselves_after_kill_9_of_the_master() {
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    let Some(py) = python::require("CiA 402 drives watching the heartbeat of a killed master")
+    else {
+        return;
+    };
+    let eds = eds_file("opros-drive402-hb.eds");
+    let cfg = kill_9_config(&eds);
+    let cable = PtyCable::new().unwrap();
+    let mut peer = eds_peer(&py, &cable, &eds);
+    // The master: this test binary again, running only `kill_9_master`.
+    let mut master = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "cia402_pty::kill_9_master", "--ignored"])
+        .args(["--nocapture", "--test-threads=1"])
+        .env(MASTER_LINK, cable.a())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = nix::unistd::Pid::from_raw(i32::try_from(master.id()).unwrap());
+    let stdout = master.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    // Reads the master's stdout to the end (a full pipe would stall its heartbeat).
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            // libtest prints `test NAME ... ` before it, on the same line.
+            if line.ends_with("MASTER ENABLED") {
+                let _ = tx.send(());
+            }
+        }
+    });
+    if rx.recv_timeout(Duration::from_secs(90)).is_err() {
+        let _ = master.kill();
+        let out = master.wait_with_output().unwrap();
+        panic!(
+            "the master did not enable the drives:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // Driven by a live master: targets exact, the consumer configured, no timeout, while the
+    // master lives for at least three consumer times of the drives' own clock.
+    let want = |side| expected_target(&cfg, KILL_TWIST, side);
+    let driven = |s: &serde_json::Value| {
+        [(2u8, Side::Left), (3, Side::Right)]
+            .into_iter()
+            .all(|(node, side)| (jnum(s, node, "target") - want(side)).abs() <= 1)
+    };
+    let t0 = Instant::now();
+    let mut s = state(&mut peer);
+    while !driven(&s) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "targets {} and {}, expected {} and {}",
+            jnum(&s, 2, "target"),
+            jnum(&s, 3, "target"),
+            want(Side::Left),
+            want(Side::Right)
+        );
+        std::thread::sleep(Duration::from_millis(20));
+        s = state(&mut peer);
+    }
+    let alive_since = Instant::now();
+    let mut polls = 0;
+    while alive_since.elapsed() < Duration::from_millis(3 * KILL_CONSUMER_MS) || polls < 10 {
+        for node in [2u8, 3] {
+            let n = &s[node.to_string()];
+            assert_eq!(
+                n["consumer"],
+                serde_json::json!([[1, 127, KILL_CONSUMER_MS]])
+            );
+            assert_eq!(n["counters"]["consumer_timeouts"], 0, "master alive: {s}");
+            assert_eq!(jstr(&s, node, "state"), "Operation enabled", "{s}");
+        }
+        assert!(driven(&s), "{s}");
+        assert_eq!(
+            master.try_wait().unwrap(),
+            None,
+            "the master ended by itself"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+        s = state(&mut peer);
+        polls += 1;
+    }
+    // kill -9: no shutdown, no last frame; only the drives' consumers can notice.
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
+    let status = master.wait().unwrap();
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(status.signal(), Some(9), "{status}");
+    let t0 = Instant::now();
+    let timed_out = |s: &serde_json::Value| {
+        [2u8, 3]
+            .into_iter()
+            .all(|node| s[node.to_string()]["counters"]["consumer_timeouts"] != 0)
+    };
+    let mut s = state(&mut peer);
+    while !timed_out(&s) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no consumer timeout after the master was killed: {s}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+        s = state(&mut peer);
+    }
+    let s = quit(peer);
+    for node in [2u8, 3] {
+        let n = &s[node.to_string()];
+        let silence = n["consumer_silence_ms"].as_f64().unwrap();
+        // The drive reacted on its consumer time (0x1016), not earlier (a live master is never
+        // silent that long, above) and not on anything else: 0x6007 = 3, quick stop.
+        assert!(
+            silence > KILL_CONSUMER_MS as f64,
+            "silence {silence} ms: {s}"
+        );
+        assert_eq!(n["counters"]["consumer_timeouts"], 1, "{s}");
+        assert_eq!(jstr(&s, node, "state"), "Switch on disabled", "{s}");
+        assert_eq!(jnum(&s, node, "velocity"), 0, "{s}");
+        assert_eq!(jnum(&s, node, "nmt"), 127, "pre-operational: {s}");
+        assert!(
+            n["emcy_log"]
+                .as_array()
+                .is_some_and(|l| l.contains(&serde_json::json!(0x8130))),
+            "EMCY 0x8130 (heartbeat consumer timeout): {s}"
+        );
+        println!(
+            "node {node}: consumer timeout {silence:.0} ms after the killed master's last \
+             heartbeat (consumer time {KILL_CONSUMER_MS} ms)"
+        );
+    }
+}
