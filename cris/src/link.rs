@@ -953,10 +953,12 @@ fn parse_odrive_option(
         }
         "timeout" => {
             dup(o.timeout_ms.is_some())?;
-            o.timeout_ms = Some(match value.strip_suffix("ms").unwrap_or(value).parse::<u16>() {
-                Ok(n) if n > 0 => n,
-                _ => return Err(err(format!("`{value}` is not a time in ms (1..65535)"))),
-            });
+            o.timeout_ms = Some(
+                match value.strip_suffix("ms").unwrap_or(value).parse::<u16>() {
+                    Ok(n) if n > 0 => n,
+                    _ => return Err(err(format!("`{value}` is not a time in ms (1..65535)"))),
+                },
+            );
         }
         "shared" => {
             dup(o.shared_with_canopen.is_some())?;
@@ -1283,7 +1285,10 @@ mod tests {
         assert_eq!(o.options.timeout_ms, Some(800));
         assert_eq!(d.to_string(), all, "round trip");
         let d = DeviceSpec::parse("odrive:/dev/ttyACM0#left=0,right=1").unwrap();
-        assert_eq!(d.to_string(), "odrive:slcan:/dev/ttyACM0@115200#left=0,right=1");
+        assert_eq!(
+            d.to_string(),
+            "odrive:slcan:/dev/ttyACM0@115200#left=0,right=1"
+        );
         let e = DeviceSpec::parse("odrive:socketcan:can0#left=64").unwrap_err();
         assert!(e.message.contains("not in 0..63"), "{e}");
         let e = DeviceSpec::parse("odrive:socketcan:can0#fw=0.4").unwrap_err();
@@ -1293,7 +1298,9 @@ mod tests {
         let e = DeviceSpec::parse("odrive:socketcan:can0#left=1,right=1").unwrap_err();
         assert!(e.message.contains("same axis (1)"), "{e}");
         assert_eq!(
-            DeviceSpec::parse("kobuki:/dev/ttyUSB0").unwrap().to_string(),
+            DeviceSpec::parse("kobuki:/dev/ttyUSB0")
+                .unwrap()
+                .to_string(),
             "kobuki:serial:/dev/ttyUSB0@115200"
         );
         let e = DeviceSpec::parse("kobuki:socketcan:can0").unwrap_err();
@@ -1309,7 +1316,10 @@ mod tests {
         assert_eq!(cfg.consumer_time, std::time::Duration::from_millis(200));
         assert_eq!(cfg.sync_period, std::time::Duration::from_millis(10));
         assert_eq!(cfg.sync_tx_every, 2);
-        assert_eq!(cfg.eds.as_deref(), Some(std::path::Path::new("/etc/opros/drive.eds")));
+        assert_eq!(
+            cfg.eds.as_deref(),
+            Some(std::path::Path::new("/etc/opros/drive.eds"))
+        );
         let e = DeviceSpec::parse("cia402:socketcan:can0#sync_tx=241").unwrap_err();
         assert!(e.message.contains("1..240"), "{e}");
         let e = DeviceSpec::parse("cia402:socketcan:can0#consumer=0").unwrap_err();

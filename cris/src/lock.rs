@@ -502,7 +502,9 @@ mod tests {
         let name = format!("test{}", std::process::id() % 100_000);
         let a = lock_can_interface(&name, "socketcan:test").unwrap();
         assert!(a.path().ends_with(format!("can-{name}.lock")));
-        let e = lock_can_interface(&name, "socketcan:test").unwrap_err().to_string();
+        let e = lock_can_interface(&name, "socketcan:test")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("in use by pid"), "{e}");
     }
 }

@@ -323,3 +323,312 @@ fn cris_probe_lists_the_canopen_nodes_or_says_why_none_answers() {
         "{stderr}"
     );
 }
+
+/// The JSON lines of `opros cris drive --json`.
+fn json_lines(stdout: &str) -> Vec<serde_json::Value> {
+    stdout
+        .lines()
+        .map(|l| {
+            serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}\n{stdout}"))
+        })
+        .collect()
+}
+
+/// Runs `opros cris drive --json` with `args` and checks it drove forward: returns the lines.
+fn drive_json(args: &[&str], base: &str) -> Vec<serde_json::Value> {
+    let out = opros()
+        .args(["cris", "drive", "--json"])
+        .args(args)
+        .args(["--linear", "0.2", "--angular", "0", "--for", "1s"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "exit {}:\n{stdout}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines = json_lines(&stdout);
+    assert_eq!(lines[0]["event"], "ready", "{stdout}");
+    assert_eq!(lines[0]["base"], base, "{stdout}");
+    let x: Vec<f64> = lines.iter().filter_map(|l| l["x"].as_f64()).collect();
+    assert!(x.len() >= 5, "about 10 status lines a second:\n{stdout}");
+    let last = *x.last().unwrap();
+    assert!(
+        last > 0.1 && last < 0.3,
+        "0.2 m/s for 1 s: x = {last}\n{stdout}"
+    );
+    assert!(lines.iter().any(|l| l["event"] == "stopped"), "{stdout}");
+    lines
+}
+
+#[test]
+fn cris_drive_and_probe_an_odrive_pair_with_json() {
+    use cris_sim::odrive::{AxisSim, AxisSimConfig, OdriveServer};
+    let axes = [0u8, 1]
+        .into_iter()
+        .map(|node| {
+            AxisSim::new(AxisSimConfig {
+                node,
+                ..AxisSimConfig::default()
+            })
+            .unwrap()
+        })
+        .collect();
+    let server = OdriveServer::spawn_pty(axes, None).unwrap();
+    let path = server.path().unwrap().display().to_string();
+    // The `odrive:` prefix may be left out.
+    let lines = drive_json(
+        &[
+            "--base",
+            "odrive",
+            "--link",
+            &format!("slcan:{path}#left=0,right=1"),
+        ],
+        "odrive",
+    );
+    assert_eq!(lines[0]["left"]["node"], 0);
+    assert_eq!(lines[0]["right"]["node"], 1);
+    // Released: both axes idle (state 1) at rest; the last frames may still be in the pty.
+    for node in [0u8, 1] {
+        let t0 = Instant::now();
+        let mut s = server.snapshot(node).unwrap();
+        while s.state != 1 && t0.elapsed() < Duration::from_secs(3) {
+            std::thread::sleep(Duration::from_millis(10));
+            s = server.snapshot(node).unwrap();
+        }
+        assert_eq!(s.state, 1, "idle: {s:?}");
+        assert_eq!(s.input_vel, 0.0, "{s:?}");
+    }
+    let out = opros()
+        .args(["cris", "probe", "--json", "--base", "odrive", "--link"])
+        .arg(format!("slcan:{path}"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["base"], "odrive");
+    let nodes: Vec<_> = v["axes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["node"].clone())
+        .collect();
+    assert_eq!(nodes, [serde_json::json!(0), serde_json::json!(1)], "{v}");
+}
+
+#[test]
+fn cris_drive_and_probe_a_kobuki_with_json() {
+    use cris_sim::kobuki::{KobukiEmulatorConfig, PtyKobuki};
+    let emu = PtyKobuki::spawn(KobukiEmulatorConfig::default()).unwrap();
+    let path = emu.path().display().to_string();
+    drive_json(
+        &["--base", "kobuki", "--link", &format!("serial:{path}")],
+        "kobuki",
+    );
+    // Stopped: the last Base Control is zero speed (the emulator may still be reading it).
+    let t0 = Instant::now();
+    while emu.snapshot().command != (0, 0) && t0.elapsed() < Duration::from_secs(3) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let s = emu.snapshot();
+    assert_eq!(s.command, (0, 0), "{s:?}");
+    assert!(s.truth.x > 0.1, "it drove forward: {s:?}");
+    let out = opros()
+        .args(["cris", "probe", "--json", "--base", "kobuki", "--link"])
+        .arg(format!("serial:{path}"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["base"], "kobuki", "{v}");
+    assert_eq!(v["firmware"], "1.2.0", "{v}");
+    assert!(v["packets"].as_u64().unwrap() > 0, "{v}");
+    // The Create 2 probe is the default on a serial link, and says what it heard instead.
+    let out = opros()
+        .args(["cris", "probe", "--json", "--link"])
+        .arg(format!("serial:{path}"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+}
+
+#[test]
+fn cris_drive_announces_a_command_beyond_the_limits_once() {
+    let out = opros()
+        .args(["cris", "drive", "--linear", "1e9", "--for", "300ms"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    let n = stdout
+        .matches("exceeds the base's 0.5 m/s; limited")
+        .count();
+    assert_eq!(n, 1, "announced once:\n{stdout}");
+    assert!(
+        stdout.contains("sim: --linear 1000000000 exceeds the base's 0.5 m/s; limited"),
+        "{stdout}"
+    );
+    let out = opros()
+        .args([
+            "cris", "drive", "--json", "--linear", "0.3", "--for", "300ms",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        json_lines(&stdout).iter().all(|l| l["event"] != "limited"),
+        "within the limits: {stdout}"
+    );
+}
+
+#[test]
+fn cris_eds_summarises_an_eds_file() {
+    let eds = test_kit::python::peer_script("eds/opros-drive402-hb.eds");
+    let out = opros().args(["cris", "eds"]).arg(&eds).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("opros EDS drive 402-hb by OPRoS test drives"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("consumer 0x1016 2 entries"), "{stdout}");
+    assert!(
+        stdout.contains("RPDO 0x1400: event timer no (sub-index 5 absent)"),
+        "{stdout}"
+    );
+    let out = opros()
+        .args(["cris", "eds", "--json"])
+        .arg(&eds)
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["heartbeat_consumer_entries"], 2, "{v}");
+    assert_eq!(v["rpdos"][0]["event_timer"], false, "{v}");
+    assert!(
+        v["mappable"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|m| m.as_str().is_some_and(|m| m.starts_with("0x60FF:00"))),
+        "{v}"
+    );
+    // A bad file is named with its line and column.
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.eds");
+    std::fs::write(&bad, "[FileInfo]\nno equals sign\n").unwrap();
+    let out = opros().args(["cris", "eds"]).arg(&bad).output().unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("bad.eds:2:1"), "{stderr}");
+}
+
+/// Waits for a line of `child`'s stdout containing `what`; returns the lines read so far.
+fn wait_for_line(child: &mut std::process::Child, what: &str) -> Vec<String> {
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut seen = Vec::new();
+    loop {
+        match rx.recv_timeout(Duration::from_secs(30)) {
+            Ok(l) => {
+                let done = l.contains(what);
+                seen.push(l);
+                if done {
+                    // Keep draining, so that the child never blocks on a full pipe.
+                    std::thread::spawn(move || while rx.recv().is_ok() {});
+                    return seen;
+                }
+            }
+            Err(e) => panic!("no `{what}` ({e}): {seen:?}"),
+        }
+    }
+}
+
+#[test]
+fn a_second_owner_of_a_device_is_refused_naming_the_first_ones_pid() {
+    let interrupt = |child: &mut std::process::Child| {
+        let pid = nix::unistd::Pid::from_raw(i32::try_from(child.id()).unwrap());
+        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).unwrap();
+        let status = child.wait().unwrap();
+        assert!(status.success(), "the first owner stops cleanly: {status}");
+    };
+    // A serial port: the Create 2.
+    let emu = PtyEmulator::spawn(EmulatorConfig::default()).unwrap();
+    let link = format!("serial:{}", emu.path().display());
+    let mut first = opros()
+        .args(["cris", "drive", "--base", "create2", "--link", &link])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_line(&mut first, "Create 2 armed");
+    let owner = format!("in use by pid {} (", first.id());
+    for args in [
+        vec!["drive", "--base", "create2", "--link", &link, "--for", "1s"],
+        vec!["probe", "--link", &link],
+    ] {
+        let out = opros().arg("cris").args(&args).output().unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(&owner), "{args:?}: {stderr}");
+        assert!(stderr.contains("one owner per device"), "{stderr}");
+    }
+    interrupt(&mut first);
+    // Free again once the owner is gone.
+    let out = opros()
+        .args(["cris", "probe", "--link", &link])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    // A CAN link (slcan): CiA 402 drives, and ODrive axes or a probe on the same adapter.
+    let sim = cia402_sim();
+    let path = sim.path().unwrap().display().to_string();
+    let dev = format!("cia402:slcan:{path}#left=2,right=3");
+    let mut first = opros()
+        .args(["cris", "drive", "--base", "cia402", "--link", &dev])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_line(&mut first, "CiA 402 drives enabled");
+    let owner = format!("in use by pid {} (", first.id());
+    let odrive = format!("odrive:slcan:{path}#left=0,right=1");
+    let slcan = format!("slcan:{path}");
+    for args in [
+        vec![
+            "drive", "--base", "odrive", "--link", &odrive, "--for", "1s",
+        ],
+        vec!["probe", "--link", &slcan],
+    ] {
+        let out = opros().arg("cris").args(&args).output().unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(&owner), "{args:?}: {stderr}");
+    }
+    interrupt(&mut first);
+}
