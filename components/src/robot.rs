@@ -2,7 +2,9 @@
 //! `BumperSensor`, a safety component that stops the base on a bump.
 //!
 //! `RobotProcessor` opens the base named by its profile's `cris_device` element (`sim`,
-//! `create2:serial:/dev/ttyUSB0@115200`, ...; default `sim`) and, every period:
+//! `create2:serial:/dev/ttyUSB0@115200`, `cia402:slcan:/dev/ttyACM0#left=2,right=3`,
+//! `odrive:socketcan:can0#left=0,right=1`, `kobuki:/dev/ttyUSB0`; default `sim`) and, every
+//! period:
 //! updates the driver (reads and parses what the robot sent, applies commands), publishes
 //! `odometry` ([`OdometryMsg`]) and `sensors` ([`SensorMsg`]) on its data outputs, and sends a
 //! `bumper` event ([`BumperEvent`]) on every change of the bumpers or wheel drops. Its provided
@@ -216,6 +218,9 @@ impl RobotProcessor {
         if let Some(ms) = props.parse::<u64>("deadman_ms")? {
             cfg.sim.deadman_timeout = Duration::from_millis(ms);
             cfg.create2.deadman_timeout = Duration::from_millis(ms);
+            cfg.cia402.deadman_timeout = Duration::from_millis(ms);
+            cfg.odrive.deadman_timeout = Duration::from_millis(ms);
+            cfg.kobuki.deadman_timeout = Duration::from_millis(ms);
         }
         Ok(cfg)
     }
@@ -538,7 +543,7 @@ pub fn register(r: &mut rt_executor::registry::Registry) {
         .port_type::<BumperEvent>();
     r.component(
         "RobotProcessor",
-        "drives any CRIS base (cris_device: sim, create2:serial:...): WheelControl service, odometry/sensors data, bumper events",
+        "drives any CRIS base (cris_device: sim, create2:, cia402:, odrive:, kobuki:...): WheelControl service, odometry/sensors data, bumper events",
         |i| {
             let cfg = RobotProcessor::config_from(i.properties)?;
             Ok(Box::new(RobotProcessor::new(i.device.unwrap_or("sim"), cfg)))

@@ -632,3 +632,152 @@ fn a_second_owner_of_a_device_is_refused_naming_the_first_ones_pid() {
     }
     interrupt(&mut first);
 }
+
+/// `opros run` of the robot example with RobotProcessor's `cris_device` set to `device` (the
+/// only change to the profiles) for `secs`; returns RobotProcessor's and Cruise's reports.
+fn run_robot_profile(device: &str, secs: u32) -> (serde_json::Value, serde_json::Value) {
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/examples/robot");
+    let dir = tempfile::tempdir().unwrap();
+    for entry in std::fs::read_dir(&src).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), dir.path().join(entry.file_name())).unwrap();
+    }
+    let rp = dir.path().join("RobotProcessor.xml");
+    let xml = std::fs::read_to_string(&rp).unwrap();
+    let changed = xml.replace(
+        "<cris_device>sim</cris_device>",
+        &format!("<cris_device>{device}</cris_device>"),
+    );
+    assert!(
+        xml.contains("<cris_device>sim</cris_device>"),
+        "the example names its device"
+    );
+    std::fs::write(&rp, changed).unwrap();
+    let report = dir.path().join("report.json");
+    let out = opros()
+        .arg("run")
+        .arg(dir.path().join("robot.xml"))
+        .args(["--for", &format!("{secs}s"), "--report"])
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{device}: exit {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let component = |node: &str, name: &str| {
+        r["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|n| n["node"] == node)
+            .and_then(|n| {
+                n["report"]["components"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|c| c["name"] == name)
+                    .cloned()
+            })
+            .unwrap_or_else(|| panic!("no {node}/{name} in {r}"))
+    };
+    let rp = component("base", "RobotProcessor");
+    let cruise = component("control", "Cruise");
+    assert!(
+        cruise["metrics"]["accepted"].as_u64().unwrap() > 0,
+        "{device}: {cruise}"
+    );
+    assert!(rp["last_fault"].is_null(), "{device}: {rp}");
+    (rp, cruise)
+}
+
+/// Waits up to `limit` for `f` to hold.
+fn eventually(limit: Duration, mut f: impl FnMut() -> bool) -> bool {
+    let t0 = Instant::now();
+    while !f() {
+        if t0.elapsed() > limit {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    true
+}
+
+#[test]
+fn one_robot_profile_drives_every_base_by_its_cris_device_alone() {
+    use cris_sim::kobuki::{KobukiEmulatorConfig, PtyKobuki};
+    use test_kit::pty::PtyCable;
+    use test_kit::python::{self, PyPeer};
+    // The simulated base: the example as it is, stopped at its wall by the bumper safety.
+    let (rp, _) = run_robot_profile("sim", 4);
+    assert_eq!(rp["metrics"]["emergency_stops"], 1, "sim: {rp}");
+
+    // The Create 2 emulator: Cruise's 0.3 m/s reaches the wheels; stopped at the end.
+    let emu = PtyEmulator::spawn(EmulatorConfig::default()).unwrap();
+    run_robot_profile(&format!("create2:serial:{}", emu.path().display()), 3);
+    let s = emu.snapshot();
+    assert!(s.truth.x > 0.1, "create2 drove forward: {s:?}");
+    assert!(
+        emu.wait_until(Duration::from_secs(3), |s| s.wheels_mm_s == (0, 0)),
+        "create2 stopped: {:?}",
+        emu.snapshot()
+    );
+
+    // Two simulated CiA 402 drives over slcan: enabled, turned forward, released.
+    let sim = cia402_sim();
+    let path = sim.path().unwrap().display().to_string();
+    run_robot_profile(&format!("cia402:slcan:{path}#left=2,right=3"), 3);
+    for node in [2, 3] {
+        assert!(
+            eventually(Duration::from_secs(3), || {
+                let s = sim.snapshot(node).unwrap();
+                s.state == ::cris::cia402::State::ReadyToSwitchOn && s.velocity == 0
+            }),
+            "cia402 node {node} released: {:?}",
+            sim.snapshot(node)
+        );
+    }
+    assert!(
+        sim.snapshot(2).unwrap().position > 0,
+        "the left wheel turned forward"
+    );
+
+    // Two ODrive axes played by odrive-can's mock (third party; slow state changes, so
+    // heartbeat and encoder timeouts of 2 s).
+    if let Some(py) = python::require("the robot profile on odrive-can's ODriveCANMock") {
+        let cable = PtyCable::new().unwrap();
+        let b = cable.b().display().to_string();
+        let mut peer = PyPeer::spawn(&py, "odrive_mock_peer.py", &[&b]).unwrap();
+        peer.expect("READY", Duration::from_secs(30));
+        let device = format!(
+            "odrive:slcan:{}#left=1,right=2,timeout=2000",
+            cable.a().display()
+        );
+        run_robot_profile(&device, 6);
+        peer.send("state");
+        let s: serde_json::Value =
+            serde_json::from_str(&peer.expect("STATE ", Duration::from_secs(10))).unwrap();
+        let position = |node: u8| s[node.to_string()]["position"].as_f64().unwrap();
+        assert!(position(1) > 0.0, "the left axis turned forward: {s}");
+        assert!(
+            position(2) < 0.0,
+            "the right axis (inverted) turned forward: {s}"
+        );
+        assert_eq!(s["1"]["setpoint"], 0.0, "stopped: {s}");
+        peer.send("quit");
+    }
+
+    // The Kobuki emulator.
+    let kobuki = PtyKobuki::spawn(KobukiEmulatorConfig::default()).unwrap();
+    run_robot_profile(&format!("kobuki:serial:{}", kobuki.path().display()), 3);
+    assert!(kobuki.snapshot().truth.x > 0.1, "{:?}", kobuki.snapshot());
+    assert!(
+        eventually(Duration::from_secs(3), || kobuki.snapshot().command
+            == (0, 0)),
+        "kobuki stopped: {:?}",
+        kobuki.snapshot()
+    );
+}
