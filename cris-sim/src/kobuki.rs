@@ -15,8 +15,8 @@
 //! On demand: bumpers, wheel drops, cliffs, the battery voltage; corrupted checksums,
 //! truncated packets, garbage before packets, garbage only, silence — each injected defect
 //! counted in [`KobukiCounters`], so a test compares the driver's counts with what was injected.
-//! Connected in memory ([`KobukiLink`], on test time) or behind a pty ([`PtyKobuki`], the
-//! `kobuki-emu` binary).
+//! Connected in memory ([`KobukiLink`], on test time) or behind a pty ([`PtyKobuki`], on its
+//! own thread).
 
 use std::f64::consts::PI;
 use std::io;
