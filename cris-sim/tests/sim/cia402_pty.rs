@@ -205,22 +205,44 @@ fn python_canopen_drives_enable_move_stop_fault_and_recover() {
     }
 
     // A twist: straight, then an arc; then stop.
+    // (Waits for states, not times: the peer may lag on a loaded machine.)
+    let v = (0.2 / k).round() as i64;
+    let t0 = Instant::now();
     run(
         &mut drv,
-        Duration::from_millis(1500),
+        Duration::from_millis(500),
         Some(Twist::new(0.2, 0.0)),
     )
     .unwrap();
-    let s = state(&mut peer);
-    let v = (0.2 / k).round() as i64;
+    let mut s = state(&mut peer);
+    while (jnum(&s, 2, "target"), jnum(&s, 3, "target")) != (v, -v)
+        && t0.elapsed() < Duration::from_secs(30)
+    {
+        run(
+            &mut drv,
+            Duration::from_millis(100),
+            Some(Twist::new(0.2, 0.0)),
+        )
+        .unwrap();
+        s = state(&mut peer);
+    }
     assert_eq!(jnum(&s, 2, "target"), v);
     assert_eq!(jnum(&s, 3, "target"), -v, "the right drive is inverted");
-    run(
+    // On for 0.3 m: the left position wraps past i32::MAX (20 000 increments, 0.23 m, ahead).
+    run_until(
         &mut drv,
-        Duration::from_millis(1000),
+        Duration::from_secs(30),
+        Some(Twist::new(0.2, 0.0)),
+        "0.3 m straight",
+        |d| d.wheel_travel().0 > 0.3,
+    );
+    run_until(
+        &mut drv,
+        Duration::from_secs(30),
         Some(Twist::new(0.1, 0.5)),
-    )
-    .unwrap();
+        "an arc",
+        |d| d.odometry().pose.theta > 0.3,
+    );
     run_until(
         &mut drv,
         Duration::from_secs(10),
@@ -582,8 +604,23 @@ fn python_canopen_drives_without_rpdo_deadline_watch_the_masters_heartbeat() {
     }
     // Driven: the targets are exact for the commanded twist.
     let twist = Twist::new(0.2, 0.3);
-    run(&mut drv, Duration::from_millis(1500), Some(twist)).unwrap();
-    let s = state(&mut peer);
+    // The peer applies an RPDO on its own threads: wait until both drives run at the target.
+    let settled = |s: &serde_json::Value| {
+        [(2u8, Side::Left), (3, Side::Right)]
+            .into_iter()
+            .all(|(node, side)| {
+                let got = jnum(s, node, "target");
+                (got - expected_target(&cfg, twist, side)).abs() <= 1
+                    && jnum(s, node, "velocity") == got
+            })
+    };
+    let t0 = Instant::now();
+    run(&mut drv, Duration::from_millis(500), Some(twist)).unwrap();
+    let mut s = state(&mut peer);
+    while !settled(&s) && t0.elapsed() < Duration::from_secs(30) {
+        run(&mut drv, Duration::from_millis(100), Some(twist)).unwrap();
+        s = state(&mut peer);
+    }
     for (node, side) in [(2u8, Side::Left), (3, Side::Right)] {
         let want = expected_target(&cfg, twist, side);
         let got = jnum(&s, node, "target");
@@ -591,8 +628,19 @@ fn python_canopen_drives_without_rpdo_deadline_watch_the_masters_heartbeat() {
             (got - want).abs() <= 1,
             "node {node}: target {got}, expected {want}"
         );
-        assert_eq!(jnum(&s, node, "velocity"), got);
+        assert_eq!(jnum(&s, node, "velocity"), got, "{s}");
         assert_eq!(jstr(&s, node, "state"), "Operation enabled");
+    }
+    // The master lives for two consumer times more: no consumer times out.
+    run(&mut drv, 2 * cfg.consumer_time, Some(twist)).unwrap();
+    let s = state(&mut peer);
+    for node in [2u8, 3] {
+        assert_eq!(jstr(&s, node, "state"), "Operation enabled", "{s}");
+        assert_eq!(
+            s[node.to_string()]["counters"]["consumer_timeouts"],
+            0,
+            "{s}"
+        );
     }
     // Released in order; the consumer entry is cleared, so the master's silence afterwards is
     // no lost host.
@@ -653,8 +701,25 @@ fn python_canopen_drives_with_fixed_mappings_and_sync() {
     assert_eq!(caps.fixed_mapping, [true, true, true], "{caps:?}");
     assert!(caps.velocity_measured, "0x606C in the fixed TPDO1");
     let twist = Twist::new(-0.15, 0.2);
-    run(&mut drv, Duration::from_millis(1500), Some(twist)).unwrap();
-    let s = state(&mut peer);
+    let settled = |s: &serde_json::Value, drv: &Cia402Base| {
+        (drv.odometry().twist.linear + 0.15).abs() < 0.01
+            && [(2u8, Side::Left), (3, Side::Right)]
+                .into_iter()
+                .all(|(node, side)| {
+                    (jnum(s, node, "target") - expected_target(&cfg, twist, side)).abs() <= 1
+                        && s[node.to_string()]["counters"]["syncs"]
+                            .as_u64()
+                            .unwrap_or(0)
+                            > 20
+                })
+    };
+    let t0 = Instant::now();
+    run(&mut drv, Duration::from_millis(500), Some(twist)).unwrap();
+    let mut s = state(&mut peer);
+    while !settled(&s, &drv) && t0.elapsed() < Duration::from_secs(30) {
+        run(&mut drv, Duration::from_millis(100), Some(twist)).unwrap();
+        s = state(&mut peer);
+    }
     for (node, side) in [(2u8, Side::Left), (3, Side::Right)] {
         let want = expected_target(&cfg, twist, side);
         let got = jnum(&s, node, "target");
@@ -853,9 +918,11 @@ fn python_canopen_drives_stop_by_themselves_after_kill_9_of_the_master() {
     assert_eq!(status.signal(), Some(9), "{status}");
     let t0 = Instant::now();
     let timed_out = |s: &serde_json::Value| {
-        [2u8, 3]
-            .into_iter()
-            .all(|node| s[node.to_string()]["counters"]["consumer_timeouts"] != 0)
+        [2u8, 3].into_iter().all(|node| {
+            s[node.to_string()]["counters"]["consumer_timeouts"] != 0
+                // Quick stop active, then Switch on disabled at the drive's next step.
+                && jstr(s, node, "state") == "Switch on disabled"
+        })
     };
     let mut s = state(&mut peer);
     while !timed_out(&s) {

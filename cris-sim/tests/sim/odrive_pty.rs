@@ -124,9 +124,22 @@ fn odrive_can_mock_enables_follows_setpoints_and_is_watched() {
     }
     // The setpoints are the commanded wheel speeds in turns/s, exactly (as f32 on the wire).
     let twist = Twist::new(0.3, 0.5);
-    run(&mut drv, Duration::from_millis(1500), Some(twist)).unwrap();
     let w = WheelSpeeds::from_twist(twist, cfg.wheel_base);
-    let s = state(&mut peer);
+    // Waits for the state, not a time: the mock may lag on a loaded machine.
+    let want = [(w.left / k) as f32, (-w.right / k) as f32];
+    let setpoints = |s: &serde_json::Value| {
+        [1u8, 2].map(|node| field(s, node, "setpoint").as_f64().unwrap_or(f64::NAN) as f32)
+    };
+    let t0 = Instant::now();
+    run(&mut drv, Duration::from_millis(500), Some(twist)).unwrap();
+    let mut s = state(&mut peer);
+    let travelled = |d: &OdriveBase| d.wheel_travel().0 > 0.15 && d.wheel_travel().1 > 0.15;
+    while (setpoints(&s) != want || drv.odometry().twist.linear <= 0.1 || !travelled(&drv))
+        && t0.elapsed() < Duration::from_secs(30)
+    {
+        run(&mut drv, Duration::from_millis(100), Some(twist)).unwrap();
+        s = state(&mut peer);
+    }
     let sp = |node| field(&s, node, "setpoint").as_f64().unwrap() as f32;
     assert_eq!(sp(1), (w.left / k) as f32, "{s}");
     assert_eq!(
