@@ -23,8 +23,8 @@
 //! (SYNC period, ms, and the TPDOs' transmission type), `eds` (the drives' EDS file). Two ODrive
 //! axes: `odrive:<CAN link>#left=0,right=1` ([`OdriveOptions`]: `left`, `right` (node ids
 //! 0..63), `fw` (`0.5` or `0.6`), `gear`, `wheel`, `base`, `max_speed`, `ramp`, `bitrate`,
-//! `invert`, `shared=canopen`, `timeout` (ms)). A Kobuki: `kobuki:serial:/dev/ttyUSB0@115200` or
-//! `kobuki:/dev/ttyUSB0`. A path cannot contain `#`.
+//! `invert`, `shared=canopen`, `timeout` (ms), `enable` (ms)). A Kobuki:
+//! `kobuki:serial:/dev/ttyUSB0@115200` or `kobuki:/dev/ttyUSB0`. A path cannot contain `#`.
 
 use std::fmt;
 use std::path::PathBuf;
@@ -676,6 +676,8 @@ pub struct OdriveOptions {
     /// `timeout=`: no heartbeat (or, enabled, no encoder estimate) of an axis for this long
     /// \[ms\] is a lost axis.
     pub timeout_ms: Option<u16>,
+    /// `enable=`: both axes must report closed-loop control within this time \[ms\].
+    pub enable_ms: Option<u16>,
 }
 
 impl OdriveOptions {
@@ -693,7 +695,7 @@ impl OdriveOptions {
             self.invert,
             self.shared_with_canopen,
             b(self.ramp),
-            self.timeout_ms,
+            (self.timeout_ms, self.enable_ms),
         )
     }
 
@@ -760,6 +762,9 @@ impl fmt::Display for OdriveOptions {
         }
         if let Some(v) = self.timeout_ms {
             item(f, "timeout", &v)?;
+        }
+        if let Some(v) = self.enable_ms {
+            item(f, "enable", &v)?;
         }
         Ok(())
     }
@@ -951,9 +956,14 @@ fn parse_odrive_option(
                 }
             });
         }
-        "timeout" => {
-            dup(o.timeout_ms.is_some())?;
-            o.timeout_ms = Some(
+        "timeout" | "enable" => {
+            let slot = if key == "timeout" {
+                &mut o.timeout_ms
+            } else {
+                &mut o.enable_ms
+            };
+            dup(slot.is_some())?;
+            *slot = Some(
                 match value.strip_suffix("ms").unwrap_or(value).parse::<u16>() {
                     Ok(n) if n > 0 => n,
                     _ => return Err(err(format!("`{value}` is not a time in ms (1..65535)"))),
@@ -974,7 +984,7 @@ fn parse_odrive_option(
                 at,
                 format!(
                     "unknown option `{other}` (expected left, right, fw, gear, wheel, base, \
-                     max_speed, ramp, bitrate, invert, shared, timeout)"
+                     max_speed, ramp, bitrate, invert, shared, timeout, enable)"
                 ),
             ));
         }
@@ -1276,13 +1286,14 @@ mod tests {
     #[test]
     fn odrive_kobuki_and_cia402_master_options() {
         let all = "odrive:socketcan:can0#left=3,right=4,fw=0.5,gear=9.5,wheel=0.2,base=0.5,\
-                   max_speed=2,bitrate=500000,invert=left,shared=canopen,ramp=20,timeout=800";
+                   max_speed=2,bitrate=500000,invert=left,shared=canopen,ramp=20,timeout=800,enable=9000";
         let d = DeviceSpec::parse(all).unwrap();
         let DeviceSpec::ODrive(o) = &d else { panic!() };
         assert_eq!((o.options.left, o.options.right), (Some(3), Some(4)));
         assert_eq!(o.options.firmware, Some(crate::odrive::Firmware::V05));
         assert_eq!(o.options.shared_with_canopen, Some(true));
         assert_eq!(o.options.timeout_ms, Some(800));
+        assert_eq!(o.options.enable_ms, Some(9000));
         assert_eq!(d.to_string(), all, "round trip");
         let d = DeviceSpec::parse("odrive:/dev/ttyACM0#left=0,right=1").unwrap();
         assert_eq!(

@@ -746,14 +746,14 @@ fn one_robot_profile_drives_every_base_by_its_cris_device_alone() {
     );
 
     // Two ODrive axes played by odrive-can's mock (third party; slow state changes, so
-    // heartbeat and encoder timeouts of 2 s).
+    // heartbeat and encoder timeouts of 2 s, closed loop within 15 s).
     if let Some(py) = python::require("the robot profile on odrive-can's ODriveCANMock") {
         let cable = PtyCable::new().unwrap();
         let b = cable.b().display().to_string();
         let mut peer = PyPeer::spawn(&py, "odrive_mock_peer.py", &[&b]).unwrap();
         peer.expect("READY", Duration::from_secs(30));
         let device = format!(
-            "odrive:slcan:{}#left=1,right=2,timeout=2000",
+            "odrive:slcan:{}#left=1,right=2,timeout=2000,enable=15000",
             cable.a().display()
         );
         run_robot_profile(&device, 6);

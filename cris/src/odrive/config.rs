@@ -125,6 +125,9 @@ impl OdriveConfig {
             self.heartbeat_timeout = t;
             self.encoder_timeout = t;
         }
+        if let Some(v) = o.enable_ms {
+            self.enable_timeout = Duration::from_millis(u64::from(v));
+        }
         self
     }
 
