@@ -279,8 +279,9 @@ fn cris_drive_cia402_moves_the_simulated_drives_and_releases_them() {
 fn cris_probe_lists_the_canopen_nodes_or_says_why_none_answers() {
     let sim = cia402_sim();
     let link = format!("slcan:{}", sim.path().unwrap().display());
+    // A generous listening time: the simulator is a thread of this test on a shared machine.
     let out = opros()
-        .args(["cris", "probe", "--link", &link])
+        .args(["cris", "probe", "--timeout", "3s", "--link", &link])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
