@@ -346,23 +346,7 @@ impl fmt::Display for BaseIoError {
                 error,
                 flags,
                 fw,
-            } => {
-                write!(
-                    f,
-                    "{}: axis {node}: ODrive error {} (axis error 0x{error:X}, firmware {fw})",
-                    Fault::SafetyStop,
-                    AxisErrors {
-                        bits: *error,
-                        fw: *fw
-                    }
-                )?;
-                for (bit, what) in [(1, "motor"), (2, "encoder"), (4, "controller")] {
-                    if flags & bit != 0 {
-                        write!(f, ", {what} error flag")?;
-                    }
-                }
-                Ok(())
-            }
+            } => fmt_axis_error(f, *node, *error, *flags, *fw),
             BaseIoError::AxisStateLost { node, state } => write!(
                 f,
                 "{}: axis {node} left closed-loop control (reports {})",
@@ -405,6 +389,28 @@ impl fmt::Display for BaseIoError {
             },
         }
     }
+}
+
+/// [`BaseIoError::AxisError`]'s message.
+fn fmt_axis_error(
+    f: &mut fmt::Formatter<'_>,
+    node: u8,
+    error: u32,
+    flags: u8,
+    fw: Firmware,
+) -> fmt::Result {
+    write!(
+        f,
+        "{}: axis {node}: ODrive error {} (axis error 0x{error:X}, firmware {fw})",
+        Fault::SafetyStop,
+        AxisErrors { bits: error, fw }
+    )?;
+    for (bit, what) in [(1, "motor"), (2, "encoder"), (4, "controller")] {
+        if flags & bit != 0 {
+            write!(f, ", {what} error flag")?;
+        }
+    }
+    Ok(())
 }
 
 impl std::error::Error for BaseIoError {}
@@ -711,13 +717,13 @@ pub enum DeviceError {
         /// What is wrong.
         reason: String,
     },
-    /// Another process owns the device (one owner per device, see [`crate::lock`]).
+    /// Another process owns the device (one owner per device: the `lock` module).
     #[error("{device}: in use by {owner}; one owner per device (lock {})", .lock.display())]
     InUse {
         /// The link string.
         device: String,
         /// Who holds it.
-        owner: crate::lock::Owner,
+        owner: Owner,
         /// The lock that is held (a lock file, or `/proc/locks` for a tty's own lock).
         lock: std::path::PathBuf,
     },
@@ -744,6 +750,25 @@ impl DeviceError {
             device: device.to_owned(),
             kind: r.kind,
             frame: HexBytes(r.bytes().to_vec()),
+        }
+    }
+}
+
+/// Who holds a device (see [`DeviceError::InUse`]).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Owner {
+    /// The owner's process id, when it could be found.
+    pub pid: Option<u32>,
+    /// Its command line (from `/proc/<pid>/cmdline`), when readable.
+    pub command: Option<String>,
+}
+
+impl std::fmt::Display for Owner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match (self.pid, &self.command) {
+            (Some(p), Some(c)) => write!(f, "pid {p} ({c})"),
+            (Some(p), None) => write!(f, "pid {p}"),
+            (None, _) => f.write_str("another process (its pid is not known)"),
         }
     }
 }

@@ -45,6 +45,7 @@ use nix::errno::Errno;
 use nix::fcntl::{Flock, FlockArg};
 
 use crate::error::DeviceError;
+pub use crate::error::Owner;
 
 /// Why the runtime directory cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -146,25 +147,6 @@ fn lock_name(kind: &str, key: &str) -> String {
     }
     s.push_str(".lock");
     s
-}
-
-/// Who holds a device.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct Owner {
-    /// The owner's process id, when it could be found.
-    pub pid: Option<u32>,
-    /// Its command line (from `/proc/<pid>/cmdline`), when readable.
-    pub command: Option<String>,
-}
-
-impl std::fmt::Display for Owner {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match (self.pid, &self.command) {
-            (Some(p), Some(c)) => write!(f, "pid {p} ({c})"),
-            (Some(p), None) => write!(f, "pid {p}"),
-            (None, _) => f.write_str("another process (its pid is not known)"),
-        }
-    }
 }
 
 fn command_of(pid: u32) -> Option<String> {

@@ -486,18 +486,35 @@ impl<B: CanBus> Cia402Base<B> {
                 tracing::warn!(device = %self.device, node, "the drive refused to watch the master's heartbeat ({code})");
                 self.next_step(i);
             }
-            (Step::Pdo(_), Phase::Disable, Ok(_)) => {
+            (Step::Pdo(slot), phase, r) => return self.complete_pdo(i, node, slot, phase, r),
+            (Step::Mode | Step::TargetZero, _, Ok(_)) => self.next_step(i),
+            _ => return Err(None),
+        }
+        Ok(())
+    }
+
+    /// [`Self::complete`] of a PDO configuration or read-back step.
+    fn complete_pdo(
+        &mut self,
+        i: usize,
+        node: u8,
+        slot: Slot,
+        phase: Phase,
+        r: Result<&[u8], SdoAbortCode>,
+    ) -> Result<(), Option<BaseIoError>> {
+        match (phase, r) {
+            (Phase::Disable, Ok(_)) => {
                 let d = &mut self.drives[i];
                 d.pdo_disabled = true;
                 d.phase = Phase::TxType;
             }
-            (Step::Pdo(_), Phase::Disable, Err(code)) if refused(code) => {
+            (Phase::Disable, Err(code)) if refused(code) => {
                 self.drives[i].phase = Phase::ReadCob;
             }
-            (Step::Pdo(slot), Phase::TxType, Ok(_)) => {
+            (Phase::TxType, Ok(_)) => {
                 self.drives[i].phase = self.after_tx_type(i, slot);
             }
-            (Step::Pdo(_), Phase::Inhibit, r) => {
+            (Phase::Inhibit, r) => {
                 if let Err(code) = r {
                     if !absent(code) {
                         return Err(None);
@@ -506,7 +523,7 @@ impl<B: CanBus> Cia402Base<B> {
                 }
                 self.drives[i].phase = Phase::Timer;
             }
-            (Step::Pdo(slot), Phase::Timer, r) => {
+            (Phase::Timer, r) => {
                 match r {
                     Ok(_) if slot.is_receive() => {
                         self.drives[i].caps.rpdo_deadline_ms =
@@ -518,20 +535,20 @@ impl<B: CanBus> Cia402Base<B> {
                 }
                 self.drives[i].phase = self.mapping_phase(i, slot);
             }
-            (Step::Pdo(_), Phase::MapClear, Ok(_)) => {
+            (Phase::MapClear, Ok(_)) => {
                 self.drives[i].phase = Phase::MapEntry(1);
             }
-            (Step::Pdo(_), Phase::MapClear, Err(code)) if refused(code) => {
+            (Phase::MapClear, Err(code)) if refused(code) => {
                 self.drives[i].phase = Phase::ReadCount;
             }
-            (Step::Pdo(slot), Phase::MapEntry(k), Ok(_)) => {
+            (Phase::MapEntry(k), Ok(_)) => {
                 self.drives[i].phase = if usize::from(k) < slot.wanted().len() {
                     Phase::MapEntry(k + 1)
                 } else {
                     Phase::MapCount
                 };
             }
-            (Step::Pdo(Slot::Tpdo2), Phase::MapEntry(_), Err(SdoAbortCode::NOT_MAPPABLE)) => {
+            (Phase::MapEntry(_), Err(SdoAbortCode::NOT_MAPPABLE)) if slot == Slot::Tpdo2 => {
                 // The velocity actual cannot be mapped: TPDO2 stays disabled, the velocity is
                 // derived from the position.
                 let d = &mut self.drives[i];
@@ -539,11 +556,11 @@ impl<B: CanBus> Cia402Base<B> {
                 self.note_absent(i, "mappable velocity actual (0x606C)");
                 self.next_step(i);
             }
-            (Step::Pdo(_), Phase::MapCount, Ok(_)) => {
+            (Phase::MapCount, Ok(_)) => {
                 self.drives[i].phase = Phase::Enable;
             }
-            (Step::Pdo(_), Phase::Enable, Ok(_)) => self.next_step(i),
-            (Step::Pdo(slot), Phase::ReadCob, Ok(data)) => {
+            (Phase::Enable, Ok(_)) => self.next_step(i),
+            (Phase::ReadCob, Ok(data)) => {
                 let v = le_u32(data);
                 let d = &mut self.drives[i];
                 d.cobs[slot as usize] = (v & 0x7FF) as u16;
@@ -563,7 +580,7 @@ impl<B: CanBus> Cia402Base<B> {
                     d.phase = Phase::ReadCount;
                 }
             }
-            (Step::Pdo(slot), Phase::ReadCount, Ok(data)) => {
+            (Phase::ReadCount, Ok(data)) => {
                 let n = data.first().copied().unwrap_or(0);
                 if n > 8 {
                     return Err(Some(BaseIoError::PdoMappingUnusable {
@@ -580,7 +597,7 @@ impl<B: CanBus> Cia402Base<B> {
                     d.phase = Phase::ReadEntry(1);
                 }
             }
-            (Step::Pdo(slot), Phase::ReadEntry(k), Ok(data)) => {
+            (Phase::ReadEntry(k), Ok(data)) => {
                 let d = &mut self.drives[i];
                 d.scratch[usize::from(k) - 1] = le_u32(data);
                 if k < d.scratch_len {
@@ -589,7 +606,6 @@ impl<B: CanBus> Cia402Base<B> {
                     self.finish_read_mapping(i, slot).map_err(Some)?;
                 }
             }
-            (Step::Mode | Step::TargetZero, _, Ok(_)) => self.next_step(i),
             _ => return Err(None),
         }
         Ok(())
