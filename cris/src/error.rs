@@ -19,8 +19,9 @@ use std::fmt;
 use crate::canopen::emcy::code_name;
 use crate::canopen::nmt::NmtState;
 use crate::canopen::sdo::error::SdoError;
-use crate::cia402::state::Statusword;
+use crate::cia402::state::{Statusword, object_name};
 use crate::link::SpecParseError;
+use crate::odrive::codec::{AxisErrors, Firmware, axis_state_name};
 use crate::world::WorldParseError;
 
 /// The class of a driver fault, as seen by the component lifecycle.
@@ -138,6 +139,71 @@ pub enum BaseIoError {
         /// The statusword.
         statusword: u16,
     },
+    /// CANopen: a PDO whose mapping is fixed (read back from the drive) does not carry an
+    /// object the base needs.
+    PdoMappingLacks {
+        /// The node id.
+        node: u8,
+        /// The mapping object (0x1600, 0x1A00...); for a missing TPDO object, 0x1A00.
+        pdo: u16,
+        /// The object that is missing.
+        object: u16,
+    },
+    /// CANopen: a mapping read back from the drive cannot be used: an entry that is not whole
+    /// bytes of at most 32 bits, more than 8 bytes, or (RPDO) an object the base cannot fill.
+    PdoMappingUnusable {
+        /// The node id.
+        node: u8,
+        /// The mapping object.
+        pdo: u16,
+        /// The entry (`index << 16 | sub << 8 | bits`).
+        entry: u32,
+    },
+    /// CANopen: a TPDO has no event timer (0x18xx:05) and SYNC is off: it would not be sent
+    /// periodically.
+    PdoNoEventTimer {
+        /// The node id.
+        node: u8,
+        /// The communication parameter object (0x1800...).
+        pdo: u16,
+    },
+    /// ODrive: the heartbeat reports an axis error (or, with firmware 0.5, an error flag of the
+    /// motor, encoder or controller).
+    AxisError {
+        /// The node id of the axis.
+        node: u8,
+        /// Axis_Error.
+        error: u32,
+        /// 0.5's error flags (bit 0 motor, 1 encoder, 2 controller).
+        flags: u8,
+        /// The firmware, whose table names the error bits.
+        fw: Firmware,
+    },
+    /// ODrive: the axis left closed-loop control by itself.
+    AxisStateLost {
+        /// The node id of the axis.
+        node: u8,
+        /// The axis state it reports.
+        state: u8,
+    },
+    /// ODrive: the axis did not report closed-loop control within the enable timeout.
+    ClosedLoopTimeout {
+        /// The node id of the axis.
+        node: u8,
+        /// The axis state it reports (0 if no heartbeat came).
+        state: u8,
+    },
+    /// ODrive: an enabled axis sends no encoder estimates.
+    EncoderTimeout {
+        /// The node id of the axis.
+        node: u8,
+    },
+    /// ODrive: a CANopen NMT frame (CAN id 0x000) is on the bus and an axis has node id 0, so
+    /// it takes that frame as its own command 0.
+    OdriveNodeZeroOnCanOpen {
+        /// The node id (0).
+        node: u8,
+    },
     /// CANopen: the node left NMT Operational by itself (it reports another state, or booted).
     NmtStateLost {
         /// The node id.
@@ -156,14 +222,23 @@ impl BaseIoError {
                 Fault::SafetyStop
             }
             BaseIoError::NoValidFrame | BaseIoError::ArmTimeout => Fault::Protocol,
-            BaseIoError::HeartbeatLost { .. } | BaseIoError::PdoTimeout { .. } => Fault::LinkLost,
+            BaseIoError::HeartbeatLost { .. }
+            | BaseIoError::PdoTimeout { .. }
+            | BaseIoError::EncoderTimeout { .. } => Fault::LinkLost,
+            BaseIoError::AxisError { .. } | BaseIoError::AxisStateLost { .. } => Fault::SafetyStop,
+            BaseIoError::ClosedLoopTimeout { .. } | BaseIoError::OdriveNodeZeroOnCanOpen { .. } => {
+                Fault::Protocol
+            }
             BaseIoError::Sdo {
                 error: SdoError::Timeout { .. },
                 ..
             } => Fault::LinkLost,
             BaseIoError::Sdo { .. }
             | BaseIoError::WrongDevice { .. }
-            | BaseIoError::EnableTimeout { .. } => Fault::Protocol,
+            | BaseIoError::EnableTimeout { .. }
+            | BaseIoError::PdoMappingLacks { .. }
+            | BaseIoError::PdoMappingUnusable { .. }
+            | BaseIoError::PdoNoEventTimer { .. } => Fault::Protocol,
             BaseIoError::DriveFault { .. }
             | BaseIoError::DriveStateLost { .. }
             | BaseIoError::NmtStateLost { .. } => Fault::SafetyStop,
@@ -245,6 +320,56 @@ impl fmt::Display for BaseIoError {
                 Fault::SafetyStop,
                 Statusword(*statusword)
             ),
+            BaseIoError::PdoMappingLacks { node, pdo, object } => write!(
+                f,
+                "{}: node {node}: the fixed mapping 0x{pdo:04X} does not carry 0x{object:04X} ({})",
+                Fault::Protocol,
+                object_name(*object)
+            ),
+            BaseIoError::PdoMappingUnusable { node, pdo, entry } => write!(
+                f,
+                "{}: node {node}: the fixed mapping 0x{pdo:04X} has the entry 0x{entry:08X} \
+                 (0x{:04X}:{:02X}, {} bits), which the base cannot use",
+                Fault::Protocol,
+                entry >> 16,
+                (entry >> 8) & 0xFF,
+                entry & 0xFF
+            ),
+            BaseIoError::PdoNoEventTimer { node, pdo } => write!(
+                f,
+                "{}: node {node}: 0x{pdo:04X} has no event timer (sub-index 5) and SYNC is off: \
+                 the TPDO would not be sent periodically (enable SYNC, e.g. `#sync=10`)",
+                Fault::Protocol
+            ),
+            BaseIoError::AxisError {
+                node,
+                error,
+                flags,
+                fw,
+            } => fmt_axis_error(f, *node, *error, *flags, *fw),
+            BaseIoError::AxisStateLost { node, state } => write!(
+                f,
+                "{}: axis {node} left closed-loop control (reports {})",
+                Fault::SafetyStop,
+                axis_state_name(*state)
+            ),
+            BaseIoError::ClosedLoopTimeout { node, state } => write!(
+                f,
+                "{}: axis {node} did not enter closed-loop control (reports {}; is it calibrated?)",
+                Fault::Protocol,
+                axis_state_name(*state)
+            ),
+            BaseIoError::EncoderTimeout { node } => write!(
+                f,
+                "{}: axis {node}: no encoder estimate within the timeout",
+                Fault::LinkLost
+            ),
+            BaseIoError::OdriveNodeZeroOnCanOpen { node } => write!(
+                f,
+                "{}: axis {node}: a CANopen NMT command (CAN id 0x000) is on the bus, which node 0 \
+                 takes as its command 0: give the axis another node id",
+                Fault::Protocol
+            ),
             BaseIoError::NmtStateLost { node, state } => match NmtState::from_code(*state) {
                 Some(NmtState::BootUp) => write!(
                     f,
@@ -264,6 +389,28 @@ impl fmt::Display for BaseIoError {
             },
         }
     }
+}
+
+/// [`BaseIoError::AxisError`]'s message.
+fn fmt_axis_error(
+    f: &mut fmt::Formatter<'_>,
+    node: u8,
+    error: u32,
+    flags: u8,
+    fw: Firmware,
+) -> fmt::Result {
+    write!(
+        f,
+        "{}: axis {node}: ODrive error {} (axis error 0x{error:X}, firmware {fw})",
+        Fault::SafetyStop,
+        AxisErrors { bits: error, fw }
+    )?;
+    for (bit, what) in [(1, "motor"), (2, "encoder"), (4, "controller")] {
+        if flags & bit != 0 {
+            write!(f, ", {what} error flag")?;
+        }
+    }
+    Ok(())
 }
 
 impl std::error::Error for BaseIoError {}
@@ -570,6 +717,24 @@ pub enum DeviceError {
         /// What is wrong.
         reason: String,
     },
+    /// Another process owns the device (one owner per device: the `lock` module).
+    #[error("{device}: in use by {owner}; one owner per device (lock {})", .lock.display())]
+    InUse {
+        /// The link string.
+        device: String,
+        /// Who holds it.
+        owner: Owner,
+        /// The lock that is held (a lock file, or `/proc/locks` for a tty's own lock).
+        lock: std::path::PathBuf,
+    },
+    /// The device's lock could not be taken (the runtime directory is unusable, ...).
+    #[error("{device}: cannot lock the device: {reason}")]
+    Lock {
+        /// The link string.
+        device: String,
+        /// What failed.
+        reason: String,
+    },
     /// A device or link string could not be parsed.
     #[error(transparent)]
     Spec(#[from] SpecParseError),
@@ -585,6 +750,25 @@ impl DeviceError {
             device: device.to_owned(),
             kind: r.kind,
             frame: HexBytes(r.bytes().to_vec()),
+        }
+    }
+}
+
+/// Who holds a device (see [`DeviceError::InUse`]).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Owner {
+    /// The owner's process id, when it could be found.
+    pub pid: Option<u32>,
+    /// Its command line (from `/proc/<pid>/cmdline`), when readable.
+    pub command: Option<String>,
+}
+
+impl std::fmt::Display for Owner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match (self.pid, &self.command) {
+            (Some(p), Some(c)) => write!(f, "pid {p} ({c})"),
+            (Some(p), None) => write!(f, "pid {p}"),
+            (None, _) => f.write_str("another process (its pid is not known)"),
         }
     }
 }

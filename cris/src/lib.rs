@@ -7,8 +7,11 @@ pub mod canopen;
 pub mod cia402;
 pub mod create2;
 pub mod error;
+pub mod kobuki;
 pub mod limit;
 pub mod link;
+pub mod lock;
+pub mod odrive;
 mod open;
 pub mod rng;
 pub mod rx_buffer;
@@ -31,4 +34,6 @@ pub use serial::SerialPort;
 pub use stats::LinkStats;
 pub use time::Timestamp;
 pub use traits::{Battery, Bumpers, Driver, MobileBase, Robot};
-pub use types::{BaseLimits, BatteryState, BumperState, Odometry, Pose2D, Twist, WheelSpeeds};
+pub use types::{
+    BaseLimits, BatteryState, BumperState, Odometry, Pose2D, Side, Twist, WheelSpeeds,
+};

@@ -205,22 +205,44 @@ fn python_canopen_drives_enable_move_stop_fault_and_recover() {
     }
 
     // A twist: straight, then an arc; then stop.
+    // (Waits for states, not times: the peer may lag on a loaded machine.)
+    let v = (0.2 / k).round() as i64;
+    let t0 = Instant::now();
     run(
         &mut drv,
-        Duration::from_millis(1500),
+        Duration::from_millis(500),
         Some(Twist::new(0.2, 0.0)),
     )
     .unwrap();
-    let s = state(&mut peer);
-    let v = (0.2 / k).round() as i64;
+    let mut s = state(&mut peer);
+    while (jnum(&s, 2, "target"), jnum(&s, 3, "target")) != (v, -v)
+        && t0.elapsed() < Duration::from_secs(30)
+    {
+        run(
+            &mut drv,
+            Duration::from_millis(100),
+            Some(Twist::new(0.2, 0.0)),
+        )
+        .unwrap();
+        s = state(&mut peer);
+    }
     assert_eq!(jnum(&s, 2, "target"), v);
     assert_eq!(jnum(&s, 3, "target"), -v, "the right drive is inverted");
-    run(
+    // On for 0.3 m: the left position wraps past i32::MAX (20 000 increments, 0.23 m, ahead).
+    run_until(
         &mut drv,
-        Duration::from_millis(1000),
+        Duration::from_secs(30),
+        Some(Twist::new(0.2, 0.0)),
+        "0.3 m straight",
+        |d| d.wheel_travel().0 > 0.3,
+    );
+    run_until(
+        &mut drv,
+        Duration::from_secs(30),
         Some(Twist::new(0.1, 0.5)),
-    )
-    .unwrap();
+        "an arc",
+        |d| d.odometry().pose.theta > 0.3,
+    );
     run_until(
         &mut drv,
         Duration::from_secs(10),
@@ -512,4 +534,428 @@ fn can_frame_io_does_not_allocate_per_frame() {
         "{allocs} allocations over {frames} CAN frames in {cycles} cycles"
     );
     assert!(drv.can_stats().rpdos_sent > 10);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Real object dictionaries: python-canopen LocalNodes built from EDS files.
+
+fn eds_file(name: &str) -> std::path::PathBuf {
+    python::peer_script(&format!("eds/{name}"))
+}
+
+/// Starts the two python-canopen drives of `eds` on end B of `cable`.
+fn eds_peer(py: &Path, cable: &PtyCable, eds: &Path) -> PyPeer {
+    let b = cable.b().display().to_string();
+    let e = eds.display().to_string();
+    let mut peer = PyPeer::spawn(py, "cia402_peer.py", &[&b, "--eds", &e]).unwrap();
+    peer.expect("READY ", Duration::from_secs(30));
+    peer
+}
+
+/// The target velocity of `side` for `twist`, in increments/s, as the base computes it.
+fn expected_target(cfg: &Cia402Config, twist: Twist, side: Side) -> i64 {
+    let w = cris::WheelSpeeds::from_twist(twist, cfg.wheel_base);
+    let (v, sign) = match side {
+        Side::Left => (w.left, if cfg.left_inverted { -1.0 } else { 1.0 }),
+        Side::Right => (w.right, if cfg.right_inverted { -1.0 } else { 1.0 }),
+    };
+    (v * sign / cfg.metres_per_count()).round() as i64
+}
+
+#[test]
+fn python_canopen_drives_without_rpdo_deadline_watch_the_masters_heartbeat() {
+    let Some(py) = python::require("CiA 402 base against python-canopen drives from an EDS") else {
+        return;
+    };
+    let eds = eds_file("opros-drive402-hb.eds");
+    let cable = PtyCable::new().unwrap();
+    let mut peer = eds_peer(&py, &cable, &eds);
+    // The consumer time is generous: a python peer on a loaded machine must never see a gap
+    // that long while the master lives.
+    let cfg = Cia402Config {
+        eds: Some(eds.clone()),
+        consumer_time: Duration::from_millis(1000),
+        ..relaxed()
+    };
+    let mut drv = open_base(cable.a(), cfg.clone());
+    run_until(&mut drv, Duration::from_secs(30), None, "enable", |d| {
+        d.is_enabled()
+    });
+    for side in [Side::Left, Side::Right] {
+        let d = drv.drive(side);
+        assert_eq!(d.name(), Some("opros EDS drive 402-hb"));
+        assert!(d.caps.rpdo_deadline_absent, "{:?}", d.caps);
+        assert_eq!(d.caps.consumer, Some((1, 1000)));
+        assert_eq!(
+            d.caps.host_watchdog(),
+            cris::cia402::HostWatchdog::Heartbeat
+        );
+    }
+    let s = state(&mut peer);
+    for node in [2u8, 3] {
+        assert_eq!(
+            s[node.to_string()]["rpdo1_deadline"],
+            serde_json::Value::Null
+        );
+        assert_eq!(
+            s[node.to_string()]["consumer"],
+            serde_json::json!([[1, 127, 1000]])
+        );
+    }
+    // Driven: the targets are exact for the commanded twist.
+    let twist = Twist::new(0.2, 0.3);
+    // The peer applies an RPDO on its own threads: wait until both drives run at the target.
+    let settled = |s: &serde_json::Value| {
+        [(2u8, Side::Left), (3, Side::Right)]
+            .into_iter()
+            .all(|(node, side)| {
+                let got = jnum(s, node, "target");
+                (got - expected_target(&cfg, twist, side)).abs() <= 1
+                    && jnum(s, node, "velocity") == got
+            })
+    };
+    let t0 = Instant::now();
+    run(&mut drv, Duration::from_millis(500), Some(twist)).unwrap();
+    let mut s = state(&mut peer);
+    while !settled(&s) && t0.elapsed() < Duration::from_secs(30) {
+        run(&mut drv, Duration::from_millis(100), Some(twist)).unwrap();
+        s = state(&mut peer);
+    }
+    for (node, side) in [(2u8, Side::Left), (3, Side::Right)] {
+        let want = expected_target(&cfg, twist, side);
+        let got = jnum(&s, node, "target");
+        assert!(
+            (got - want).abs() <= 1,
+            "node {node}: target {got}, expected {want}"
+        );
+        assert_eq!(jnum(&s, node, "velocity"), got, "{s}");
+        assert_eq!(jstr(&s, node, "state"), "Operation enabled");
+    }
+    // The master lives for two consumer times more: no consumer times out.
+    run(&mut drv, 2 * cfg.consumer_time, Some(twist)).unwrap();
+    let s = state(&mut peer);
+    for node in [2u8, 3] {
+        assert_eq!(jstr(&s, node, "state"), "Operation enabled", "{s}");
+        assert_eq!(
+            s[node.to_string()]["counters"]["consumer_timeouts"],
+            0,
+            "{s}"
+        );
+    }
+    // Released in order; the consumer entry is cleared, so the master's silence afterwards is
+    // no lost host.
+    drv.shutdown().unwrap();
+    std::thread::sleep(Duration::from_millis(2500));
+    let s = quit(peer);
+    for node in [2u8, 3] {
+        assert_eq!(jstr(&s, node, "state"), "Ready to switch on", "{s}");
+        assert_eq!(jnum(&s, node, "nmt"), 127);
+        assert_eq!(jnum(&s, node, "target"), 0);
+        assert_eq!(s[node.to_string()]["consumer"], serde_json::json!([]));
+        assert_eq!(
+            s[node.to_string()]["counters"]["consumer_timeouts"],
+            0,
+            "the consumer never timed out: {s}"
+        );
+    }
+    let c = drv.can_stats();
+    assert!(c.master_heartbeats > 10, "{c}");
+    println!("python EDS drives: CANopen {c}");
+}
+
+#[test]
+fn python_canopen_drives_with_fixed_mappings_and_sync() {
+    let Some(py) = python::require("CiA 402 base against python-canopen drives with fixed PDOs")
+    else {
+        return;
+    };
+    let eds = eds_file("opros-drive402-fixed.eds");
+    let cable = PtyCable::new().unwrap();
+    let mut peer = eds_peer(&py, &cable, &eds);
+    // The TPDOs of this drive have no event timer: without SYNC the bring-up names that.
+    let cfg = Cia402Config {
+        eds: Some(eds.clone()),
+        consumer_time: Duration::from_millis(1000),
+        ..relaxed()
+    };
+    let mut drv = open_base(cable.a(), cfg.clone());
+    let e = run_until_fault(&mut drv, Duration::from_secs(30), None);
+    assert_eq!(
+        e,
+        BaseIoError::PdoNoEventTimer {
+            node: 2,
+            pdo: 0x1800
+        },
+        "{e}"
+    );
+    drop(drv);
+    let cfg = Cia402Config {
+        sync_period: Duration::from_millis(20),
+        ..cfg
+    };
+    let mut drv = open_base(cable.a(), cfg.clone());
+    run_until(&mut drv, Duration::from_secs(30), None, "enable", |d| {
+        d.is_enabled()
+    });
+    let caps = drv.drive(Side::Left).caps;
+    assert_eq!(caps.fixed_mapping, [true, true, true], "{caps:?}");
+    assert!(caps.velocity_measured, "0x606C in the fixed TPDO1");
+    let twist = Twist::new(-0.15, 0.2);
+    let settled = |s: &serde_json::Value, drv: &Cia402Base| {
+        (drv.odometry().twist.linear + 0.15).abs() < 0.01
+            && [(2u8, Side::Left), (3, Side::Right)]
+                .into_iter()
+                .all(|(node, side)| {
+                    (jnum(s, node, "target") - expected_target(&cfg, twist, side)).abs() <= 1
+                        && s[node.to_string()]["counters"]["syncs"]
+                            .as_u64()
+                            .unwrap_or(0)
+                            > 20
+                })
+    };
+    let t0 = Instant::now();
+    run(&mut drv, Duration::from_millis(500), Some(twist)).unwrap();
+    let mut s = state(&mut peer);
+    while !settled(&s, &drv) && t0.elapsed() < Duration::from_secs(30) {
+        run(&mut drv, Duration::from_millis(100), Some(twist)).unwrap();
+        s = state(&mut peer);
+    }
+    for (node, side) in [(2u8, Side::Left), (3, Side::Right)] {
+        let want = expected_target(&cfg, twist, side);
+        let got = jnum(&s, node, "target");
+        assert!(
+            (got - want).abs() <= 1,
+            "node {node}: target {got}, expected {want}"
+        );
+        assert!(s[node.to_string()]["counters"]["syncs"].as_u64().unwrap() > 20);
+    }
+    let v = drv.odometry().twist;
+    assert!((v.linear + 0.15).abs() < 0.01, "velocity from TPDO1: {v:?}");
+    drv.shutdown().unwrap();
+    let s = quit(peer);
+    assert_eq!(jstr(&s, 2, "state"), "Ready to switch on");
+}
+
+#[test]
+fn python_canopen_drives_from_a_shipped_eds() {
+    // e35.eds of python-canopen's distribution: a CiA 402 servo with neither an RPDO deadline
+    // nor a heartbeat consumer, its RPDO synchronous by default (transmission type 1).
+    let Some(e35) = python::canopen_sdist_file("a shipped EDS", "examples/eds/e35.eds") else {
+        return;
+    };
+    let Some(py) = python::require("CiA 402 base against python-canopen drives from e35.eds")
+    else {
+        return;
+    };
+    let cable = PtyCable::new().unwrap();
+    let mut peer = eds_peer(&py, &cable, &e35);
+    let cfg = Cia402Config {
+        eds: Some(e35.clone()),
+        ..relaxed()
+    };
+    let mut drv = open_base(cable.a(), cfg.clone());
+    run_until(&mut drv, Duration::from_secs(30), None, "enable", |d| {
+        d.is_enabled()
+    });
+    let caps = drv.drive(Side::Left).caps;
+    assert_eq!(
+        caps.host_watchdog(),
+        cris::cia402::HostWatchdog::None,
+        "{caps:?}"
+    );
+    assert_eq!(
+        caps.consumer_missing, None,
+        "known from the EDS: nothing asked"
+    );
+    assert!(caps.rpdo_deadline_absent);
+    let twist = Twist::new(0.1, 0.0);
+    run(&mut drv, Duration::from_millis(1000), Some(twist)).unwrap();
+    let s = state(&mut peer);
+    assert_eq!(
+        jnum(&s, 2, "target"),
+        expected_target(&cfg, twist, Side::Left)
+    );
+    assert_eq!(drv.can_stats().sdo_aborts, 0, "{}", drv.can_stats());
+    drv.shutdown().unwrap();
+    quit(peer);
+}
+
+// ---------------------------------------------------------------------------------------------
+// The host dies: `kill -9` of the master process while python-canopen drives watch its heartbeat.
+
+/// The environment variable that makes [`kill_9_master`] a master: the pty path of its end of
+/// the cable.
+const MASTER_LINK: &str = "OPROS_TEST_CIA402_MASTER_LINK";
+/// The consumer time the master configures in the drives for this test \[ms\].
+const KILL_CONSUMER_MS: u64 = 1000;
+
+fn kill_9_config(eds: &Path) -> Cia402Config {
+    Cia402Config {
+        eds: Some(eds.to_owned()),
+        consumer_time: Duration::from_millis(KILL_CONSUMER_MS),
+        ..relaxed()
+    }
+}
+
+const KILL_TWIST: Twist = Twist {
+    linear: 0.2,
+    angular: -0.3,
+};
+
+/// The master process of [`python_canopen_drives_stop_by_themselves_after_kill_9_of_the_master`]
+/// (run by it, in a process of its own): enables the drives on the pty named by
+/// `OPROS_TEST_CIA402_MASTER_LINK`, prints `MASTER ENABLED`, then drives until it is killed.
+#[test]
+#[ignore = "the master process of the kill -9 test, which runs it"]
+fn kill_9_master() {
+    let link = std::env::var_os(MASTER_LINK).expect("OPROS_TEST_CIA402_MASTER_LINK");
+    let eds = eds_file("opros-drive402-hb.eds");
+    let mut drv = open_base(Path::new(&link), kill_9_config(&eds));
+    run_until(&mut drv, Duration::from_secs(60), None, "enable", |d| {
+        d.is_enabled()
+    });
+    println!("MASTER ENABLED");
+    loop {
+        if let Err(e) = step(&mut drv, Some(KILL_TWIST)) {
+            // Printed on stderr: the test reports it if the master ends before it is killed.
+            panic!(
+                "master: {}",
+                drv.fault_report().map_or(e.to_string(), |r| r.to_string())
+            );
+        }
+    }
+}
+
+#[test]
+fn python_canopen_drives_stop_by_themselves_after_kill_9_of_the_master() {
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    let Some(py) = python::require("CiA 402 drives watching the heartbeat of a killed master")
+    else {
+        return;
+    };
+    let eds = eds_file("opros-drive402-hb.eds");
+    let cfg = kill_9_config(&eds);
+    let cable = PtyCable::new().unwrap();
+    let mut peer = eds_peer(&py, &cable, &eds);
+    // The master: this test binary again, running only `kill_9_master`.
+    let mut master = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "cia402_pty::kill_9_master", "--ignored"])
+        .args(["--nocapture", "--test-threads=1"])
+        .env(MASTER_LINK, cable.a())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = nix::unistd::Pid::from_raw(i32::try_from(master.id()).unwrap());
+    let stdout = master.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    // Reads the master's stdout to the end (a full pipe would stall its heartbeat).
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            // libtest prints `test NAME ... ` before it, on the same line.
+            if line.ends_with("MASTER ENABLED") {
+                let _ = tx.send(());
+            }
+        }
+    });
+    if rx.recv_timeout(Duration::from_secs(90)).is_err() {
+        let _ = master.kill();
+        let out = master.wait_with_output().unwrap();
+        panic!(
+            "the master did not enable the drives:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // Driven by a live master: targets exact, the consumer configured, no timeout, while the
+    // master lives for at least three consumer times of the drives' own clock.
+    let want = |side| expected_target(&cfg, KILL_TWIST, side);
+    let driven = |s: &serde_json::Value| {
+        [(2u8, Side::Left), (3, Side::Right)]
+            .into_iter()
+            .all(|(node, side)| (jnum(s, node, "target") - want(side)).abs() <= 1)
+    };
+    let t0 = Instant::now();
+    let mut s = state(&mut peer);
+    while !driven(&s) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "targets {} and {}, expected {} and {}",
+            jnum(&s, 2, "target"),
+            jnum(&s, 3, "target"),
+            want(Side::Left),
+            want(Side::Right)
+        );
+        std::thread::sleep(Duration::from_millis(20));
+        s = state(&mut peer);
+    }
+    let alive_since = Instant::now();
+    let mut polls = 0;
+    while alive_since.elapsed() < Duration::from_millis(3 * KILL_CONSUMER_MS) || polls < 10 {
+        for node in [2u8, 3] {
+            let n = &s[node.to_string()];
+            assert_eq!(
+                n["consumer"],
+                serde_json::json!([[1, 127, KILL_CONSUMER_MS]])
+            );
+            assert_eq!(n["counters"]["consumer_timeouts"], 0, "master alive: {s}");
+            assert_eq!(jstr(&s, node, "state"), "Operation enabled", "{s}");
+        }
+        assert!(driven(&s), "{s}");
+        assert_eq!(
+            master.try_wait().unwrap(),
+            None,
+            "the master ended by itself"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+        s = state(&mut peer);
+        polls += 1;
+    }
+    // kill -9: no shutdown, no last frame; only the drives' consumers can notice.
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
+    let status = master.wait().unwrap();
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(status.signal(), Some(9), "{status}");
+    let t0 = Instant::now();
+    let timed_out = |s: &serde_json::Value| {
+        [2u8, 3].into_iter().all(|node| {
+            s[node.to_string()]["counters"]["consumer_timeouts"] != 0
+                // Quick stop active, then Switch on disabled at the drive's next step.
+                && jstr(s, node, "state") == "Switch on disabled"
+        })
+    };
+    let mut s = state(&mut peer);
+    while !timed_out(&s) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no consumer timeout after the master was killed: {s}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+        s = state(&mut peer);
+    }
+    let s = quit(peer);
+    for node in [2u8, 3] {
+        let n = &s[node.to_string()];
+        let silence = n["consumer_silence_ms"].as_f64().unwrap();
+        // The drive reacted on its consumer time (0x1016), not earlier (a live master is never
+        // silent that long, above) and not on anything else: 0x6007 = 3, quick stop.
+        assert!(
+            silence > KILL_CONSUMER_MS as f64,
+            "silence {silence} ms: {s}"
+        );
+        assert_eq!(n["counters"]["consumer_timeouts"], 1, "{s}");
+        assert_eq!(jstr(&s, node, "state"), "Switch on disabled", "{s}");
+        assert_eq!(jnum(&s, node, "velocity"), 0, "{s}");
+        assert_eq!(jnum(&s, node, "nmt"), 127, "pre-operational: {s}");
+        assert!(
+            n["emcy_log"]
+                .as_array()
+                .is_some_and(|l| l.contains(&serde_json::json!(0x8130))),
+            "EMCY 0x8130 (heartbeat consumer timeout): {s}"
+        );
+        println!(
+            "node {node}: consumer timeout {silence:.0} ms after the killed master's last \
+             heartbeat (consumer time {KILL_CONSUMER_MS} ms)"
+        );
+    }
 }

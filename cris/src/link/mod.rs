@@ -18,267 +18,30 @@
 //! per motor revolution), `gear` (motor revolutions per wheel revolution), `wheel` (wheel
 //! diameter, m), `base` (wheel base, m), `max_speed` (wheel speed limit, m/s), `bitrate` (CAN
 //! bitrate of an slcan adapter, bit/s), `invert` (`left`, `right`, `both`, `none`: drives whose
-//! positive direction drives the wheel backwards). A path cannot contain `#`. `odrive:...`
-//! parses but is not supported yet.
+//! positive direction drives the wheel backwards), `master`, `heartbeat`, `consumer` (the
+//! master's node id, its heartbeat period and the drives' consumer time, ms), `sync`, `sync_tx`
+//! (SYNC period, ms, and the TPDOs' transmission type), `eds` (the drives' EDS file). Two ODrive
+//! axes: `odrive:<CAN link>#left=0,right=1` ([`OdriveOptions`]: `left`, `right` (node ids
+//! 0..63), `fw` (`0.5` or `0.6`), `gear`, `wheel`, `base`, `max_speed`, `ramp`, `bitrate`,
+//! `invert`, `shared=canopen`, `timeout` (ms), `enable` (ms)). A Kobuki:
+//! `kobuki:serial:/dev/ttyUSB0@115200` or `kobuki:/dev/ttyUSB0`. A path cannot contain `#`.
+
+mod base;
+mod odrive;
+
+pub use base::{DEFAULT_BAUD, Invert, Link, STANDARD_BAUDS, SpecParseError};
+use base::{can_bitrate, invert_of, parse_link, parse_path_baud};
+
+use odrive::parse_odrive;
+pub use odrive::{OdriveOptions, OdriveSpec};
 
 use std::fmt;
 use std::path::PathBuf;
 use std::str::FromStr;
 
-/// The default serial baud rate (the Create 2's).
-pub const DEFAULT_BAUD: u32 = 115_200;
-
-/// Baud rates a serial link accepts.
-pub const STANDARD_BAUDS: [u32; 17] = [
-    1200, 2400, 4800, 9600, 19_200, 38_400, 57_600, 115_200, 230_400, 460_800, 500_000, 576_000,
-    921_600, 1_000_000, 1_500_000, 2_000_000, 3_000_000,
-];
-
-/// A parse error in a link or device string, with the 1-based column of the offending part.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("`{input}`, column {column}: {message}")]
-pub struct SpecParseError {
-    /// The whole string.
-    pub input: String,
-    /// 1-based column (in characters) where the problem starts.
-    pub column: usize,
-    /// What is wrong.
-    pub message: String,
-}
-
-impl SpecParseError {
-    fn new(input: &str, byte_offset: usize, message: impl Into<String>) -> Self {
-        let column = input
-            .char_indices()
-            .take_while(|(i, _)| *i < byte_offset)
-            .count()
-            + 1;
-        SpecParseError {
-            input: input.to_owned(),
-            column,
-            message: message.into(),
-        }
-    }
-}
-
-/// How bytes reach a device.
-#[derive(Clone, Debug, PartialEq, Eq, Hash)]
-pub enum Link {
-    /// No link: the simulated base.
-    Sim,
-    /// A serial tty, raw 8N1.
-    Serial {
-        /// Device path, e.g. `/dev/ttyUSB0`.
-        path: PathBuf,
-        /// Baud rate.
-        baud: u32,
-    },
-    /// CAN over an slcan (Lawicel) serial adapter ([`crate::can::SlcanBus`]).
-    Slcan {
-        /// Device path of the adapter.
-        path: PathBuf,
-        /// Serial baud rate of the adapter.
-        baud: u32,
-    },
-    /// A SocketCAN interface ([`crate::can::SocketCanBus`]).
-    SocketCan {
-        /// Interface name, e.g. `can0`.
-        interface: String,
-    },
-}
-
-impl Link {
-    /// Parses a link string.
-    pub fn parse(s: &str) -> Result<Link, SpecParseError> {
-        parse_link(s, s, 0)
-    }
-
-    /// Whether a driver can open this link kind (all kinds have a byte link or a bus).
-    pub fn is_supported(&self) -> bool {
-        true
-    }
-
-    /// Whether this is a CAN link (`slcan:` or `socketcan:`).
-    pub fn is_can(&self) -> bool {
-        matches!(self, Link::Slcan { .. } | Link::SocketCan { .. })
-    }
-}
-
-impl FromStr for Link {
-    type Err = SpecParseError;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Link::parse(s)
-    }
-}
-
-impl fmt::Display for Link {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Link::Sim => f.write_str("sim"),
-            Link::Serial { path, baud } => write!(f, "serial:{}@{baud}", path.display()),
-            Link::Slcan { path, baud } => write!(f, "slcan:{}@{baud}", path.display()),
-            Link::SocketCan { interface } => write!(f, "socketcan:{interface}"),
-        }
-    }
-}
-
-/// Parses the part of `whole` starting at byte `at` as a link string.
-fn parse_link(whole: &str, s: &str, at: usize) -> Result<Link, SpecParseError> {
-    let s_trim = s.trim_end();
-    if s_trim.trim_start().is_empty() {
-        return Err(SpecParseError::new(
-            whole,
-            at,
-            "empty link string (expected `sim`, `serial:<path>[@baud]`, `slcan:<path>[@baud]` \
-             or `socketcan:<interface>`)",
-        ));
-    }
-    let lead = s_trim.len() - s_trim.trim_start().len();
-    let s = s_trim.trim_start();
-    let at = at + lead;
-    if s == "sim" {
-        return Ok(Link::Sim);
-    }
-    let Some((scheme, rest)) = s.split_once(':') else {
-        if s.starts_with('/') {
-            return Err(SpecParseError::new(
-                whole,
-                at,
-                format!("missing link scheme; write `serial:{s}`"),
-            ));
-        }
-        return Err(SpecParseError::new(
-            whole,
-            at,
-            format!(
-                "unknown link `{s}` (expected `sim`, `serial:<path>[@baud]`, \
-                 `slcan:<path>[@baud]` or `socketcan:<interface>`)"
-            ),
-        ));
-    };
-    let rest_at = at + scheme.len() + 1;
-    match scheme {
-        "serial" | "slcan" => {
-            let (path, baud) = parse_path_baud(whole, rest, rest_at)?;
-            Ok(if scheme == "serial" {
-                Link::Serial { path, baud }
-            } else {
-                Link::Slcan { path, baud }
-            })
-        }
-        "socketcan" => {
-            if rest.is_empty() {
-                return Err(SpecParseError::new(
-                    whole,
-                    rest_at,
-                    "missing interface name after `socketcan:` (e.g. `socketcan:can0`)",
-                ));
-            }
-            if rest.len() > 15
-                || !rest
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.')
-            {
-                return Err(SpecParseError::new(
-                    whole,
-                    rest_at,
-                    format!(
-                        "`{rest}` is not a network interface name (at most 15 characters: letters, digits, `_-.`)"
-                    ),
-                ));
-            }
-            Ok(Link::SocketCan {
-                interface: rest.to_owned(),
-            })
-        }
-        other => Err(SpecParseError::new(
-            whole,
-            at,
-            format!(
-                "unknown link scheme `{other}` (expected `serial`, `slcan`, `socketcan` or `sim`)"
-            ),
-        )),
-    }
-}
-
-fn parse_path_baud(whole: &str, rest: &str, at: usize) -> Result<(PathBuf, u32), SpecParseError> {
-    let (path, baud) = match rest.rsplit_once('@') {
-        Some((p, b)) => {
-            let b_at = at + p.len() + 1;
-            let baud: u32 = b.parse().map_err(|_| {
-                SpecParseError::new(
-                    whole,
-                    b_at,
-                    format!("`{b}` is not a baud rate (a whole number such as 115200)"),
-                )
-            })?;
-            if !STANDARD_BAUDS.contains(&baud) {
-                return Err(SpecParseError::new(
-                    whole,
-                    b_at,
-                    format!("unsupported baud rate {baud} (supported: {STANDARD_BAUDS:?})"),
-                ));
-            }
-            (p, baud)
-        }
-        None => (rest, DEFAULT_BAUD),
-    };
-    if path.is_empty() {
-        return Err(SpecParseError::new(
-            whole,
-            at,
-            "missing device path (e.g. `/dev/ttyUSB0`)",
-        ));
-    }
-    if !path.starts_with('/') {
-        return Err(SpecParseError::new(
-            whole,
-            at,
-            format!("device path `{path}` is not absolute (e.g. `/dev/ttyUSB0`)"),
-        ));
-    }
-    Ok((PathBuf::from(path), baud))
-}
-
-/// Which wheels' drives count backwards (their positive direction drives the robot back).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-pub enum Invert {
-    /// Neither.
-    #[default]
-    None,
-    /// The left drive.
-    Left,
-    /// The right drive (the usual case for mirrored motors).
-    Right,
-    /// Both drives.
-    Both,
-}
-
-impl Invert {
-    /// (left inverted, right inverted).
-    pub fn sides(self) -> (bool, bool) {
-        match self {
-            Invert::None => (false, false),
-            Invert::Left => (true, false),
-            Invert::Right => (false, true),
-            Invert::Both => (true, true),
-        }
-    }
-
-    fn name(self) -> &'static str {
-        match self {
-            Invert::None => "none",
-            Invert::Left => "left",
-            Invert::Right => "right",
-            Invert::Both => "both",
-        }
-    }
-}
-
 /// The options of a `cia402:` device string (after `#`); unset options keep the values of
 /// the driver configuration ([`crate::cia402::Cia402Config`]).
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct Cia402Options {
     /// `left=`: node id of the left wheel's drive.
     pub left: Option<u8>,
@@ -298,21 +61,43 @@ pub struct Cia402Options {
     pub bitrate: Option<u32>,
     /// `invert=`: drives that count backwards.
     pub invert: Option<Invert>,
+    /// `master=`: the master's node id (its heartbeat's COB-ID is 0x700 + it).
+    pub master: Option<u8>,
+    /// `heartbeat=`: the master's heartbeat period \[ms\] (0: none).
+    pub heartbeat_ms: Option<u16>,
+    /// `consumer=`: the consumer time written to the drives' 0x1016 \[ms\].
+    pub consumer_ms: Option<u16>,
+    /// `sync=`: the SYNC period \[ms\] (0: no SYNC; otherwise the PDOs are synchronous).
+    pub sync_ms: Option<u16>,
+    /// `sync_tx=`: the TPDOs' transmission type with SYNC (every n-th SYNC, 1..240).
+    pub sync_tx: Option<u8>,
+    /// `eds=`: the drives' EDS or DCF file.
+    pub eds: Option<PathBuf>,
 }
 
 impl Cia402Options {
     fn key(&self) -> impl PartialEq + std::hash::Hash + '_ {
         let b = |v: Option<f64>| v.map(f64::to_bits);
         (
-            self.left,
-            self.right,
-            self.counts_per_rev,
-            b(self.gear_ratio),
-            b(self.wheel_diameter),
-            b(self.wheel_base),
-            b(self.max_wheel_speed),
-            self.bitrate,
-            self.invert,
+            (
+                self.left,
+                self.right,
+                self.counts_per_rev,
+                b(self.gear_ratio),
+                b(self.wheel_diameter),
+                b(self.wheel_base),
+                b(self.max_wheel_speed),
+                self.bitrate,
+                self.invert,
+            ),
+            (
+                self.master,
+                self.heartbeat_ms,
+                self.consumer_ms,
+                self.sync_ms,
+                self.sync_tx,
+                self.eds.as_deref(),
+            ),
         )
     }
 
@@ -370,6 +155,24 @@ impl fmt::Display for Cia402Options {
         }
         if let Some(v) = self.invert {
             item(f, "invert", &v.name())?;
+        }
+        if let Some(v) = self.master {
+            item(f, "master", &v)?;
+        }
+        if let Some(v) = self.heartbeat_ms {
+            item(f, "heartbeat", &v)?;
+        }
+        if let Some(v) = self.consumer_ms {
+            item(f, "consumer", &v)?;
+        }
+        if let Some(v) = self.sync_ms {
+            item(f, "sync", &v)?;
+        }
+        if let Some(v) = self.sync_tx {
+            item(f, "sync_tx", &v)?;
+        }
+        if let Some(v) = &self.eds {
+            item(f, "eds", &v.display())?;
         }
         Ok(())
     }
@@ -470,6 +273,15 @@ fn parse_option(
             _ => Err(err(format!("node id `{v}` is not in 1..127"))),
         }
     };
+    let millis = |v: &str, zero: bool| -> Result<u16, SpecParseError> {
+        match v.strip_suffix("ms").unwrap_or(v).parse::<u16>() {
+            Ok(n) if zero || n > 0 => Ok(n),
+            _ => Err(err(format!(
+                "`{v}` is not a time in ms ({}..65535)",
+                if zero { 0 } else { 1 }
+            ))),
+        }
+    };
     let dup = |set: bool| {
         if set {
             Err(SpecParseError::new(
@@ -519,30 +331,45 @@ fn parse_option(
         }
         "bitrate" => {
             dup(o.bitrate.is_some())?;
-            let b = value
-                .parse::<u32>()
-                .ok()
-                .filter(|b| crate::can::slcan::Bitrate::from_bps(*b).is_some());
-            o.bitrate = Some(b.ok_or_else(|| {
-                err(format!(
-                    "`{value}` is not a CAN bitrate (10000, 20000, 50000, 100000, 125000, \
-                     250000, 500000, 800000, 1000000)"
-                ))
-            })?);
+            o.bitrate = Some(can_bitrate(value).map_err(err)?);
         }
         "invert" => {
             dup(o.invert.is_some())?;
-            o.invert = Some(match value {
-                "none" => Invert::None,
-                "left" => Invert::Left,
-                "right" => Invert::Right,
-                "both" => Invert::Both,
+            o.invert = Some(invert_of(value).map_err(err)?);
+        }
+        "master" => {
+            dup(o.master.is_some())?;
+            o.master = Some(node(value)?);
+        }
+        "heartbeat" => {
+            dup(o.heartbeat_ms.is_some())?;
+            o.heartbeat_ms = Some(millis(value, true)?);
+        }
+        "consumer" => {
+            dup(o.consumer_ms.is_some())?;
+            o.consumer_ms = Some(millis(value, false)?);
+        }
+        "sync" => {
+            dup(o.sync_ms.is_some())?;
+            o.sync_ms = Some(millis(value, true)?);
+        }
+        "sync_tx" => {
+            dup(o.sync_tx.is_some())?;
+            o.sync_tx = Some(match value.parse::<u8>() {
+                Ok(n) if (1..=240).contains(&n) => n,
                 _ => {
                     return Err(err(format!(
-                        "`{value}` is not `left`, `right`, `both` or `none`"
+                        "`{value}` is not a synchronous transmission type (1..240: every n-th SYNC)"
                     )));
                 }
             });
+        }
+        "eds" => {
+            dup(o.eds.is_some())?;
+            if value.is_empty() {
+                return Err(err("missing EDS file name after `eds=`".into()));
+            }
+            o.eds = Some(PathBuf::from(value));
         }
         other => {
             return Err(SpecParseError::new(
@@ -550,7 +377,7 @@ fn parse_option(
                 at,
                 format!(
                     "unknown option `{other}` (expected left, right, cpr, gear, wheel, base, \
-                     max_speed, bitrate, invert)"
+                     max_speed, bitrate, invert, master, heartbeat, consumer, sync, sync_tx, eds)"
                 ),
             ));
         }
@@ -567,8 +394,10 @@ pub enum DeviceSpec {
     Create2(Link),
     /// A pair of CiA 402 drives (left and right wheel) over a CAN link.
     Cia402(Cia402Spec),
-    /// An ODrive over CAN. Parsed; no driver yet.
-    ODrive(Link),
+    /// Two ODrive axes (left and right wheel) over CAN Simple.
+    ODrive(OdriveSpec),
+    /// A Kobuki (TurtleBot 2) base over a serial link.
+    Kobuki(Link),
 }
 
 impl DeviceSpec {
@@ -591,13 +420,17 @@ impl DeviceSpec {
                 s,
                 lead,
                 format!(
-                    "unknown device `{t}` (expected `sim`, `create2:<link>`, `cia402:<link>` or `odrive:<link>`)"
+                    "unknown device `{t}` (expected `sim`, `create2:<link>`, `kobuki:<link>`, \
+                     `cia402:<link>` or `odrive:<link>`)"
                 ),
             ));
         };
         let rest_at = lead + kind.len() + 1;
         if kind == "cia402" {
             return parse_cia402(s, rest, rest_at).map(DeviceSpec::Cia402);
+        }
+        if kind == "odrive" {
+            return parse_odrive(s, rest, rest_at).map(DeviceSpec::ODrive);
         }
         let link = if rest.starts_with('/') {
             let (path, baud) = parse_path_baud(s, rest, rest_at)?;
@@ -614,12 +447,20 @@ impl DeviceSpec {
                     format!("the Create 2 needs a serial link, not `{other}`"),
                 )),
             },
-            "odrive" => Ok(DeviceSpec::ODrive(link)),
+            "kobuki" => match link {
+                Link::Serial { .. } => Ok(DeviceSpec::Kobuki(link)),
+                other => Err(SpecParseError::new(
+                    s,
+                    rest_at,
+                    format!("the Kobuki needs a serial link, not `{other}`"),
+                )),
+            },
             other => Err(SpecParseError::new(
                 s,
                 lead,
                 format!(
-                    "unknown device kind `{other}` (expected `sim`, `create2`, `cia402` or `odrive`)"
+                    "unknown device kind `{other}` (expected `sim`, `create2`, `kobuki`, \
+                     `cia402` or `odrive`)"
                 ),
             )),
         }
@@ -629,8 +470,9 @@ impl DeviceSpec {
     pub fn link(&self) -> &Link {
         match self {
             DeviceSpec::Sim => &Link::Sim,
-            DeviceSpec::Create2(l) | DeviceSpec::ODrive(l) => l,
+            DeviceSpec::Create2(l) | DeviceSpec::Kobuki(l) => l,
             DeviceSpec::Cia402(c) => &c.link,
+            DeviceSpec::ODrive(o) => &o.link,
         }
     }
 }
@@ -649,7 +491,8 @@ impl fmt::Display for DeviceSpec {
             DeviceSpec::Sim => f.write_str("sim"),
             DeviceSpec::Create2(l) => write!(f, "create2:{l}"),
             DeviceSpec::Cia402(c) => write!(f, "cia402:{c}"),
-            DeviceSpec::ODrive(l) => write!(f, "odrive:{l}"),
+            DeviceSpec::ODrive(o) => write!(f, "odrive:{o}"),
+            DeviceSpec::Kobuki(l) => write!(f, "kobuki:{l}"),
         }
     }
 }
@@ -831,5 +674,59 @@ mod tests {
         assert!(e.message.contains("need a CAN link"), "{e}");
         let e = DeviceSpec::parse("cia402:socketcan:can#0").unwrap_err();
         assert!(e.message.contains("not `key=value`"), "{e}");
+    }
+
+    #[test]
+    fn odrive_kobuki_and_cia402_master_options() {
+        let all = "odrive:socketcan:can0#left=3,right=4,fw=0.5,gear=9.5,wheel=0.2,base=0.5,\
+                   max_speed=2,bitrate=500000,invert=left,shared=canopen,ramp=20,timeout=800,enable=9000";
+        let d = DeviceSpec::parse(all).unwrap();
+        let DeviceSpec::ODrive(o) = &d else { panic!() };
+        assert_eq!((o.options.left, o.options.right), (Some(3), Some(4)));
+        assert_eq!(o.options.firmware, Some(crate::odrive::Firmware::V05));
+        assert_eq!(o.options.shared_with_canopen, Some(true));
+        assert_eq!(o.options.timeout_ms, Some(800));
+        assert_eq!(o.options.enable_ms, Some(9000));
+        assert_eq!(d.to_string(), all, "round trip");
+        let d = DeviceSpec::parse("odrive:/dev/ttyACM0#left=0,right=1").unwrap();
+        assert_eq!(
+            d.to_string(),
+            "odrive:slcan:/dev/ttyACM0@115200#left=0,right=1"
+        );
+        let e = DeviceSpec::parse("odrive:socketcan:can0#left=64").unwrap_err();
+        assert!(e.message.contains("not in 0..63"), "{e}");
+        let e = DeviceSpec::parse("odrive:socketcan:can0#fw=0.4").unwrap_err();
+        assert!(e.message.contains("not a firmware version"), "{e}");
+        let e = DeviceSpec::parse("odrive:serial:/dev/x").unwrap_err();
+        assert!(e.message.contains("needs a CAN link"), "{e}");
+        let e = DeviceSpec::parse("odrive:socketcan:can0#left=1,right=1").unwrap_err();
+        assert!(e.message.contains("same axis (1)"), "{e}");
+        assert_eq!(
+            DeviceSpec::parse("kobuki:/dev/ttyUSB0")
+                .unwrap()
+                .to_string(),
+            "kobuki:serial:/dev/ttyUSB0@115200"
+        );
+        let e = DeviceSpec::parse("kobuki:socketcan:can0").unwrap_err();
+        assert!(e.message.contains("the Kobuki needs a serial link"), "{e}");
+        let c = "cia402:socketcan:can0#left=2,right=3,master=100,heartbeat=50,consumer=200,sync=10,\
+                 sync_tx=2,eds=/etc/opros/drive.eds";
+        let d = DeviceSpec::parse(c).unwrap();
+        assert_eq!(d.to_string(), c, "round trip");
+        let DeviceSpec::Cia402(s) = &d else { panic!() };
+        let cfg = crate::cia402::Cia402Config::default().with_options(&s.options);
+        assert_eq!(cfg.master_node, 100);
+        assert_eq!(cfg.master_heartbeat, std::time::Duration::from_millis(50));
+        assert_eq!(cfg.consumer_time, std::time::Duration::from_millis(200));
+        assert_eq!(cfg.sync_period, std::time::Duration::from_millis(10));
+        assert_eq!(cfg.sync_tx_every, 2);
+        assert_eq!(
+            cfg.eds.as_deref(),
+            Some(std::path::Path::new("/etc/opros/drive.eds"))
+        );
+        let e = DeviceSpec::parse("cia402:socketcan:can0#sync_tx=241").unwrap_err();
+        assert!(e.message.contains("1..240"), "{e}");
+        let e = DeviceSpec::parse("cia402:socketcan:can0#consumer=0").unwrap_err();
+        assert!(e.message.contains("not a time in ms (1..65535)"), "{e}");
     }
 }
