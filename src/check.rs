@@ -1,10 +1,15 @@
-//! `opros check FILE`: loads any OPRoS profile with everything it references and checks it.
+//! `opros check FILE`: loads any OPRoS profile with everything it references and validates it
+//! as `opros run` would ([`crate::validate`]: the same function, so the same messages).
 //!
 //! On success it prints the warnings and what will run (nodes, executors, members,
 //! connections) and exits 0; on failure it prints every diagnostic with file, line and column
 //! and exits 1.
 
 use std::path::PathBuf;
+
+use rt_executor::registry::Registry;
+
+use crate::validate;
 
 /// Options of `opros check`.
 #[derive(Debug, clap::Args)]
@@ -14,6 +19,16 @@ pub struct CheckArgs {
     /// Print the deployment plan as JSON (applications and composites).
     #[arg(long)]
     pub json: bool,
+    /// A directory of components, searched for a reference that names a bare file
+    /// (`<reference>OneComp.xml</reference>`) not found beside its profile: `DIR/OneComp.xml`,
+    /// `DIR/OneComp/profile/OneComp.xml` (an OPRoS workspace), ... Repeatable; searched before
+    /// the directories of `OPROS_COMPONENT_PATH` (separated by `:`).
+    #[arg(long = "components", value_name = "DIR")]
+    pub components: Vec<PathBuf>,
+    /// Check for the supervisor of host NAME, as `opros run --host NAME` runs it (which nodes
+    /// run here, whose cores are checked).
+    #[arg(long, value_name = "NAME")]
+    pub host: Option<String>,
 }
 
 /// The check ran but its result could not be printed.
@@ -22,9 +37,17 @@ pub struct CheckArgs {
 pub struct CheckError(#[source] serde_json::Error);
 
 /// Runs the check. `Ok(false)` means the profile has errors (already printed).
-pub fn run(args: CheckArgs) -> Result<bool, CheckError> {
-    match profiles::check_file(&args.file) {
-        Ok(outcome) => {
+pub fn run(args: CheckArgs, registry: &Registry) -> Result<bool, CheckError> {
+    let options = validate::load_options(&args.components);
+    let request = validate::Request {
+        file: &args.file,
+        options: &options,
+        registry,
+        host: args.host.as_deref(),
+    };
+    match validate::validate(request) {
+        Ok(v) => {
+            let outcome = v.outcome;
             if args.json {
                 for d in &outcome.diagnostics {
                     eprintln!("{d}");

@@ -48,7 +48,7 @@ pub fn main(registry: Registry) -> std::process::ExitCode {
     let cli = Cli::parse();
     let result: anyhow::Result<bool> = match cli.command {
         Command::Run(a) => engine::supervisor::run(a, &registry).map_err(Into::into),
-        Command::Check(a) => check::run(a).map_err(Into::into),
+        Command::Check(a) => check::run(a, &registry).map_err(Into::into),
         Command::Components => {
             for (name, t) in registry.components() {
                 println!("{name:<20} {}", t.description);

@@ -10,6 +10,7 @@ pub mod cris_cmd;
 pub mod engine;
 pub mod netns;
 pub mod new;
+pub mod validate;
 pub mod wakeup;
 
 pub use rt_executor::registry::Registry;

@@ -31,6 +31,23 @@ pub fn message_print(port: &str) -> rt_executor::port::ServiceDecl {
     rt_executor::port::ServiceDecl::new(port, "MessagePrint").method::<Print>()
 }
 
+/// The ports `HelloMaker` opens (registered with it, so that `opros check` compares profiles
+/// with them).
+pub fn maker_ports() -> rt_executor::registry::PortSignature {
+    rt_executor::registry::PortSignature::new()
+        .data_output::<str>("DataOut")
+        .event_output::<str>("EventOut")
+        .service_required(message_print("MessagePrint"))
+}
+
+/// The ports `MessagePrinter` opens.
+pub fn printer_ports() -> rt_executor::registry::PortSignature {
+    rt_executor::registry::PortSignature::new()
+        .data_input::<str>("DataIn")
+        .event_input::<str>("EventIn")
+        .service_provided(message_print("MessagePrint"))
+}
+
 const STR_PORT: PortOptions = PortOptions {
     policy: rt_executor::port::InputPolicy::Fifo { size: 16 },
     max_len: MAX_MESSAGE,

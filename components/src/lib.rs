@@ -24,12 +24,14 @@ pub fn register(r: &mut Registry) {
             let message = i.properties.get("message").unwrap_or("Hello World");
             Ok(Box::new(hello::HelloMaker::new(message)))
         },
-    );
+    )
+    .ports(hello::maker_ports());
     r.component(
         "MessagePrinter",
         "OPRoS helloworld: prints what arrives on its data, event and service ports",
         |_| Ok(Box::new(hello::MessagePrinter::default())),
-    );
+    )
+    .ports(hello::printer_ports());
     latency::register(r);
     robot::register(r);
 }

@@ -525,6 +525,7 @@ impl Component for Cruise {
 
 /// Registers the robot components and their payload types.
 pub fn register(r: &mut rt_executor::registry::Registry) {
+    use rt_executor::registry::PortSignature;
     r.port_type::<TwistCmd>()
         .port_type::<OdometryMsg>()
         .port_type::<SensorMsg>()
@@ -536,15 +537,41 @@ pub fn register(r: &mut rt_executor::registry::Registry) {
             let cfg = RobotProcessor::config_from(i.properties)?;
             Ok(Box::new(RobotProcessor::new(i.device.unwrap_or("sim"), cfg)))
         },
-    );
+    )
+    .ports(
+        PortSignature::new()
+            .data_output::<OdometryMsg>("odometry")
+            .data_output::<SensorMsg>("sensors")
+            .event_output::<BumperEvent>("bumper")
+            .service_provided(wheel_control("WheelControl")),
+    )
+    .check(|i| {
+        RobotProcessor::config_from(i.properties).map_err(|e| e.to_string())?;
+        let device = i.device.unwrap_or("sim");
+        cris::DeviceSpec::parse(device)
+            .map(|_| ())
+            .map_err(|e| format!("cris_device '{device}': {e}"))
+    });
     r.component(
         "BumperSensor",
         "safety: emergency-stops the base through WheelControl when a bumper event shows a press",
         |_| Ok(Box::new(BumperSensor::new(false))),
+    )
+    .ports(
+        PortSignature::new()
+            .event_input::<BumperEvent>("bumper")
+            .service_required(wheel_control("WheelControl")),
     );
     r.component(
         "Cruise",
         "commands a constant twist through WheelControl every period (properties linear, angular)",
         |_| Ok(Box::new(Cruise::new(0.2, 0.0))),
-    );
+    )
+    .ports(PortSignature::new().service_required(wheel_control("WheelControl")))
+    .check(|i| {
+        for p in ["linear", "angular"] {
+            i.properties.parse::<f64>(p).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    });
 }

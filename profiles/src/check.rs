@@ -30,6 +30,8 @@ pub(crate) struct Leaf {
     pub sub_loc: Location,
     /// The subcomponent's `cris_device` override.
     pub cris_device: Option<String>,
+    /// Where the override is written.
+    pub cris_device_loc: Option<Location>,
 }
 
 impl Leaf {
@@ -152,6 +154,7 @@ impl<'a> Assembler<'a> {
             &app.port_connections,
             &node_of,
         );
+        self.require_components(&app.loc, "application_profile", &scope);
         self.finish()
     }
 
@@ -179,6 +182,7 @@ impl<'a> Assembler<'a> {
             &c.port_connections,
             &node_of,
         );
+        self.require_components(&c.loc, "composite_component_profile", &scope);
         let exports = self.exports(c, &children);
         self.out.composites.push(CompositeInstance {
             name: c.name.clone(),
@@ -188,6 +192,20 @@ impl<'a> Assembler<'a> {
         });
         self.stack.pop();
         self.finish()
+    }
+
+    /// An error when nothing would run (unless an error already says why, such as a
+    /// subcomponent that could not be loaded).
+    fn require_components(&mut self, at: &Location, element: &str, scope: &str) {
+        if self.out.leaves.is_empty() && !self.diags.has_errors() {
+            self.diags.error(
+                at,
+                element,
+                format!(
+                    "{scope} runs no component: it has no subcomponent, or only composites without any"
+                ),
+            );
+        }
     }
 
     fn bindings(&self, exports: &[(String, PortView)]) -> Vec<ExportBinding> {
@@ -245,8 +263,9 @@ impl<'a> Assembler<'a> {
     }
 
     fn instantiate(&mut self, sub: &Subcomponent, instance: &str, node: &str) -> Child {
-        let Some(loaded) = self.loader.load(
+        let Some(loaded) = self.loader.load_ref(
             &sub.reference_path,
+            Some(&sub.reference),
             Some((&sub.reference_loc, "reference")),
             self.diags,
         ) else {
@@ -262,6 +281,7 @@ impl<'a> Assembler<'a> {
                     node: node.to_string(),
                     sub_loc: sub.loc.clone(),
                     cris_device: sub.cris_device.clone(),
+                    cris_device_loc: sub.cris_device_loc.clone(),
                 });
                 Child::Leaf(self.out.leaves.len() - 1)
             }

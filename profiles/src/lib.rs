@@ -20,15 +20,19 @@ pub use diag::{Diagnostic, LoadError, Location, Severity};
 pub use model::{
     NodeSpec, Profile, ProfileKind, QueuePolicy, QueueSpec, RestartPolicy, RoutePreference,
 };
-pub use parse::{DEFAULT_PRIORITY, DEFAULT_QUEUE_SIZE, fmt_duration};
+pub use parse::{
+    DEFAULT_PRIORITY, DEFAULT_QUEUE_SIZE, MAX_BACKOFF, MAX_CORE, MAX_PERIOD, MAX_QUEUE_SIZE,
+    MAX_RESTARTS, MIN_PERIOD, fmt_duration,
+};
 pub use plan::{
     ComponentInstance, ConnectionPlan, ExecutorKind, ExecutorPlan, MethodPlan, MissingRegistration,
-    NodePlan, Plan, PortAddress, PortDecl, Route,
+    NodePlan, Origin, Plan, PortAddress, PortDecl, Route,
 };
 pub use types::{TypeKind, TypeName};
 
 use diag::Diags;
 use loader::Loader;
+pub use loader::{LoadOptions, MAX_PROFILE_BYTES};
 
 /// A successful check: the profile, its warnings and, for applications and composites, the plan.
 #[derive(Debug, Clone)]
@@ -161,9 +165,17 @@ fn fmt_mode(m: &rt_executor::spec::ExecutionMode) -> String {
 /// Any of the five profile kinds is accepted. For an application or a composite the result
 /// holds the [`Plan`]. Fails with every diagnostic found if any of them is an error.
 pub fn check_file(path: impl AsRef<Path>) -> Result<CheckOutcome, LoadError> {
+    check_file_with(path, &LoadOptions::default())
+}
+
+/// [`check_file`] with a component search path (see [`LoadOptions`]).
+pub fn check_file_with(
+    path: impl AsRef<Path>,
+    options: &LoadOptions,
+) -> Result<CheckOutcome, LoadError> {
     let path = path.as_ref();
     let mut diags = Diags::default();
-    let mut loader = Loader::default();
+    let mut loader = Loader::new(options.clone());
     let loaded = loader.load(path, None, &mut diags);
     let Some(loaded) = loaded else {
         return Err(LoadError {
@@ -217,8 +229,16 @@ pub fn check_file(path: impl AsRef<Path>) -> Result<CheckOutcome, LoadError> {
 
 /// Loads, checks and lowers an application (or composite) profile: the plan and its warnings.
 pub fn load_plan(path: impl AsRef<Path>) -> Result<(Plan, Vec<Diagnostic>), LoadError> {
+    load_plan_with(path, &LoadOptions::default())
+}
+
+/// [`load_plan`] with a component search path (see [`LoadOptions`]).
+pub fn load_plan_with(
+    path: impl AsRef<Path>,
+    options: &LoadOptions,
+) -> Result<(Plan, Vec<Diagnostic>), LoadError> {
     let path = path.as_ref();
-    let outcome = check_file(path)?;
+    let outcome = check_file_with(path, options)?;
     match outcome.plan {
         Some(plan) => Ok((plan, outcome.diagnostics)),
         None => {

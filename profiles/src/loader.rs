@@ -1,6 +1,20 @@
 //! Loading profile files and what they reference, each file once.
+//!
+//! A reference is looked for beside the file that names it; a reference naming a bare file
+//! (`OneComp.xml`, no directory) that is not there is looked for in the component search path
+//! ([`LoadOptions::component_path`]) as the OPRoS tools lay out a workspace: in each directory
+//! `D` of the path, in order, `D/OneComp.xml`, `D/OneComp/profile/OneComp.xml`,
+//! `D/OneComp/OneComp.xml`, then `D/*/profile/OneComp.xml` (a component directory named
+//! otherwise, such as `OneComp_V1.0`; two of them are an error naming both). The first directory
+//! with a match wins.
+//!
+//! Reads are bounded by the bytes read, not by what the file's metadata says: only regular
+//! files are read (a FIFO, a device or a socket is refused before it is opened, and the file
+//! is opened without blocking), and a file is read up to [`MAX_PROFILE_BYTES`] + 1 bytes.
 
 use std::collections::HashMap;
+use std::io::Read;
+use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
@@ -11,6 +25,15 @@ use crate::xml;
 
 /// Profiles larger than this are refused (they are hand-written XML of a few kilobytes).
 pub const MAX_PROFILE_BYTES: u64 = 16 * 1024 * 1024;
+
+/// How profiles and the files they reference are found.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LoadOptions {
+    /// Directories searched, in order, for a reference that names a bare file not found beside
+    /// the profile naming it (the `opros` command line fills it from `--components DIR` and
+    /// `OPROS_COMPONENT_PATH`). See the crate docs for the layouts found.
+    pub component_path: Vec<PathBuf>,
+}
 
 /// A loaded profile file.
 #[derive(Debug)]
@@ -33,21 +56,62 @@ enum Entry {
 #[derive(Default)]
 pub(crate) struct Loader {
     cache: HashMap<PathBuf, Entry>,
+    options: LoadOptions,
+    /// A reference's path beside its profile → where the search path found it.
+    found: HashMap<PathBuf, PathBuf>,
 }
 
 impl Loader {
-    /// Loads `path`. `referrer` is the location and element of the reference that named it, if
-    /// any (errors are reported there).
+    pub(crate) fn new(options: LoadOptions) -> Self {
+        Loader {
+            options,
+            ..Loader::default()
+        }
+    }
+
+    /// Loads `path`, a file named by the user or a reference already resolved (and found).
+    /// `referrer` is the location and element of the reference that named it, if any (errors
+    /// are reported there).
     pub(crate) fn load(
         &mut self,
         path: &Path,
         referrer: Option<(&Location, &str)>,
         diags: &mut Diags,
     ) -> Option<Rc<Loaded>> {
-        let (path, canonical) = locate(path, referrer, diags)?;
+        self.load_ref(path, None, referrer, diags)
+    }
+
+    /// Loads the file a reference names: `path` is the reference resolved beside the referring
+    /// profile, `reference` the text as written (a bare file name is also looked for in the
+    /// search path).
+    pub(crate) fn load_ref(
+        &mut self,
+        path: &Path,
+        reference: Option<&str>,
+        referrer: Option<(&Location, &str)>,
+        diags: &mut Diags,
+    ) -> Option<Rc<Loaded>> {
+        let path = self
+            .found
+            .get(path)
+            .cloned()
+            .unwrap_or_else(|| path.to_path_buf());
+        let (path, canonical) = self.locate(&path, reference, referrer, diags)?;
         match self.cache.get(&canonical) {
             Some(Entry::Done(l)) => return l.clone(),
-            Some(Entry::Loading) => return None,
+            Some(Entry::Loading) => {
+                // A reference back to a file still being read: the file itself, or one that
+                // references it (a service port whose reference is its own component profile).
+                let msg = format!(
+                    "'{}' is the profile being read, or references it: a profile cannot reference itself",
+                    path.display()
+                );
+                match referrer {
+                    Some((loc, el)) => diags.error(loc, el, msg),
+                    None => diags.error(&Location::file(&path), "", msg),
+                }
+                return None;
+            }
             None => {}
         }
         self.cache.insert(canonical.clone(), Entry::Loading);
@@ -67,31 +131,10 @@ impl Loader {
             Some((loc, el)) => diags.error(loc, el, msg),
             None => diags.error(&Location::file(path), "", msg),
         };
-        match std::fs::metadata(path) {
-            Ok(m) if m.is_dir() => {
-                report(
-                    diags,
-                    format!("'{}' is a directory, not a profile", path.display()),
-                );
-                return None;
-            }
-            Ok(m) if m.len() > MAX_PROFILE_BYTES => {
-                report(
-                    diags,
-                    format!(
-                        "'{}' is {} bytes; a profile is at most {MAX_PROFILE_BYTES}",
-                        path.display(),
-                        m.len()
-                    ),
-                );
-                return None;
-            }
-            _ => {}
-        }
-        let bytes = match std::fs::read(path) {
+        let bytes = match read_bounded(path) {
             Ok(b) => b,
-            Err(e) => {
-                report(diags, format!("cannot read '{}': {e}", path.display()));
+            Err(msg) => {
+                report(diags, msg);
                 return None;
             }
         };
@@ -111,56 +154,204 @@ impl Loader {
             profile,
         })
     }
-}
 
-/// Finds the file: as named, or by a case-insensitive match in its directory (profiles written on
-/// Windows often differ in case from the files).
-fn locate(
-    path: &Path,
-    referrer: Option<(&Location, &str)>,
-    diags: &mut Diags,
-) -> Option<(PathBuf, PathBuf)> {
-    match std::fs::canonicalize(path) {
-        Ok(c) => Some((path.to_path_buf(), c)),
-        Err(e) => {
-            if let (Some(dir), Some(name)) =
-                (path.parent(), path.file_name().and_then(|n| n.to_str()))
-            {
-                let dir_for_read = if dir.as_os_str().is_empty() {
-                    Path::new(".")
-                } else {
-                    dir
-                };
-                if let Ok(entries) = std::fs::read_dir(dir_for_read) {
-                    let found = entries
-                        .filter_map(Result::ok)
-                        .filter_map(|e| e.file_name().into_string().ok())
-                        .find(|n| n.eq_ignore_ascii_case(name));
-                    if let Some(found) = found {
-                        let actual = dir.join(&found);
-                        if let Ok(c) = std::fs::canonicalize(&actual) {
-                            let (loc, el) = match referrer {
-                                Some((l, el)) => (l.clone(), el),
-                                None => (Location::file(path), ""),
-                            };
-                            diags.warn(
-                                &loc,
-                                el,
-                                format!("'{name}' does not exist; using '{found}', which differs only in case"),
-                            );
-                            return Some((actual, c));
-                        }
+    /// Finds the file: as named, by a case-insensitive match in its directory (profiles written
+    /// on Windows often differ in case from the files), or, for a bare reference, in the search
+    /// path. Returns the path to read and its canonical form.
+    fn locate(
+        &mut self,
+        path: &Path,
+        reference: Option<&str>,
+        referrer: Option<(&Location, &str)>,
+        diags: &mut Diags,
+    ) -> Option<(PathBuf, PathBuf)> {
+        let (loc, el) = match referrer {
+            Some((l, el)) => (l.clone(), el),
+            None => (Location::file(path), ""),
+        };
+        let err = match std::fs::canonicalize(path) {
+            Ok(c) => return Some((path.to_path_buf(), c)),
+            Err(e) => e,
+        };
+        if let Some((actual, c, found)) = case_insensitive(path) {
+            let name = path
+                .file_name()
+                .map(|n| n.to_string_lossy())
+                .unwrap_or_default();
+            diags.warn(
+                &loc,
+                el,
+                format!("'{name}' does not exist; using '{found}', which differs only in case"),
+            );
+            return Some((actual, c));
+        }
+        let bare = reference.and_then(bare_file_name);
+        if let Some(name) = bare {
+            match search(&self.options.component_path, name) {
+                Search::Found(actual) => {
+                    if let Ok(c) = std::fs::canonicalize(&actual) {
+                        self.found.insert(path.to_path_buf(), actual.clone());
+                        return Some((actual, c));
                     }
                 }
+                Search::Ambiguous(dir, candidates) => {
+                    let list: Vec<String> =
+                        candidates.iter().map(|c| c.display().to_string()).collect();
+                    diags.error(
+                        &loc,
+                        el,
+                        format!(
+                            "'{name}' is found more than once in {}: {}; reference one of them by its path",
+                            dir.display(),
+                            list.join(" and ")
+                        ),
+                    );
+                    return None;
+                }
+                Search::NotFound => {}
             }
-            let msg = format!("cannot find '{}': {e}", path.display());
-            match referrer {
-                Some((loc, el)) => diags.error(loc, el, msg),
-                None => diags.error(&Location::file(path), "", msg),
+        }
+        let looked = match (bare, self.options.component_path.is_empty()) {
+            (Some(_), false) => format!(
+                " (looked beside the profile and in the component path: {})",
+                self.options
+                    .component_path
+                    .iter()
+                    .map(|d| d.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            (Some(_), true) => {
+                "; a component of a workspace is found with --components DIR or OPROS_COMPONENT_PATH"
+                    .to_string()
             }
-            None
+            (None, _) => String::new(),
+        };
+        diags.error(
+            &loc,
+            el,
+            format!("cannot find '{}': {err}{looked}", path.display()),
+        );
+        None
+    }
+}
+
+/// The file's bytes, refusing what is not a regular file and reading at most
+/// [`MAX_PROFILE_BYTES`] + 1 bytes, whatever the metadata says.
+fn read_bounded(path: &Path) -> Result<Vec<u8>, String> {
+    let not_regular = |m: &std::fs::Metadata| {
+        let t = m.file_type();
+        let what = if t.is_dir() {
+            "a directory"
+        } else {
+            use std::os::unix::fs::FileTypeExt;
+            if t.is_fifo() {
+                "a FIFO"
+            } else if t.is_char_device() || t.is_block_device() {
+                "a device"
+            } else if t.is_socket() {
+                "a socket"
+            } else {
+                "not a regular file"
+            }
+        };
+        format!("'{}' is {what}, not a profile", path.display())
+    };
+    // Refused before opening: opening a FIFO blocks until a writer comes.
+    match std::fs::metadata(path) {
+        Ok(m) if !m.is_file() => return Err(not_regular(&m)),
+        Ok(_) => {}
+        Err(e) => return Err(format!("cannot read '{}': {e}", path.display())),
+    }
+    // Non-blocking, in case the file was replaced by a FIFO since.
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(|e| format!("cannot read '{}': {e}", path.display()))?;
+    match file.metadata() {
+        Ok(m) if !m.is_file() => return Err(not_regular(&m)),
+        Ok(_) => {}
+        Err(e) => return Err(format!("cannot read '{}': {e}", path.display())),
+    }
+    let mut bytes = Vec::new();
+    file.take(MAX_PROFILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("cannot read '{}': {e}", path.display()))?;
+    if bytes.len() as u64 > MAX_PROFILE_BYTES {
+        return Err(format!(
+            "'{}' is larger than {MAX_PROFILE_BYTES} bytes, the largest profile read",
+            path.display()
+        ));
+    }
+    Ok(bytes)
+}
+
+/// A file of `path`'s directory whose name differs from `path`'s only in case: the path to
+/// read, its canonical form and the name found.
+fn case_insensitive(path: &Path) -> Option<(PathBuf, PathBuf, String)> {
+    let dir = path.parent()?;
+    let name = path.file_name()?.to_str()?;
+    let dir_for_read = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    let found = std::fs::read_dir(dir_for_read)
+        .ok()?
+        .filter_map(Result::ok)
+        .filter_map(|e| e.file_name().into_string().ok())
+        .find(|n| n.eq_ignore_ascii_case(name))?;
+    let actual = dir.join(&found);
+    let c = std::fs::canonicalize(&actual).ok()?;
+    Some((actual, c, found))
+}
+
+/// The file name of a reference that names a bare file (no directory part).
+fn bare_file_name(reference: &str) -> Option<&str> {
+    let r = reference.trim();
+    (!r.is_empty() && !r.contains(['/', '\\']) && r != "." && r != "..").then_some(r)
+}
+
+enum Search {
+    Found(PathBuf),
+    /// Two component directories of one directory of the path hold the file.
+    Ambiguous(PathBuf, Vec<PathBuf>),
+    NotFound,
+}
+
+/// Looks for the bare file `name` in the directories of the search path (see the module docs).
+fn search(dirs: &[PathBuf], name: &str) -> Search {
+    let stem = Path::new(name)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    for d in dirs {
+        for candidate in [
+            d.join(name),
+            d.join(&stem).join("profile").join(name),
+            d.join(&stem).join(name),
+        ] {
+            if candidate.is_file() {
+                return Search::Found(candidate);
+            }
+        }
+        let Ok(entries) = std::fs::read_dir(d) else {
+            continue;
+        };
+        let mut matches: Vec<PathBuf> = entries
+            .filter_map(Result::ok)
+            .map(|e| e.path().join("profile").join(name))
+            .filter(|p| p.is_file())
+            .collect();
+        matches.sort();
+        match matches.len() {
+            0 => {}
+            1 => return Search::Found(matches.remove(0)),
+            _ => return Search::Ambiguous(d.clone(), matches),
         }
     }
+    Search::NotFound
 }
 
 /// Resolves the references of one file being read.
@@ -183,7 +374,10 @@ impl Resolver for FileResolver<'_> {
         let mut out = Vec::new();
         for (r, loc) in refs {
             let path = self.resolve(r);
-            if let Some(l) = self.loader.load(&path, Some((loc, "reference")), diags) {
+            if let Some(l) = self
+                .loader
+                .load_ref(&path, Some(r), Some((loc, "reference")), diags)
+            {
                 match &l.profile {
                     Profile::DataType(d) => {
                         self.structs
@@ -250,7 +444,9 @@ impl Resolver for FileResolver<'_> {
         diags: &mut Diags,
     ) -> Option<PathBuf> {
         let path = self.resolve(reference);
-        let l = self.loader.load(&path, Some((at, "reference")), diags)?;
+        let l = self
+            .loader
+            .load_ref(&path, Some(reference), Some((at, "reference")), diags)?;
         match &l.profile {
             Profile::ServicePortType(s) => {
                 if s.type_name != type_name {

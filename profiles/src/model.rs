@@ -397,6 +397,8 @@ pub struct ExecutionSemantics {
     pub lifecycle_type: Option<String>,
     /// Our `core`: a core number, `auto` or `none`.
     pub core: Option<CoreSelection>,
+    /// Where `core` is written.
+    pub core_loc: Option<Location>,
     /// Our `deadline` (ms).
     pub deadline: Option<Duration>,
     /// Our `budget` (ms).
@@ -568,6 +570,8 @@ pub struct ComponentProfile {
     /// Our `cris_device`: the robot device this component drives, e.g. `sim` or
     /// `create2:serial:/dev/ttyUSB0@115200`.
     pub cris_device: Option<String>,
+    /// Where `cris_device` is written.
+    pub cris_device_loc: Option<Location>,
     /// OPRoS `exports/var` (monitoring variables), kept for information.
     pub exported_vars: Vec<ExportedVar>,
 }
@@ -705,6 +709,8 @@ pub struct Subcomponent {
     pub reference_path: PathBuf,
     /// Our `cris_device` override for this instance.
     pub cris_device: Option<String>,
+    /// Where the override is written.
+    pub cris_device_loc: Option<Location>,
 }
 
 /// One end of a `port_connection`.

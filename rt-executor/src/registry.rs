@@ -6,12 +6,20 @@
 //! `implementation` name and checks that every port type of the profile has a Rust type. A
 //! user's own crate adds its components and types this way without touching the platform's
 //! crates.
+//!
+//! A component type may also say, at registration, which ports it opens
+//! ([`ComponentType::ports`], a [`PortSignature`]) and how to check an instance's properties
+//! and device before anything runs ([`ComponentType::check`]). `opros check` and `opros run`
+//! compare a profile with them before any engine starts, so that a profile whose port types
+//! differ from the implementation, or whose `cris_device` cannot be parsed, is refused with its
+//! file, line and column instead of failing in `on_initialize`. Neither is required: without
+//! them the same mistakes are found when the component opens its ports.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use crate::component::{Component, ComponentError};
-use crate::port::{PayloadType, PortData, PortPayload};
+use crate::port::{PayloadType, PortData, PortDirection, PortKind, PortPayload, ServiceDecl};
 use crate::properties::Properties;
 
 /// What a factory gets to build one component instance.
@@ -30,6 +38,9 @@ pub struct Instance<'a> {
 pub type ComponentFactory =
     Arc<dyn Fn(&Instance<'_>) -> Result<Box<dyn Component>, ComponentError> + Send + Sync>;
 
+/// Checks an instance's properties and device without building it (no device is opened).
+pub type InstanceCheck = Arc<dyn Fn(&Instance<'_>) -> Result<(), String> + Send + Sync>;
+
 /// One registered component type.
 #[derive(Clone)]
 pub struct ComponentType {
@@ -37,6 +48,130 @@ pub struct ComponentType {
     pub description: String,
     /// Its factory.
     pub factory: ComponentFactory,
+    /// The ports its implementation opens, if it declares them.
+    pub signature: Option<PortSignature>,
+    /// A check of an instance's properties and device, if it has one.
+    pub instance_check: Option<InstanceCheck>,
+}
+
+impl ComponentType {
+    /// Declares the ports the implementation opens in `on_initialize` (every one of them, with
+    /// the Rust types it opens them with).
+    pub fn ports(&mut self, signature: PortSignature) -> &mut Self {
+        self.signature = Some(signature);
+        self
+    }
+
+    /// Declares how to check an instance's properties and `cris_device` before it is built: the
+    /// same parsing the factory or `on_initialize` does, without opening anything. The error
+    /// is one sentence (`opros check` names the file, line and column).
+    pub fn check<F>(&mut self, check: F) -> &mut Self
+    where
+        F: Fn(&Instance<'_>) -> Result<(), String> + Send + Sync + 'static,
+    {
+        self.instance_check = Some(Arc::new(check));
+        self
+    }
+}
+
+impl std::fmt::Debug for ComponentType {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ComponentType")
+            .field("description", &self.description)
+            .field("signature", &self.signature)
+            .field("instance_check", &self.instance_check.is_some())
+            .finish()
+    }
+}
+
+/// One data or event port of a [`PortSignature`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SignaturePort {
+    /// Port name.
+    pub name: String,
+    /// Data or event.
+    pub kind: PortKind,
+    /// Input or output.
+    pub direction: PortDirection,
+    /// The Rust type it is opened with.
+    pub payload: PayloadType,
+}
+
+/// The ports a component type's implementation opens, declared where it is registered:
+///
+/// ```
+/// # use rt_executor::registry::PortSignature;
+/// let printer = PortSignature::new()
+///     .data_input::<str>("DataIn")
+///     .event_input::<str>("EventIn");
+/// assert_eq!(printer.ports.len(), 2);
+/// ```
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct PortSignature {
+    /// Data and event ports.
+    pub ports: Vec<SignaturePort>,
+    /// Service ports (their methods with the Rust types of requests and responses).
+    pub services: Vec<ServiceDecl>,
+}
+
+impl PortSignature {
+    /// No ports.
+    pub fn new() -> Self {
+        PortSignature::default()
+    }
+
+    fn port<T: ?Sized + PortPayload>(
+        mut self,
+        name: &str,
+        kind: PortKind,
+        direction: PortDirection,
+    ) -> Self {
+        self.ports.push(SignaturePort {
+            name: name.to_string(),
+            kind,
+            direction,
+            payload: T::payload_type(),
+        });
+        self
+    }
+
+    /// A data output carrying `T`.
+    pub fn data_output<T: ?Sized + PortPayload>(self, name: &str) -> Self {
+        self.port::<T>(name, PortKind::Data, PortDirection::Output)
+    }
+
+    /// A data input carrying `T`.
+    pub fn data_input<T: ?Sized + PortPayload>(self, name: &str) -> Self {
+        self.port::<T>(name, PortKind::Data, PortDirection::Input)
+    }
+
+    /// An event output carrying `T`.
+    pub fn event_output<T: ?Sized + PortPayload>(self, name: &str) -> Self {
+        self.port::<T>(name, PortKind::Event, PortDirection::Output)
+    }
+
+    /// An event input carrying `T`.
+    pub fn event_input<T: ?Sized + PortPayload>(self, name: &str) -> Self {
+        self.port::<T>(name, PortKind::Event, PortDirection::Input)
+    }
+
+    /// A provided service port (the declaration the implementation opens it with).
+    pub fn service_provided(mut self, decl: ServiceDecl) -> Self {
+        self.services.push(ServiceDecl {
+            direction: PortDirection::Provided,
+            ..decl
+        });
+        self
+    }
+
+    /// A required service port.
+    pub fn service_required(mut self, decl: ServiceDecl) -> Self {
+        self.services.push(ServiceDecl {
+            direction: PortDirection::Required,
+            ..decl
+        });
+        self
+    }
 }
 
 /// Component types and payload types by name.
@@ -88,19 +223,27 @@ impl Registry {
     }
 
     /// Registers a component type under `name` (the `implementation` of its profile, by default
-    /// the profile's `name`). A second registration of the same name replaces the first.
-    pub fn component<F>(&mut self, name: &str, description: &str, factory: F) -> &mut Self
+    /// the profile's `name`). A second registration of the same name replaces the first. The
+    /// result declares the type's ports and instance check, if it has them.
+    ///
+    /// The factory only builds the value (devices and ports are opened in `on_initialize`).
+    pub fn component<F>(&mut self, name: &str, description: &str, factory: F) -> &mut ComponentType
     where
         F: Fn(&Instance<'_>) -> Result<Box<dyn Component>, ComponentError> + Send + Sync + 'static,
     {
-        self.components.insert(
-            name.to_string(),
-            ComponentType {
-                description: description.to_string(),
-                factory: Arc::new(factory),
-            },
-        );
-        self
+        let t = ComponentType {
+            description: description.to_string(),
+            factory: Arc::new(factory),
+            signature: None,
+            instance_check: None,
+        };
+        match self.components.entry(name.to_string()) {
+            std::collections::btree_map::Entry::Occupied(mut e) => {
+                e.insert(t);
+                e.into_mut()
+            }
+            std::collections::btree_map::Entry::Vacant(e) => e.insert(t),
+        }
     }
 
     /// Registers a payload type and slices of it under `T::TYPE_NAME` and `T::SLICE_NAME`.

@@ -33,6 +33,7 @@ pub use self::zenoh::{
     RoutedTransportError, ZenohStats, ZenohThreadStats, ZenohTransport, ZenohTransportBuilder,
     ZenohTransportError,
 };
+pub use iox::check_port_names;
 pub use iox::client::CallWait;
 pub use iox::thread::{ServiceThreadConfig, ServiceThreadStats};
 pub use table::{Connection, ConnectionTable, Endpoint, MAX_QUEUE_SIZE, TableError, Transport};

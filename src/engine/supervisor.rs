@@ -19,11 +19,11 @@ use std::time::{Duration, Instant};
 
 use rt_executor::registry::Registry;
 
+use super::error_chain;
 use super::protocol::{self, EngineMsg, SupervisorCmd};
 use super::report::{
     EngineReport, NodeReport, RemoteNode, RunReport, SupervisionEvent, print_summary,
 };
-use super::{DeclError, error_chain};
 
 /// Options of `opros run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -44,6 +44,11 @@ pub struct RunArgs {
     /// per host, each with the same profile.
     #[arg(long, value_name = "NAME")]
     pub host: Option<String>,
+    /// A directory of components, searched for a reference that names a bare file not found
+    /// beside its profile (as `opros check --components`). Repeatable; before
+    /// `OPROS_COMPONENT_PATH`.
+    #[arg(long = "components", value_name = "DIR")]
+    pub components: Vec<PathBuf>,
     /// Base of the Zenoh ports between hosts: node i of the application listens on BASE + i
     /// (default: 17000 + 10 × (a hash of the application name mod 1000)). Every host must
     /// use the same.
@@ -439,20 +444,13 @@ fn namespace() -> String {
 /// `run` prints them and returns `Ok(false)`.)
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    /// Payload types the plan names are not registered (one line each).
-    #[error("{}", .0.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("\n"))]
-    Declarations(Vec<DeclError>),
-    /// No node of the application runs on this host.
-    #[error(
-        "no node of '{application}' runs on {here}: {elsewhere}; start `opros run` on those hosts, or choose one with --host NAME"
-    )]
-    NoLocalNode {
-        /// The application.
-        application: String,
-        /// `this host` or `host NAME`.
-        here: String,
-        /// The nodes and their hosts.
-        elsewhere: String,
+    /// The profile is not an application or composite.
+    #[error("{}: a {kind} cannot be run; run an application or composite component profile", file.display())]
+    NotDeployable {
+        /// The profile.
+        file: PathBuf,
+        /// Its kind.
+        kind: String,
     },
     /// A file or socket of the run could not be made.
     #[error("cannot {what} {}", path.display())]
@@ -508,87 +506,41 @@ pub struct Decision {
     pub remote: Vec<RemoteNode>,
 }
 
-/// Loads, checks and lowers the profile, checks that the host binary registers everything it
-/// names, and picks the nodes of this host. `Ok(None)`: the profile or the registrations have
-/// problems (printed).
+/// Validates the profile as `opros check` does ([`crate::validate::validate`], the same
+/// function) and picks the nodes of this host. `Ok(None)`: the profile has problems (printed,
+/// the same lines `opros check` prints).
 pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, RunError> {
-    let (plan, warnings) = match profiles::load_plan(&args.file) {
-        Ok(x) => x,
+    let options = crate::validate::load_options(&args.components);
+    let request = crate::validate::Request {
+        file: &args.file,
+        options: &options,
+        registry,
+        host: args.host.as_deref(),
+    };
+    let validated = match crate::validate::validate(request) {
+        Ok(v) => v,
         Err(e) => {
             eprintln!("{e}");
             return Ok(None);
         }
     };
-    for w in &warnings {
+    for w in &validated.outcome.diagnostics {
         eprintln!("{w}");
     }
-    // Every component type and port type must have a Rust implementation.
-    let missing = plan.missing_registrations(
-        |c| registry.component_type(c).is_some(),
-        |t| registry.payload_type(t).is_some(),
-    );
-    if !missing.is_empty() {
-        for m in &missing {
-            eprintln!("error: {m}");
-        }
-        eprintln!(
-            "registered component types: {}",
-            registry.component_names().join(", ")
-        );
-        return Ok(None);
-    }
-    let mut undeclared = Vec::new();
-    for c in &plan.components {
-        if let Err(e) = super::port_decls(registry, c) {
-            undeclared.extend(e);
-        }
-    }
-    if !undeclared.is_empty() {
-        return Err(RunError::Declarations(undeclared));
-    }
-    // The nodes of this host; the others are run by their hosts' supervisors.
-    let is_local = |n: &profiles::NodePlan| -> bool {
-        let h = n
-            .spec
-            .host
-            .as_deref()
-            .filter(|h| !matches!(*h, "localhost" | "127.0.0.1" | "::1"));
-        match (&args.host, h) {
-            (Some(want), Some(h)) => want == h,
-            (Some(want), None) => matches!(want.as_str(), "localhost" | "127.0.0.1" | "::1"),
-            (None, None) => true,
-            (None, Some(h)) => super::host_is_here(h),
-        }
-    };
-    let local: Vec<profiles::NodePlan> =
-        plan.nodes.iter().filter(|n| is_local(n)).cloned().collect();
-    let remote: Vec<RemoteNode> = plan
-        .nodes
-        .iter()
-        .filter(|n| !is_local(n))
-        .map(|n| RemoteNode {
-            node: n.id().to_string(),
-            host: n.spec.host.clone().unwrap_or_else(|| "this host".into()),
-        })
-        .collect();
-    if local.is_empty() {
-        let hosts: Vec<String> = remote
-            .iter()
-            .map(|r| format!("{} on {}", r.node, r.host))
-            .collect();
-        return Err(RunError::NoLocalNode {
-            application: plan.name.clone(),
-            here: args
-                .host
-                .as_deref()
-                .map_or("this host".to_string(), |h| format!("host {h}")),
-            elsewhere: hosts.join(", "),
+    let (Some(plan), Some(placement)) = (validated.outcome.plan, validated.placement) else {
+        return Err(RunError::NotDeployable {
+            file: args.file.clone(),
+            kind: validated.outcome.kind.to_string(),
         });
-    }
+    };
     Ok(Some(Decision {
         plan,
-        local,
-        remote,
+        local: placement.local,
+        remote: placement
+            .remote
+            .into_iter()
+            .map(|(node, host)| RemoteNode { node, host })
+            .collect(),
     }))
 }
 

@@ -2,7 +2,8 @@
 //! our `nodes`, and a composite's export ports.
 
 use super::component::read_cris_device;
-use super::fields::{Fields, parse_ms};
+use super::fields::{Fields, fmt_duration, parse_ms};
+use super::{MAX_BACKOFF, MAX_QUEUE_SIZE, MAX_RESTARTS, QUEUE_WHY};
 use super::{Resolver, file_stem};
 use crate::diag::Diags;
 use crate::model::{
@@ -49,7 +50,8 @@ fn read_subcomponents(
             reference_path: resolver.resolve(&reference.text),
             reference: reference.text,
             reference_loc: reference.loc,
-            cris_device,
+            cris_device_loc: cris_device.as_ref().map(|(_, l)| l.clone()),
+            cris_device: cris_device.map(|(d, _)| d),
         });
     }
     f.finish(diags);
@@ -111,7 +113,7 @@ fn read_connection(c: &Element, diags: &mut Diags) -> Option<PortConnection> {
     let target = read_endpoint(c, "target", &mut cf, diags);
     let queue_size = cf
         .value("queue_size", diags)
-        .and_then(|v| v.positive("queue_size", diags));
+        .and_then(|v| v.positive("queue_size", MAX_QUEUE_SIZE, QUEUE_WHY, diags));
     let policy = cf.value("policy", diags).and_then(|v| {
         v.parse(diags, QueuePolicy::parse, |t| {
             format!("policy '{t}' is not FIFO, LIFO or LAST")
@@ -223,15 +225,38 @@ fn read_node(node: &Element, diags: &mut Diags) -> Option<NodeDecl> {
         })
     });
     let max_restarts = f.value("max_restarts", diags).and_then(|v| {
-        v.parse(
+        let n = v.parse(
             diags,
-            |t| t.parse::<u32>().ok(),
+            |t| t.parse::<u64>().ok(),
             |t| format!("max_restarts '{t}' is not a number"),
-        )
+        )?;
+        if n > u64::from(MAX_RESTARTS) {
+            diags.error(
+                &v.loc,
+                &v.element,
+                format!(
+                    "max_restarts {n} is more than {MAX_RESTARTS}: an engine that crashed that often will crash again (restarts are for transient faults)"
+                ),
+            );
+            return None;
+        }
+        u32::try_from(n).ok()
     });
     let backoff = f
         .value("backoff_ms", diags)
         .and_then(|v| match parse_ms(&v.text) {
+            Ok(d) if d > MAX_BACKOFF => {
+                diags.error(
+                    &v.loc,
+                    &v.element,
+                    format!(
+                        "backoff_ms {} is longer than {}: a crashed node would stay down as if given up on",
+                        fmt_duration(d),
+                        fmt_duration(MAX_BACKOFF)
+                    ),
+                );
+                None
+            }
             Ok(d) => Some(d),
             Err(e) => {
                 diags.error(&v.loc, &v.element, format!("backoff_ms {e}"));

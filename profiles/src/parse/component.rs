@@ -84,13 +84,17 @@ pub(super) fn read_component(
         event_ports: ports.event,
         service_ports: ports.service,
         data_type_refs,
-        cris_device,
+        cris_device_loc: cris_device.as_ref().map(|(_, l)| l.clone()),
+        cris_device: cris_device.map(|(d, _)| d),
         exported_vars,
     }
 }
 
 /// Our `cris_device` (of a component, or a subcomponent's override).
-pub(super) fn read_cris_device(f: &mut Fields<'_>, diags: &mut Diags) -> Option<String> {
+pub(super) fn read_cris_device(
+    f: &mut Fields<'_>,
+    diags: &mut Diags,
+) -> Option<(String, Location)> {
     let v = f.value("cris_device", diags)?;
     if v.text.is_empty() {
         diags.error(
@@ -108,7 +112,7 @@ pub(super) fn read_cris_device(f: &mut Fields<'_>, diags: &mut Diags) -> Option<
         );
         return None;
     }
-    Some(v.text)
+    Some((v.text, v.loc))
 }
 
 /// `data_type_list/reference`, loaded through the resolver (their structs come into scope).

@@ -5,8 +5,8 @@ use std::time::Duration;
 
 use rt_executor::spec::{CoreSelection, ExecutionMode, MigrationPolicy, PeriodicSpec, SchedPolicy};
 
-use super::DEFAULT_PRIORITY;
 use super::fields::{Fields, Value, fmt_duration, leaf_text, parse_ms};
+use super::{DEFAULT_PRIORITY, MAX_CORE, MAX_PERIOD, MIN_PERIOD};
 use crate::diag::{Diags, Location};
 use crate::model::{ExecutionSemantics, ExecutionType};
 use crate::xml::{Element, shorten};
@@ -22,6 +22,7 @@ pub(super) fn placeholder_execution(loc: &Location) -> ExecutionSemantics {
         instance_creation: None,
         lifecycle_type: None,
         core: None,
+        core_loc: None,
         deadline: None,
         budget: None,
         overrun_policy: None,
@@ -39,7 +40,10 @@ pub(super) fn read_execution(es: &Element, diags: &mut Diags) -> ExecutionSemant
     let period = read_period(&mut f, es, kind, &mut exec, diags);
     let (policy, priority) = read_scheduling(&mut f, kind, &mut exec, diags);
     read_creation(&mut f, &mut exec, diags);
-    exec.core = read_core(&mut f, kind, diags);
+    if let Some((core, loc)) = read_core(&mut f, kind, diags) {
+        exec.core = Some(core);
+        exec.core_loc = Some(loc);
+    }
     read_deadline_and_budget(&mut f, kind, period, &mut exec, diags);
     exec.overrun_policy = read_overrun_policy(&mut f, kind, diags);
     f.finish(diags);
@@ -113,7 +117,7 @@ fn read_period(
         Ok(d) => {
             exec.period_ms = Some(d.as_secs_f64() * 1000.0);
             if kind.is_periodic() {
-                return Some(d);
+                return period_in_range(d, &v, diags);
             }
             diags.warn(
                 &v.loc,
@@ -135,6 +139,35 @@ fn read_period(
             None
         }
     }
+}
+
+/// A period within [`MIN_PERIOD`]..=[`MAX_PERIOD`]; outside, an error giving the reason.
+fn period_in_range(d: Duration, v: &Value, diags: &mut Diags) -> Option<Duration> {
+    if d < MIN_PERIOD {
+        diags.error(
+            &v.loc,
+            &v.element,
+            format!(
+                "period {} is shorter than {}, the shortest period: a thread's wakeup alone takes microseconds, so the executor could not keep it",
+                fmt_duration(d),
+                fmt_duration(MIN_PERIOD)
+            ),
+        );
+        return None;
+    }
+    if d > MAX_PERIOD {
+        diags.error(
+            &v.loc,
+            &v.element,
+            format!(
+                "period {} is longer than {}, the longest period: a component that runs less often is an aperiodic component waiting for an event",
+                fmt_duration(d),
+                fmt_duration(MAX_PERIOD)
+            ),
+        );
+        return None;
+    }
+    Some(d)
 }
 
 /// `policy` and `priority`: the effective policy and priority (see the crate docs).
@@ -264,16 +297,32 @@ fn read_creation(f: &mut Fields<'_>, exec: &mut ExecutionSemantics, diags: &mut 
 }
 
 /// Our `core`: a core number, `auto` or `none`.
-fn read_core(f: &mut Fields<'_>, kind: ExecutionType, diags: &mut Diags) -> Option<CoreSelection> {
+fn read_core(
+    f: &mut Fields<'_>,
+    kind: ExecutionType,
+    diags: &mut Diags,
+) -> Option<(CoreSelection, Location)> {
     let v = f.value("core", diags)?;
     let core = v.parse(
         diags,
         |t| match t.to_ascii_lowercase().as_str() {
             "auto" => Some(CoreSelection::Auto),
             "none" | "unpinned" | "any" => Some(CoreSelection::Unpinned),
-            n => n.parse::<usize>().ok().map(CoreSelection::Pinned),
+            n => n
+                .parse::<usize>()
+                .ok()
+                .filter(|c| *c <= MAX_CORE)
+                .map(CoreSelection::Pinned),
         },
-        |t| format!("core '{t}' is not a core number, 'auto' or 'none'"),
+        |t| {
+            if t.parse::<u64>().is_ok() {
+                format!(
+                    "core {t} does not exist on any Linux host (cores are numbered 0..={MAX_CORE})"
+                )
+            } else {
+                format!("core '{t}' is not a core number, 'auto' or 'none'")
+            }
+        },
     )?;
     if kind == ExecutionType::Passive {
         diags.warn(
@@ -282,7 +331,7 @@ fn read_core(f: &mut Fields<'_>, kind: ExecutionType, diags: &mut Diags) -> Opti
             "a passive component has no thread; <core> is ignored",
         );
     }
-    Some(core)
+    Some((core, v.loc))
 }
 
 /// A duration field of a periodic component (`deadline`, `budget`), greater than 0.
@@ -299,6 +348,18 @@ fn ms_field(
                 &v.loc,
                 &v.element,
                 format!("{name} must be greater than 0 ms"),
+            );
+            None
+        }
+        Ok(d) if name == "deadline" && d < MIN_PERIOD => {
+            diags.error(
+                &v.loc,
+                &v.element,
+                format!(
+                    "deadline {} is shorter than {}, the shortest deadline: the deadline monitor wakes on a timer that cannot be kept more finely",
+                    fmt_duration(d),
+                    fmt_duration(MIN_PERIOD)
+                ),
             );
             None
         }

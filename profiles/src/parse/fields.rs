@@ -39,9 +39,16 @@ impl Value {
         parsed
     }
 
-    /// The text as a count of at least 1 (`what` names it in the error).
-    pub(super) fn positive(&self, what: &str, diags: &mut Diags) -> Option<u32> {
-        match self.text.trim().parse::<u32>() {
+    /// The text as a count of at least 1 and at most `max` (`what` names it in the error,
+    /// `why_max` says why the maximum).
+    pub(super) fn positive(
+        &self,
+        what: &str,
+        max: u32,
+        why_max: &str,
+        diags: &mut Diags,
+    ) -> Option<u32> {
+        match self.text.trim().parse::<u64>() {
             Ok(0) => {
                 diags.error(
                     &self.loc,
@@ -50,7 +57,15 @@ impl Value {
                 );
                 None
             }
-            Ok(n) => Some(n),
+            Ok(n) if n > u64::from(max) => {
+                diags.error(
+                    &self.loc,
+                    &self.element,
+                    format!("{what} {n} is more than {max}: {why_max}"),
+                );
+                None
+            }
+            Ok(n) => u32::try_from(n).ok(),
             Err(_) => {
                 diags.error(
                     &self.loc,

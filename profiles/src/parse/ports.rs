@@ -1,7 +1,7 @@
 //! `data_port`, `event_port` (with their queue settings) and `service_port`.
 
 use super::fields::{Fields, Value};
-use super::{DEFAULT_QUEUE_SIZE, Resolver};
+use super::{DEFAULT_QUEUE_SIZE, MAX_QUEUE_SIZE, QUEUE_WHY, Resolver};
 use crate::diag::{Diags, Location};
 use crate::model::{PortDirection, PortKind, QueuePolicy, QueueSpec, ServicePort};
 use crate::types::{self, TypeKind, TypeName};
@@ -236,7 +236,7 @@ fn read_queue(
             format!("queue policy '{t}' is not FIFO, LIFO or LAST")
         })
     });
-    let size = size_v.and_then(|v| v.positive("queue size", diags));
+    let size = size_v.and_then(|v| v.positive("queue size", MAX_QUEUE_SIZE, QUEUE_WHY, diags));
     apply_queue(
         default,
         policy,

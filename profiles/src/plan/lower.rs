@@ -7,8 +7,8 @@ use std::time::Duration;
 use rt_executor::spec::{ExecutionMode, SchedPolicy};
 
 use super::{
-    ComponentInstance, ConnectionPlan, ExecutorKind, ExecutorPlan, MethodPlan, NodePlan, Plan,
-    PortAddress, PortDecl, Route,
+    ComponentInstance, ConnectionPlan, ExecutorKind, ExecutorPlan, MethodPlan, NodePlan, Origin,
+    Plan, PortAddress, PortDecl, Route,
 };
 use crate::check::{Assembly, FlatConnection, Leaf};
 use crate::diag::Diags;
@@ -198,9 +198,20 @@ fn lower_component(
                     _ => Vec::new(),
                 },
                 queue: port.queue().map(|q| q.to_policy()),
+                location: Some(port.location().clone()),
             })
             .collect(),
         cris_device: leaf.cris_device.clone().or_else(|| p.cris_device.clone()),
+        origin: Origin {
+            subcomponent: Some(leaf.sub_loc.clone()),
+            profile: Some(p.loc.clone()),
+            core: p.execution.core_loc.clone(),
+            cris_device: if leaf.cris_device.is_some() {
+                leaf.cris_device_loc.clone()
+            } else {
+                p.cris_device_loc.clone()
+            },
+        },
     }
 }
 

@@ -24,6 +24,7 @@ use rt_executor::spec::{CoreSelection, ExecutionMode, SchedPolicy};
 use serde::{Deserialize, Serialize};
 
 use crate::check::CompositeInstance;
+use crate::diag::Location;
 use crate::model::{CallType, NodeSpec, Property};
 use crate::types::TypeName;
 
@@ -118,6 +119,9 @@ pub struct PortDecl {
     /// [`ConnectionPlan::queue`]). Serialised as `{"policy": "Fifo", "size": 16}`.
     #[serde(with = "queue_json")]
     pub queue: Option<InputPolicy>,
+    /// Where the port is declared in its component profile.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub location: Option<Location>,
 }
 
 /// One method of a service port, lowered from its service port type profile.
@@ -161,6 +165,32 @@ pub struct ComponentInstance {
     pub ports: Vec<PortDecl>,
     /// The CRIS device it drives, if any (the subcomponent's override, else the profile's).
     pub cris_device: Option<String>,
+    /// Where its settings are written (for the checks made after lowering).
+    #[serde(default)]
+    pub origin: Origin,
+}
+
+/// Where an instance's settings are written in the profiles, so that the checks made after
+/// lowering (against the host binary's registrations, the host's cores, the port layer's
+/// names) name a file, line and column like every other diagnostic.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Origin {
+    /// The `subcomponent` element that placed the instance.
+    pub subcomponent: Option<Location>,
+    /// The component profile's root element.
+    pub profile: Option<Location>,
+    /// Its `core`, when one is written.
+    pub core: Option<Location>,
+    /// Its `cris_device` (the subcomponent's override, else the component profile's).
+    pub cris_device: Option<Location>,
+}
+
+impl Origin {
+    /// The most precise of `what` (if written), else the subcomponent, else the profile.
+    pub fn at<'a>(&'a self, what: Option<&'a Location>) -> Option<&'a Location> {
+        what.or(self.subcomponent.as_ref())
+            .or(self.profile.as_ref())
+    }
 }
 
 /// One end of a connection.

@@ -6,9 +6,11 @@ mod composites;
 mod errors;
 mod examples;
 mod fixture;
+mod limits;
 mod lowering;
 mod no_panic;
 mod samples;
+mod search_path;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;

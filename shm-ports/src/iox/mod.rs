@@ -10,6 +10,7 @@
 //! | the port service thread | event `opros/ctl/<node id>` (commands, stop) |
 
 pub mod client;
+mod names;
 pub mod pool;
 pub(crate) mod publisher;
 pub(crate) mod server;
@@ -28,6 +29,7 @@ use iceoryx2::service::service_name::ServiceName;
 use rt_executor::port::{PayloadType, PortOpenError, ServiceDecl};
 
 use crate::table::Endpoint;
+pub use names::check_port_names;
 pub use service::PooledIpc;
 
 /// The service variant of every port.
