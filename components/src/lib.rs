@@ -1,15 +1,8 @@
-//! Reusable components of the OPRoS platform.
-//!
-//! * [`hello`]: the OPRoS helloworld (`HelloMaker`, `MessagePrinter`).
-//! * [`robot`]: robot components over CRIS (`RobotProcessor`, `BumperSensor`, `Cruise`).
-//! * [`vision`]: a Viola-Jones face detector over OpenCV's Haar cascades (`FaceDetector`).
-//!
-//! [`register`] adds every component type of this crate to a registry, under the names their
-//! profiles use.
+#![doc = include_str!("../README.md")]
 #![forbid(unsafe_code)]
+#![deny(missing_docs)]
 
 pub mod hello;
-pub mod latency;
 pub mod robot;
 pub mod vision;
 
@@ -32,6 +25,5 @@ pub fn register(r: &mut Registry) {
         |_| Ok(Box::new(hello::MessagePrinter::default())),
     )
     .ports(hello::printer_ports());
-    latency::register(r);
     robot::register(r);
 }

@@ -7,7 +7,9 @@
 
 use rt_executor::port::{PortDecls, PortDirection, PortOpenError};
 
-use super::{TypeKey, caller_event, output_service, server_service, service_name, specifier};
+use super::services::{service_name, specifier};
+use super::wire::{caller_event, output_service, server_service};
+use crate::common::TypeKey;
 use crate::table::Endpoint;
 
 /// Checks every port of `component` as the shared-memory ports would open it: the names of the
