@@ -5,6 +5,7 @@ mod cris;
 mod engine;
 mod latency;
 mod new;
+mod parity;
 #[cfg(feature = "remote")]
 mod remote;
 mod routes;

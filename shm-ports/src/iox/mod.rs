@@ -26,9 +26,9 @@ pub mod thread;
 pub(crate) mod wire;
 
 pub use crate::common::Line64;
+pub use names::check_port_names;
 pub use ports::{
     ShmPorts, ShmPortsBuilder, ShmPortsError, remove_namespace, root_dir, shm_prefix, shm_usage,
 };
-pub use names::check_port_names;
 pub use service::PooledIpc;
 pub use wire::{RequestHeader, ResponseHeader, SampleHeader};
