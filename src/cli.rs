@@ -55,7 +55,7 @@ pub fn main(registry: Registry) -> std::process::ExitCode {
             }
             Ok(true)
         }
-        Command::New(a) => new::run(a).map_err(Into::into),
+        Command::New(a) => new::run(a, &registry.component_names()).map_err(Into::into),
         Command::Cris(c) => cris_cmd::run(c).map(|()| true).map_err(Into::into),
         Command::Latency(a) => wakeup::run(a).map(|()| true).map_err(Into::into),
         Command::Engine(a) => engine::node::run(a, &registry).map_err(Into::into),

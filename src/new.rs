@@ -31,6 +31,113 @@ fn valid_ident(s: &str, camel: bool) -> bool {
     first_ok && chars.all(|c| c.is_ascii_alphanumeric() || (!camel && (c == '_' || c == '-')))
 }
 
+/// Rust's keywords, strict and reserved (edition 2024): no crate, module or type may be one.
+const KEYWORDS: &[&str] = &[
+    "as", "async", "await", "break", "const", "continue", "crate", "dyn", "else", "enum", "extern",
+    "false", "fn", "for", "if", "impl", "in", "let", "loop", "match", "mod", "move", "mut", "pub",
+    "ref", "return", "self", "Self", "static", "struct", "super", "trait", "true", "type",
+    "unsafe", "use", "where", "while", "abstract", "become", "box", "do", "final", "gen", "macro",
+    "override", "priv", "try", "typeof", "unsized", "virtual", "yield",
+];
+
+/// Rust's built-in libraries: a crate named like one shadows it.
+const BUILTIN_CRATES: &[&str] = &["alloc", "core", "proc_macro", "std", "test"];
+
+/// Directories cargo makes in a target directory; cargo refuses packages named like them.
+const CARGO_DIRS: &[&str] = &["build", "deps", "examples", "incremental"];
+
+/// The packages (and libraries) the generated crate depends on.
+const DEPENDENCIES: &[&str] = &["opros", "opros_rt_executor", "rt_executor"];
+
+/// Names the generated code uses unqualified: Rust's prelude (what it uses and what a reader
+/// would expect to keep its meaning) and what the component's module imports.
+const USED_NAMES: &[&str] = &[
+    "Box",
+    "Clone",
+    "Copy",
+    "Default",
+    "Drop",
+    "Eq",
+    "Err",
+    "Extend",
+    "Fn",
+    "FnMut",
+    "FnOnce",
+    "From",
+    "Into",
+    "IntoIterator",
+    "Iterator",
+    "None",
+    "Ok",
+    "Option",
+    "Ord",
+    "PartialEq",
+    "PartialOrd",
+    "Result",
+    "Send",
+    "Sized",
+    "Some",
+    "String",
+    "Sync",
+    "ToOwned",
+    "ToString",
+    "TryFrom",
+    "TryInto",
+    "Unpin",
+    "Vec",
+    "InputPort",
+    "OutputPort",
+    "Counter",
+    "Component",
+    "ComponentError",
+    "ComponentResult",
+    "Context",
+    "Fault",
+    "Properties",
+];
+
+/// Why cargo or Rust would refuse `name` as the package name of the new crate (its syntax is
+/// checked apart), if it would.
+fn crate_name_refusal(name: &str) -> Option<&'static str> {
+    let normalised = name.replace('-', "_");
+    if KEYWORDS.contains(&normalised.as_str()) {
+        Some("it is a Rust keyword")
+    } else if BUILTIN_CRATES.contains(&normalised.as_str()) {
+        Some("it is the name of a Rust built-in library")
+    } else if CARGO_DIRS.contains(&normalised.as_str()) {
+        Some("cargo names a directory of its build output so")
+    } else if DEPENDENCIES.contains(&normalised.as_str()) {
+        Some("the new crate depends on a package of that name")
+    } else {
+        None
+    }
+}
+
+/// Why `component` cannot name the generated type, its module (`snake(component)`) or its
+/// file, if it cannot; `registered` are the component types the host binary already has.
+fn component_name_refusal(component: &str, registered: &[String]) -> Option<String> {
+    let module = snake(component);
+    if KEYWORDS.contains(&component) {
+        Some("it is a Rust keyword".into())
+    } else if KEYWORDS.contains(&module.as_str()) {
+        Some(format!("its module '{module}' would be a Rust keyword"))
+    } else if ["main", "opros", "rt_executor"]
+        .iter()
+        .chain(BUILTIN_CRATES)
+        .any(|n| *n == module)
+    {
+        Some(format!(
+            "its module '{module}' would shadow a name the host binary uses"
+        ))
+    } else if USED_NAMES.contains(&component) {
+        Some("the generated code uses that name for something else".into())
+    } else if registered.iter().any(|r| r == component) {
+        Some("a component type of that name is already registered (`opros components`)".into())
+    } else {
+        None
+    }
+}
+
 fn snake(camel: &str) -> String {
     let mut out = String::new();
     for (i, c) in camel.chars().enumerate() {
@@ -287,9 +394,25 @@ pub enum NewError {
         "'{0}' is not a crate name: use lower case letters, digits, '_' or '-', starting with a letter"
     )]
     CrateName(String),
+    /// The crate name is one cargo or Rust refuses.
+    #[error("'{name}' cannot name a crate: {reason}")]
+    CrateNameRefused {
+        /// The name given.
+        name: String,
+        /// Why.
+        reason: &'static str,
+    },
     /// The component type name is not one.
     #[error("'{0}' is not a component type name: use CamelCase letters and digits")]
     ComponentName(String),
+    /// The component type name would not compile or would replace a registered type.
+    #[error("'{name}' cannot name a new component type: {reason}")]
+    ComponentNameRefused {
+        /// The name given.
+        name: String,
+        /// Why.
+        reason: String,
+    },
     /// This binary was not built from the platform's source and `--platform` is missing.
     #[error("pass --platform with the path of the OPRoS platform's source")]
     NoPlatform,
@@ -316,13 +439,26 @@ pub enum NewError {
     },
 }
 
-/// Writes the crate.
-pub fn run(args: NewArgs) -> Result<bool, NewError> {
+/// Writes the crate; `registered` are the component types of the host binary (a new type may
+/// not replace one).
+pub fn run(args: NewArgs, registered: &[String]) -> Result<bool, NewError> {
     if !valid_ident(&args.name, false) {
         return Err(NewError::CrateName(args.name));
     }
+    if let Some(reason) = crate_name_refusal(&args.name) {
+        return Err(NewError::CrateNameRefused {
+            name: args.name,
+            reason,
+        });
+    }
     if !valid_ident(&args.component, true) {
         return Err(NewError::ComponentName(args.component));
+    }
+    if let Some(reason) = component_name_refusal(&args.component, registered) {
+        return Err(NewError::ComponentNameRefused {
+            name: args.component,
+            reason,
+        });
     }
     let platform = match args.platform {
         Some(p) => p,
@@ -379,5 +515,59 @@ mod tests {
         assert!(valid_ident("LidarFilter", true));
         assert!(!valid_ident("lidar", true));
         assert_eq!(snake("LidarFilter"), "lidar_filter");
+    }
+
+    #[test]
+    fn names_cargo_or_rust_refuse_are_refused_with_the_reason() {
+        for (name, reason) in [
+            ("self", "keyword"),
+            ("fn", "keyword"),
+            ("gen", "keyword"),
+            ("test", "built-in library"),
+            ("std", "built-in library"),
+            ("proc-macro", "built-in library"),
+            ("deps", "build output"),
+            ("opros", "depends on"),
+            ("opros-rt-executor", "depends on"),
+            ("rt_executor", "depends on"),
+        ] {
+            let r = crate_name_refusal(name);
+            assert!(r.is_some_and(|r| r.contains(reason)), "{name}: {r:?}");
+        }
+        for name in [
+            "my_robot",
+            "self_driving",
+            "opros_demo",
+            "tests",
+            "my-robot",
+        ] {
+            assert_eq!(crate_name_refusal(name), None, "{name}");
+        }
+    }
+
+    #[test]
+    fn component_names_that_break_the_code_or_shadow_a_type_are_refused() {
+        let registered = vec!["MessagePrinter".to_string(), "HelloMaker".to_string()];
+        for (name, reason) in [
+            ("Self", "keyword"),
+            ("Type", "module 'type'"),
+            ("Mod", "module 'mod'"),
+            ("Main", "shadow"),
+            ("Opros", "shadow"),
+            ("RtExecutor", "shadow"),
+            ("Std", "shadow"),
+            ("Result", "uses that name"),
+            ("Context", "uses that name"),
+            ("MessagePrinter", "already registered"),
+        ] {
+            let r = component_name_refusal(name, &registered);
+            assert!(
+                r.as_deref().is_some_and(|r| r.contains(reason)),
+                "{name}: {r:?}"
+            );
+        }
+        for name in ["LidarFilter", "SelfTest", "Typed", "MessagePrinter2"] {
+            assert_eq!(component_name_refusal(name, &registered), None, "{name}");
+        }
     }
 }

@@ -95,3 +95,47 @@ fn new_refuses_bad_names_and_existing_directories() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not empty"));
 }
+
+#[test]
+fn new_refuses_names_that_would_not_compile_or_replace_a_registered_type() {
+    let dir = tempfile::tempdir().unwrap();
+    for (args, said) in [
+        (
+            vec!["self"],
+            "'self' cannot name a crate: it is a Rust keyword",
+        ),
+        (
+            vec!["test"],
+            "'test' cannot name a crate: it is the name of a Rust built-in library",
+        ),
+        (
+            vec!["opros"],
+            "'opros' cannot name a crate: the new crate depends on a package",
+        ),
+        (
+            vec!["bot", "--component", "Self"],
+            "'Self' cannot name a new component type: it is a Rust keyword",
+        ),
+        (
+            vec!["bot", "--component", "Type"],
+            "'Type' cannot name a new component type: its module 'type' would be a Rust keyword",
+        ),
+        (
+            vec!["bot", "--component", "MessagePrinter"],
+            "'MessagePrinter' cannot name a new component type: a component type of that name is already registered",
+        ),
+    ] {
+        let target = dir.path().join("x");
+        let out = Command::new(env!("CARGO_BIN_EXE_opros"))
+            .arg("new")
+            .args(&args)
+            .arg("--path")
+            .arg(&target)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
+        assert!(stderr.contains(said), "{args:?}: {stderr}");
+        assert!(!target.exists(), "{args:?} wrote {}", target.display());
+    }
+}
