@@ -24,6 +24,9 @@ enum Command {
     Check(check::CheckArgs),
     /// List the component types this host binary can instantiate.
     Components,
+    /// Remove what runs whose supervisor died left behind: their run directories, iceoryx2
+    /// directories and shared memory (`opros run` does this too before it starts).
+    Clean,
     /// Create a crate with a component skeleton, its profiles and a host binary.
     New(new::NewArgs),
     /// Bring up robot bases through the common robot interface set (CRIS).
@@ -55,6 +58,7 @@ pub fn main(registry: Registry) -> std::process::ExitCode {
             }
             Ok(true)
         }
+        Command::Clean => Ok(engine::rundir::clean_command()),
         Command::New(a) => new::run(a, &registry.component_names()).map_err(Into::into),
         Command::Cris(c) => cris_cmd::run(c).map(|()| true).map_err(Into::into),
         Command::Latency(a) => wakeup::run(a).map(|()| true).map_err(Into::into),

@@ -65,6 +65,7 @@ pub mod node;
 pub mod protocol;
 pub mod report;
 mod routes;
+pub mod rundir;
 pub mod supervisor;
 
 pub use decls::{DeclError, port_decls};

@@ -13,7 +13,7 @@ use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus, Stdio};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender};
 use std::time::{Duration, Instant};
 
@@ -24,6 +24,7 @@ use super::protocol::{self, EngineMsg, SupervisorCmd};
 use super::report::{
     EngineReport, NodeReport, RemoteNode, RunReport, SupervisionEvent, print_summary,
 };
+use super::rundir;
 
 /// Options of `opros run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -88,6 +89,18 @@ enum Phase {
     Dead,
 }
 
+impl std::fmt::Display for Phase {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Phase::Starting => "starting",
+            Phase::Ready => "ready",
+            Phase::Running => "running",
+            Phase::Stopping => "stopping",
+            Phase::Dead => "not running",
+        })
+    }
+}
+
 struct NodeState {
     id: String,
     spec: profiles::NodeSpec,
@@ -118,6 +131,8 @@ struct Supervisor {
     rx: Receiver<Event>,
     t0: Instant,
     events: Vec<SupervisionEvent>,
+    /// SIGINTs and SIGTERMs received.
+    signals: Arc<AtomicUsize>,
 }
 
 fn describe(status: &std::io::Result<ExitStatus>) -> String {
@@ -335,7 +350,7 @@ impl Supervisor {
             if !pending {
                 return self.nodes.iter().all(|n| n.phase == phase);
             }
-            if Instant::now() >= deadline {
+            if Instant::now() >= deadline || self.signals() > 0 {
                 return false;
             }
             self.pump(Duration::from_millis(20), false);
@@ -357,33 +372,89 @@ impl Supervisor {
         }
     }
 
-    /// Stops the nodes one by one in reverse order; kills one that does not stop in 15 s.
+    fn signals(&self) -> usize {
+        self.signals.load(Ordering::Acquire)
+    }
+
+    /// Whether the stop that began after `at_stop` signals must hurry: a signal came during
+    /// it, or two came before it.
+    fn hurried(&self, at_stop: usize) -> bool {
+        let now = self.signals();
+        now > at_stop || now >= 2
+    }
+
+    fn alive(&self, idx: usize) -> bool {
+        self.nodes[idx].pid.is_some()
+    }
+
+    /// Stops the nodes one by one in reverse order; kills one that does not stop in 15 s. A
+    /// signal during the stop (a second SIGINT after the one that began it) hurries it: every
+    /// node still alive is told to stop, gets [`HURRY_GRACE`] to save its report, and is
+    /// killed.
     fn stop_all(&mut self) {
+        let at_stop = self.signals();
         for idx in (0..self.nodes.len()).rev() {
-            let id = self.nodes[idx].id.clone();
-            if self.nodes[idx].phase == Phase::Dead {
+            if !self.alive(idx) {
                 continue;
             }
+            let id = self.nodes[idx].id.clone();
             self.nodes[idx].phase = Phase::Stopping;
             self.send(&id, SupervisorCmd::Stop);
-            let deadline = Instant::now() + Duration::from_secs(15);
-            while self.nodes[idx].pid.is_some() && Instant::now() < deadline {
+            let deadline = Instant::now() + STOP_TIMEOUT;
+            while self.alive(idx) && Instant::now() < deadline && !self.hurried(at_stop) {
                 self.pump(Duration::from_millis(20), false);
             }
+            if self.hurried(at_stop) {
+                self.hurry();
+                return;
+            }
             if let Some(pid) = self.nodes[idx].pid {
-                self.record(&id, "killed", format!("pid {pid} did not stop within 15 s"));
+                let why = format!("pid {pid} did not stop within {} s", STOP_TIMEOUT.as_secs());
+                self.kill(&[idx], &why);
+            }
+        }
+    }
+
+    /// Tells every live node to stop, waits [`HURRY_GRACE`] and kills the others.
+    fn hurry(&mut self) {
+        let live: Vec<usize> = (0..self.nodes.len()).filter(|&i| self.alive(i)).collect();
+        for &i in &live {
+            let id = self.nodes[i].id.clone();
+            self.nodes[i].phase = Phase::Stopping;
+            self.send(&id, SupervisorCmd::Stop);
+        }
+        let deadline = Instant::now() + HURRY_GRACE;
+        while live.iter().any(|&i| self.alive(i)) && Instant::now() < deadline {
+            self.pump(Duration::from_millis(10), false);
+        }
+        let live: Vec<usize> = live.into_iter().filter(|&i| self.alive(i)).collect();
+        self.kill(&live, "interrupted again while stopping");
+    }
+
+    /// Kills the engines of `nodes` and waits (up to 5 s) until they are reaped.
+    fn kill(&mut self, nodes: &[usize], why: &str) {
+        for &i in nodes {
+            if let Some(pid) = self.nodes[i].pid {
+                let id = self.nodes[i].id.clone();
+                self.record(&id, "killed", format!("pid {pid}: {why}"));
                 let _ = nix::sys::signal::kill(
                     nix::unistd::Pid::from_raw(pid as i32),
                     nix::sys::signal::Signal::SIGKILL,
                 );
-                let deadline = Instant::now() + Duration::from_secs(5);
-                while self.nodes[idx].pid.is_some() && Instant::now() < deadline {
-                    self.pump(Duration::from_millis(20), false);
-                }
             }
+        }
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while nodes.iter().any(|&i| self.alive(i)) && Instant::now() < deadline {
+            self.pump(Duration::from_millis(10), false);
         }
     }
 }
+
+/// How long a node may take to stop before it is killed.
+const STOP_TIMEOUT: Duration = Duration::from_secs(15);
+
+/// How long nodes may take to save their reports once a second interrupt hurries the stop.
+const HURRY_GRACE: Duration = Duration::from_millis(300);
 
 fn forward(stream: Box<dyn Read + Send>, prefix: &str, to_err: bool) {
     for line in BufReader::new(stream).lines() {
@@ -429,15 +500,6 @@ fn accept_loop(listener: UnixListener, tx: Sender<Event>) {
             }
         });
     }
-}
-
-/// A namespace unique to this run.
-fn namespace() -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.subsec_nanos())
-        .unwrap_or(0);
-    format!("run{}x{:x}", std::process::id(), nanos)
 }
 
 /// Why `opros run` could not run an application. (Problems in the profiles are diagnostics:
@@ -491,9 +553,76 @@ pub fn run(args: RunArgs, registry: &Registry) -> Result<bool, RunError> {
     let Some(decision) = decide(&args, registry)? else {
         return Ok(false);
     };
-    let (mut sup, stop) = spawn(&args, &decision)?;
-    let watched = watch(&mut sup, &args, &stop);
-    report(&args, &decision, sup, watched)
+    let report_file = args.report.as_deref().map(ReportFile::open).transpose()?;
+    let mut sup = match spawn(&args, &decision) {
+        Ok(sup) => sup,
+        Err(e) => {
+            if let Some(r) = report_file {
+                r.discard();
+            }
+            return Err(e);
+        }
+    };
+    let watched = watch(&mut sup, &args);
+    report(&args, &decision, sup, watched, report_file)
+}
+
+/// The `--report` file, opened before anything starts, so that a path that cannot be written
+/// is refused then and not after the run.
+struct ReportFile {
+    path: PathBuf,
+    file: std::fs::File,
+    /// Whether this run created it (and so removes it if it writes nothing).
+    created: bool,
+}
+
+impl ReportFile {
+    fn open(path: &Path) -> Result<ReportFile, RunError> {
+        let err = |source| RunError::File {
+            what: "write the report to",
+            path: path.to_path_buf(),
+            source,
+        };
+        if path.is_dir() {
+            return Err(err(std::io::Error::other("it is a directory")));
+        }
+        let created = !path.exists();
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(err)?;
+        Ok(ReportFile {
+            path: path.to_path_buf(),
+            file,
+            created,
+        })
+    }
+
+    /// Removes the file if this run created it.
+    fn discard(self) {
+        if self.created {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+
+    fn write(mut self, report: &RunReport) -> Result<(), RunError> {
+        use std::io::{Seek, Write};
+        let json = serde_json::to_vec_pretty(report).map_err(|source| RunError::Serialize {
+            what: "report",
+            source,
+        })?;
+        let err = |source| RunError::File {
+            what: "write",
+            path: self.path.clone(),
+            source,
+        };
+        self.file.set_len(0).map_err(err)?;
+        self.file.rewind().map_err(err)?;
+        self.file.write_all(&json).map_err(err)?;
+        self.file.flush().map_err(err)
+    }
 }
 
 /// What this supervisor runs: the plan, the nodes of this host, and the others'.
@@ -545,13 +674,15 @@ pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, R
 }
 
 /// Writes the plan, opens the control socket and starts one engine per node of this host.
-/// Returns the supervisor and the flag SIGINT/SIGTERM raise.
-fn spawn(args: &RunArgs, d: &Decision) -> Result<(Supervisor, Arc<AtomicBool>), RunError> {
-    let ns = namespace();
-    let dir = std::env::temp_dir().join(format!("opros-{ns}"));
-    std::fs::create_dir_all(&dir).map_err(|source| RunError::File {
+/// First removes what runs whose supervisor died left behind ([`rundir::clean_stale`]).
+fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
+    for c in rundir::clean_stale() {
+        eprintln!("opros: {c}");
+    }
+    let ns = rundir::new_namespace();
+    let dir = rundir::create(&ns).map_err(|source| RunError::File {
         what: "create",
-        path: dir.clone(),
+        path: rundir::run_dir(&ns),
         source,
     })?;
     let plan_path = dir.join("plan.json");
@@ -575,11 +706,20 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<(Supervisor, Arc<AtomicBool>), 
         let tx = tx.clone();
         std::thread::spawn(move || accept_loop(listener, tx));
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())
+    let signals = Arc::new(AtomicUsize::new(0));
+    {
+        let mut incoming = signal_hook::iterator::Signals::new([
+            signal_hook::consts::SIGINT,
+            signal_hook::consts::SIGTERM,
+        ])
         .map_err(RunError::Signals)?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())
-        .map_err(RunError::Signals)?;
+        let signals = signals.clone();
+        std::thread::spawn(move || {
+            for _ in incoming.forever() {
+                signals.fetch_add(1, Ordering::AcqRel);
+            }
+        });
+    }
 
     let mut sup = Supervisor {
         exe: std::env::current_exe().map_err(RunError::HostBinary)?,
@@ -593,6 +733,7 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<(Supervisor, Arc<AtomicBool>), 
         rx,
         t0: Instant::now(),
         events: Vec::new(),
+        signals,
     };
     eprintln!(
         "opros: running '{}' ({} components on {} nodes, namespace {ns})",
@@ -609,7 +750,7 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<(Supervisor, Arc<AtomicBool>), 
     for i in 0..sup.nodes.len() {
         sup.spawn(i)?;
     }
-    Ok((sup, stop))
+    Ok(sup)
 }
 
 /// The supervision state of each node, with where its executors start on the cores (after
@@ -651,7 +792,7 @@ struct Watched {
 
 /// Starts every node once all are ready, then watches them (restarting crashed ones) until
 /// SIGINT/SIGTERM or the end of `--for`, and stops them all.
-fn watch(sup: &mut Supervisor, args: &RunArgs, stop: &AtomicBool) -> Watched {
+fn watch(sup: &mut Supervisor, args: &RunArgs) -> Watched {
     let mut ok = sup.wait_all(Phase::Ready, args.init_timeout);
     let mut started_at = Instant::now();
     if ok {
@@ -662,23 +803,28 @@ fn watch(sup: &mut Supervisor, args: &RunArgs, stop: &AtomicBool) -> Watched {
         ok = sup.wait_all(Phase::Running, Duration::from_secs(30));
         started_at = Instant::now();
     }
-    if !ok {
+    if !ok && sup.signals() > 0 {
+        eprintln!("opros: interrupted before every node was running");
+    } else if !ok {
         for n in &sup.nodes {
             if let Some(f) = &n.failure {
                 eprintln!("error: node {}: {f}", n.id);
             } else if n.phase != Phase::Running {
-                eprintln!("error: node {} did not come up ({:?})", n.id, n.phase);
+                eprintln!("error: node {} did not come up ({})", n.id, n.phase);
             }
         }
     } else {
         eprintln!("opros: all {} nodes running", sup.nodes.len());
         let deadline = args.for_.map(|d| started_at + d);
-        while !stop.load(Ordering::Acquire) && deadline.is_none_or(|d| Instant::now() < d) {
+        while sup.signals() == 0 && deadline.is_none_or(|d| Instant::now() < d) {
             sup.pump(Duration::from_millis(20), true);
             sup.restart_due();
         }
     }
     let duration = started_at.elapsed();
+    if sup.signals() > 0 {
+        eprintln!("opros: interrupted: stopping (interrupt again to kill what does not stop)");
+    }
     sup.stop_all();
     Watched { ok, duration }
 }
@@ -690,6 +836,7 @@ fn report(
     d: &Decision,
     mut sup: Supervisor,
     watched: Watched,
+    report_file: Option<ReportFile>,
 ) -> Result<bool, RunError> {
     let nodes = sup
         .nodes
@@ -727,26 +874,16 @@ fn report(
         supervision: std::mem::take(&mut sup.events),
     };
     print_summary(&report);
-    let written = match &args.report {
-        Some(path) => write_report(path, &report).map(|()| {
-            eprintln!("opros: report written to {}", path.display());
-        }),
+    let written = match report_file {
+        Some(file) => {
+            let path = file.path.clone();
+            file.write(&report).map(|()| {
+                eprintln!("opros: report written to {}", path.display());
+            })
+        }
         None => Ok(()),
     };
-    let _ = shm_ports::remove_namespace(&sup.namespace);
-    let _ = std::fs::remove_dir_all(&sup.dir);
+    let _ = rundir::remove(&sup.namespace);
     written?;
     Ok(clean)
-}
-
-fn write_report(path: &Path, report: &RunReport) -> Result<(), RunError> {
-    let json = serde_json::to_vec_pretty(report).map_err(|source| RunError::Serialize {
-        what: "report",
-        source,
-    })?;
-    std::fs::write(path, json).map_err(|source| RunError::File {
-        what: "write",
-        path: path.to_path_buf(),
-        source,
-    })
 }

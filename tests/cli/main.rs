@@ -1,6 +1,7 @@
 //! Tests of the `opros` command line, running the built binary.
 
 mod check;
+mod cleanup;
 mod cris;
 mod engine;
 mod latency;

@@ -1,0 +1,282 @@
+//! The files of a run, in one place: its run directory (the plan, the control socket, the
+//! engines' reports, and `owner`, who made it), its iceoryx2 directory and its `/dev/shm`
+//! segments ([`shm_ports::root_dir`], [`shm_ports::shm_prefix`]); and what is left of runs
+//! whose supervisor died.
+//!
+//! A supervisor writes `owner` (its pid and its start time in clock ticks since boot, field 22
+//! of `/proc/<pid>/stat`) when it makes the run directory. A run is *stale* when that process
+//! no longer exists — the same pid with another start time is another process. A namespace
+//! whose run directory is gone (or has no `owner`) is judged by the pid in its name
+//! (`run<pid>x<hex>`), and is stale only when no process has that pid. A stale run whose
+//! engines still run (an engine stops when its supervisor's socket closes) is left alone.
+//! [`clean_stale`] removes the rest; `opros run` calls it before it starts and `opros clean`
+//! does nothing else.
+
+use std::path::{Path, PathBuf};
+
+/// The file of the run directory that names the supervisor.
+const OWNER: &str = "owner";
+
+/// A namespace unique to this run: `run<pid>x<hex>`.
+pub fn new_namespace() -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!("run{}x{:x}", std::process::id(), nanos)
+}
+
+/// The run directory of `namespace`.
+pub fn run_dir(namespace: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("opros-{namespace}"))
+}
+
+/// Makes the run directory of `namespace` and writes `owner` (this process).
+pub fn create(namespace: &str) -> std::io::Result<PathBuf> {
+    let dir = run_dir(namespace);
+    std::fs::create_dir_all(&dir)?;
+    let pid = std::process::id();
+    let start = start_time(pid).unwrap_or(0);
+    std::fs::write(dir.join(OWNER), format!("{pid} {start}\n"))?;
+    Ok(dir)
+}
+
+/// The start time of process `pid` (clock ticks after boot), if it exists.
+fn start_time(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name (field 2) is in parentheses and may hold anything: count from the last.
+    let after = &stat[stat.rfind(')')? + 1..];
+    // Fields from 3 on; the start time is field 22.
+    after.split_whitespace().nth(19)?.parse().ok()
+}
+
+/// The supervisor's pid in a namespace made by [`new_namespace`].
+fn pid_of(namespace: &str) -> Option<u32> {
+    let rest = namespace.strip_prefix("run")?;
+    let (pid, hex) = rest.split_once('x')?;
+    if pid.is_empty() || hex.is_empty() || !hex.chars().all(|c| c.is_ascii_hexdigit()) {
+        return None;
+    }
+    pid.parse().ok()
+}
+
+/// Whether the supervisor of `namespace` is alive (as far as can be told: see the module).
+fn supervisor_alive(namespace: &str, pid: u32) -> bool {
+    let owner = std::fs::read_to_string(run_dir(namespace).join(OWNER)).ok();
+    let recorded = owner.as_deref().and_then(|o| {
+        let mut f = o.split_whitespace();
+        Some((
+            f.next()?.parse::<u32>().ok()?,
+            f.next()?.parse::<u64>().ok()?,
+        ))
+    });
+    match recorded {
+        Some((pid, start)) => start_time(pid) == Some(start),
+        None => Path::new(&format!("/proc/{pid}")).exists(),
+    }
+}
+
+/// The processes whose command line has `--namespace <namespace>` (the run's engines).
+fn engines_of(namespace: &str) -> Vec<u32> {
+    let Ok(proc) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    let needle = format!("\0--namespace\0{namespace}\0");
+    proc.flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| {
+                    let mut c = c;
+                    c.insert(0, 0);
+                    c.windows(needle.len()).any(|w| w == needle.as_bytes())
+                })
+                .unwrap_or(false)
+        })
+        .collect()
+}
+
+/// What is left of a run whose supervisor died.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StaleRun {
+    /// The run's namespace.
+    pub namespace: String,
+    /// The dead supervisor's pid.
+    pub supervisor: u32,
+    /// Engines of the run still alive (the run is then left alone).
+    pub engines: Vec<u32>,
+}
+
+/// Every namespace with files on this host: run directories, iceoryx2 directories and
+/// `/dev/shm` segments of namespaces made by [`new_namespace`].
+fn namespaces() -> Vec<String> {
+    let mut found = Vec::new();
+    let mut scan = |dir: &Path, prefix: &str, until_underscore: bool| {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let Some(rest) = name.strip_prefix(prefix) else {
+                continue;
+            };
+            let ns = if until_underscore {
+                rest.split('_').next().unwrap_or("")
+            } else {
+                rest
+            };
+            if pid_of(ns).is_some() && !found.iter().any(|f| f == ns) {
+                found.push(ns.to_string());
+            }
+        }
+    };
+    scan(&std::env::temp_dir(), "opros-", false);
+    if let Some(iox) = shm_ports::root_dir("x").parent() {
+        scan(iox, "opros-", false);
+    }
+    scan(Path::new("/dev/shm"), "opros_", true);
+    found.sort();
+    found
+}
+
+/// The runs on this host whose supervisor died.
+pub fn find_stale() -> Vec<StaleRun> {
+    namespaces()
+        .into_iter()
+        .filter_map(|namespace| {
+            let pid = pid_of(&namespace)?;
+            if supervisor_alive(&namespace, pid) {
+                return None;
+            }
+            Some(StaleRun {
+                engines: engines_of(&namespace),
+                namespace,
+                supervisor: pid,
+            })
+        })
+        .collect()
+}
+
+/// What [`clean_stale`] did with one stale run.
+#[derive(Debug)]
+pub enum Cleaned {
+    /// Removed: its run directory, its iceoryx2 directory and this many `/dev/shm` segments.
+    Removed(StaleRun, usize),
+    /// Left alone: its engines still run.
+    EnginesAlive(StaleRun),
+    /// A file could not be removed.
+    Failed(StaleRun, std::io::Error),
+}
+
+impl std::fmt::Display for Cleaned {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Cleaned::Removed(r, segments) => write!(
+                f,
+                "removed the files of namespace {} (its supervisor, pid {}, died): the run directory, \
+                 the iceoryx2 directory and {segments} shared-memory segment(s)",
+                r.namespace, r.supervisor
+            ),
+            Cleaned::EnginesAlive(r) => write!(
+                f,
+                "namespace {} (its supervisor, pid {}, died) still has engines running (pid {}); \
+                 left alone",
+                r.namespace,
+                r.supervisor,
+                r.engines
+                    .iter()
+                    .map(u32::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            Cleaned::Failed(r, e) => {
+                write!(
+                    f,
+                    "cannot remove the files of namespace {}: {e}",
+                    r.namespace
+                )
+            }
+        }
+    }
+}
+
+/// Removes the files of every run whose supervisor died and whose engines are gone.
+pub fn clean_stale() -> Vec<Cleaned> {
+    find_stale()
+        .into_iter()
+        .map(|run| {
+            if !run.engines.is_empty() {
+                return Cleaned::EnginesAlive(run);
+            }
+            match remove(&run.namespace) {
+                Ok(n) => Cleaned::Removed(run, n),
+                Err(e) => Cleaned::Failed(run, e),
+            }
+        })
+        .collect()
+}
+
+/// Removes every file of `namespace`: its shared memory, its iceoryx2 directory and its run
+/// directory. Returns the number of `/dev/shm` segments removed.
+pub fn remove(namespace: &str) -> std::io::Result<usize> {
+    let n = shm_ports::remove_namespace(namespace)?;
+    let dir = run_dir(namespace);
+    if dir.exists() {
+        std::fs::remove_dir_all(dir)?;
+    }
+    Ok(n)
+}
+
+/// `opros clean`: removes what runs whose supervisor died left behind, printing each; `false`
+/// if something could not be removed or a stale run still has engines.
+pub fn clean_command() -> bool {
+    let cleaned = clean_stale();
+    if cleaned.is_empty() {
+        println!("opros: nothing to clean");
+    }
+    let mut ok = true;
+    for c in &cleaned {
+        match c {
+            Cleaned::Removed(..) => println!("opros: {c}"),
+            _ => {
+                ok = false;
+                eprintln!("opros: {c}");
+            }
+        }
+    }
+    ok
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn namespaces_name_their_supervisor() {
+        let ns = new_namespace();
+        assert_eq!(pid_of(&ns), Some(std::process::id()));
+        assert_eq!(pid_of("run12x3f"), Some(12));
+        for other in [
+            "run12", "runx3f", "run12x", "run12xzz", "bench-3", "run-1x3",
+        ] {
+            assert_eq!(pid_of(other), None, "{other}");
+        }
+    }
+
+    #[test]
+    fn this_process_has_a_start_time_and_is_alive_by_its_owner_file() {
+        let me = std::process::id();
+        assert!(start_time(me).is_some());
+        let ns = new_namespace();
+        let dir = create(&ns).expect("run directory");
+        assert!(supervisor_alive(&ns, me));
+        assert!(!find_stale().iter().any(|r| r.namespace == ns));
+        // The same pid with another start time is another process.
+        let start = start_time(me).unwrap_or(0);
+        std::fs::write(dir.join(OWNER), format!("{me} {}\n", start + 1)).expect("owner");
+        assert!(!supervisor_alive(&ns, me));
+        assert!(find_stale().iter().any(|r| r.namespace == ns));
+        remove(&ns).expect("remove");
+        assert!(!dir.exists());
+    }
+}
