@@ -39,13 +39,20 @@ enum Command {
     Engine(engine::node::EngineArgs),
 }
 
+/// What to log: `RUST_LOG` (tracing's `EnvFilter` syntax, e.g. `info` or
+/// `rt_executor=debug`), else `OPROS_LOG` (the same, kept for older scripts), else warnings.
+fn log_filter() -> tracing_subscriber::EnvFilter {
+    tracing_subscriber::EnvFilter::try_from_default_env()
+        .or_else(|_| tracing_subscriber::EnvFilter::try_from_env("OPROS_LOG"))
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"))
+}
+
 /// Parses the command line and runs it with `registry`; the process exit code.
 pub fn main(registry: Registry) -> std::process::ExitCode {
+    use std::io::IsTerminal as _;
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("OPROS_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
+        .with_env_filter(log_filter())
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();

@@ -7,8 +7,8 @@
 //! the requested policy and priority, running the platform's real cycle (absolute release,
 //! wakeup, two empty phases, statistics). It reports the wakeup latency (actual start − release)
 //! in the terms cyclictest uses, so that both can be run on the same machine and compared:
-//! `cyclictest -m -p 80 -i 1000 -t -a -D 10s` next to `opros latency --interval 1000 --duration
-//! 10s --priority 80`.
+//! `cyclictest -m -p 80 -i 1000 -t -a -D 10s` next to `opros latency --interval 1000 --for 10s
+//! --priority 80`.
 
 use std::time::Duration;
 
@@ -26,8 +26,9 @@ pub struct LatencyArgs {
     /// Release interval in µs (cyclictest -i).
     #[arg(long, default_value_t = 1000)]
     pub interval: u64,
-    /// How long to measure (e.g. 10s, 1m).
-    #[arg(long, default_value = "10s", value_parser = humantime::parse_duration)]
+    /// How long to measure (e.g. 10s, 1m); `--for` as in `opros run` (`--duration` is kept as
+    /// an alias).
+    #[arg(long = "for", visible_alias = "duration", default_value = "10s", value_parser = humantime::parse_duration)]
     pub duration: Duration,
     /// SCHED_FIFO priority (cyclictest -p); 0 runs SCHED_OTHER.
     #[arg(long, default_value_t = 80)]

@@ -105,9 +105,9 @@ pub fn apply_to_current_thread(req: &ThreadRtRequest) -> RtObtained {
             Ok(()) => core = Some(c),
             Err(e) => {
                 let msg = format!(
-                    "pinning to core {c} denied ({e}); allowed cores are {:?}. Check the \
+                    "pinning to core {c} denied ({e}); allowed cores are {}. Check the \
                      process' cpuset (taskset, systemd CPUAffinity) or choose another core.",
-                    os::allowed_cores()
+                    core_list(&os::allowed_cores())
                 );
                 warn_once(&WARNED_AFFINITY, &msg);
                 denied.push(msg);
@@ -135,15 +135,13 @@ pub fn setup_process(lock_memory: bool) -> HostReport {
     let mut warnings = Vec::new();
     let preemption = os::kernel_preemption();
     if let Some(p @ ("none" | "voluntary")) = preemption.as_deref() {
-        warn_once(
-            &WARNED_PREEMPTION,
-            &format!(
-                "the kernel's preemption model is '{p}': a task running kernel code is not \
-                 preempted, so a realtime thread woken on its core waits until it leaves the \
-                 kernel (up to milliseconds). Boot with preempt=full (a PREEMPT_DYNAMIC kernel) \
-                 or use a PREEMPT_RT kernel for realtime loops."
-            ),
+        let msg = format!(
+            "the kernel's preemption model is '{p}': a task running kernel code is not \
+             preempted, so a realtime thread woken on its core waits until it leaves the \
+             kernel (up to milliseconds). Boot with preempt=full (a PREEMPT_DYNAMIC kernel) \
+             or use a PREEMPT_RT kernel for realtime loops."
         );
+        warn_once(&WARNED_PREEMPTION, &msg);
     }
     let mut memory_locked = false;
     if lock_memory {
@@ -217,14 +215,40 @@ pub fn hold_cpu_latency(max: Duration) -> Result<CpuLatencyHold, String> {
     }
 }
 
+/// Core numbers as Linux writes them (`0-3,6`): ranges of consecutive cores, in order.
+pub fn core_list(cores: &[usize]) -> String {
+    let mut sorted = cores.to_vec();
+    sorted.sort_unstable();
+    sorted.dedup();
+    let mut parts: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < sorted.len() {
+        let start = sorted[i];
+        while i + 1 < sorted.len() && sorted[i + 1] == sorted[i] + 1 {
+            i += 1;
+        }
+        parts.push(if sorted[i] == start {
+            start.to_string()
+        } else {
+            format!("{start}-{}", sorted[i])
+        });
+        i += 1;
+    }
+    if parts.is_empty() {
+        "none".into()
+    } else {
+        parts.join(",")
+    }
+}
+
 impl HostReport {
     /// One line for the head of a report.
     pub fn summary(&self) -> String {
         format!(
-            "{} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | preemption: {} | mlockall: {} | RT throttling: {} | CPU latency request: {}",
+            "{} | {} cores ({} allowed) | kernel {} | PREEMPT_RT: {} | preemption: {} | mlockall: {} | RT throttling: {} | CPU latency request: {}",
             self.cpu,
             self.online_cores,
-            self.allowed_cores,
+            core_list(&self.allowed_cores),
             self.kernel,
             if self.preempt_rt { "yes" } else { "no" },
             self.preemption.as_deref().unwrap_or("unknown"),
@@ -240,6 +264,14 @@ impl HostReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn core_lists_read_as_linux_writes_them() {
+        assert_eq!(core_list(&[0, 1]), "0-1");
+        assert_eq!(core_list(&[3, 0, 1, 2, 6]), "0-3,6");
+        assert_eq!(core_list(&[5]), "5");
+        assert_eq!(core_list(&[]), "none");
+    }
 
     #[test]
     fn the_preemption_model_is_one_the_kernel_knows() {

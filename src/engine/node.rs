@@ -169,6 +169,7 @@ fn engine(
         let _ = container.destroy();
         return Err(e.into());
     }
+    tracing::info!("node {}: components initialised, ready to start", args.node);
     protocol::send_line(sock, &EngineMsg::Ready.encode()).map_err(EngineError::Socket)?;
     if control.wait_for(SupervisorCmd::Start) == Some(SupervisorCmd::Start) {
         container.start()?;
@@ -272,11 +273,11 @@ fn open_ports(
     #[cfg(feature = "remote")]
     if let Some(z) = ports.zenoh() {
         tracing::info!(
-            "node {}: Zenoh peer {} listening on {:?}, connecting to {:?}",
+            "node {}: Zenoh peer {} listening on [{}], connecting to [{}]",
             args.node,
             z.zid(),
-            z.listen_endpoints(),
-            z.connect_endpoints()
+            z.listen_endpoints().join(", "),
+            z.connect_endpoints().join(", ")
         );
     }
     Ok(ports)

@@ -4,11 +4,13 @@
 //!
 //! | field | meaning |
 //! |---|---|
+//! | `schema_version` | [`SCHEMA_VERSION`]: raised when a field changes meaning or goes away |
+//! | `opros_version` | the version of `opros` that wrote the report |
 //! | `application` | application name |
 //! | `profile` | the application profile file |
 //! | `namespace` | the run's shared-memory namespace |
 //! | `duration_s` | from the start of the components to the stop request |
-//! | `host` | kernel, PREEMPT_RT, CPU, cores, RT throttling (as `rt_executor::realtime::HostReport`) |
+//! | `host` | kernel, PREEMPT_RT, CPU, cores, RT throttling (as `rt_executor::realtime::HostReport`, as the first engine reported it) |
 //! | `host_name` | the host this supervisor runs the nodes of (`--host`, or `null`: this machine) |
 //! | `nodes[]` | one per node this supervisor ran: `node`, `starts` (1 + restarts), `restarts`, `pids`, `exit` (how the last process ended), `gave_up`, `report`, `zenoh` |
 //! | `nodes[].report` | the last engine process' report (`rt_executor::report::ContainerReport`): `executors[]` with `name`, `period_ms`, requested and `obtained` policy/priority/core, `cycles`, `overruns`, `skipped_releases`, `wakeup` and `cycle` percentiles (`min_us`, `avg_us`, `p50_us`, `p90_us`, `p99_us`, `p999_us`, `max_us`, `count`), `migrations[]`; `components[]` with `name`, `state`, `mode`, `executor`, `execute` and `update` percentiles, `counters` (executions, deadline misses, errors, panics, events, requests...), `ports[]` with their counters (`sent`, `received`, `dropped`, `overwritten`, ...), `last_fault`; `overruns[]` |
@@ -23,9 +25,19 @@ use serde::{Deserialize, Serialize};
 use rt_executor::realtime::HostReport;
 use rt_executor::report::ContainerReport;
 
+/// The version of the run report's schema ([`RunReport::schema_version`]): raised whenever a
+/// field changes meaning or goes away (added fields keep it).
+pub const SCHEMA_VERSION: u32 = 1;
+
 /// The whole run.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunReport {
+    /// [`SCHEMA_VERSION`] of the program that wrote it (0: written before it existed).
+    #[serde(default)]
+    pub schema_version: u32,
+    /// The version of `opros` that wrote it.
+    #[serde(default)]
+    pub opros_version: String,
     /// Application name.
     pub application: String,
     /// The application profile.
@@ -163,6 +175,15 @@ pub struct SupervisionEvent {
     pub detail: String,
 }
 
+/// `a, b`, or `none`.
+fn list_or_none(items: &[String]) -> String {
+    if items.is_empty() {
+        "none".into()
+    } else {
+        items.join(", ")
+    }
+}
+
 /// Prints the run report's summary on stderr: host, nodes, engines, executors, components.
 pub fn print_summary(r: &RunReport) {
     let mut by_node: BTreeMap<&str, &NodeReport> = BTreeMap::new();
@@ -171,12 +192,12 @@ pub fn print_summary(r: &RunReport) {
     }
     let h = &r.host;
     eprintln!(
-        "opros: '{}' ran {:.1} s; {} | {} cores ({:?} allowed) | kernel {} | PREEMPT_RT: {} | preemption: {} | RT throttling: {}",
+        "opros: '{}' ran {:.1} s; {} | {} cores ({} allowed) | kernel {} | PREEMPT_RT: {} | preemption: {} | RT throttling: {}",
         r.application,
         r.duration_s,
         h.cpu,
         h.online_cores,
-        h.allowed_cores,
+        rt_executor::realtime::core_list(&h.allowed_cores),
         h.kernel,
         if h.preempt_rt { "yes" } else { "no" },
         h.preemption.as_deref().unwrap_or("unknown"),
@@ -213,10 +234,10 @@ pub fn print_summary(r: &RunReport) {
                 })
                 .collect();
             eprintln!(
-                "    zenoh {}: listen {:?}, connect {:?}; peers: {}{}",
+                "    zenoh {}: listen {}, connect {}; peers: {}{}",
                 z.zid,
-                z.listen,
-                z.connect,
+                list_or_none(&z.listen),
+                list_or_none(&z.connect),
                 if peers.is_empty() {
                     "none seen".to_string()
                 } else {
@@ -244,7 +265,12 @@ pub fn print_summary(r: &RunReport) {
             let ob = e
                 .obtained
                 .as_ref()
-                .map(|o| format!("{} {} core {:?}", o.policy, o.priority, o.core))
+                .map(|o| {
+                    let core = o
+                        .core
+                        .map_or("unpinned".to_string(), |c| format!("core {c}"));
+                    format!("{} {} {core}", o.policy, o.priority)
+                })
                 .unwrap_or_else(|| "-".into());
             eprintln!(
                 "    executor {} ({} ms, {ob}): {} cycles, wakeup p50 {:.1} p99 {:.1} max {:.1} µs, {} overruns",

@@ -7,6 +7,7 @@
 //! at the end), and `report` (merge the engines' reports, print the summary, write the run
 //! report, clean up).
 
+use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Read};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::os::unix::process::ExitStatusExt;
@@ -133,6 +134,8 @@ struct Supervisor {
     events: Vec<SupervisionEvent>,
     /// SIGINTs and SIGTERMs received.
     signals: Arc<AtomicUsize>,
+    /// The engines' warnings (see [`forward`]).
+    warnings: Warnings,
 }
 
 fn describe(status: &std::io::Result<ExitStatus>) -> String {
@@ -217,7 +220,8 @@ impl Supervisor {
         ] {
             if let Some(s) = stream {
                 let prefix = format!("[{id}] ");
-                std::thread::spawn(move || forward(s, &prefix, to_err));
+                let warnings = self.warnings.clone();
+                std::thread::spawn(move || forward(s, &prefix, to_err, &warnings));
             }
         }
         let tx = self.tx.clone();
@@ -456,9 +460,23 @@ const STOP_TIMEOUT: Duration = Duration::from_secs(15);
 /// How long nodes may take to save their reports once a second interrupt hurries the stop.
 const HURRY_GRACE: Duration = Duration::from_millis(300);
 
-fn forward(stream: Box<dyn Read + Send>, prefix: &str, to_err: bool) {
+/// Warnings the engines logged, by text, with how often each came (the first is printed).
+type Warnings = Arc<std::sync::Mutex<BTreeMap<String, u32>>>;
+
+/// Copies an engine's output to ours, each line prefixed with its node; a warning already
+/// printed (the same text from another engine or a restart) is counted, not printed again.
+fn forward(stream: Box<dyn Read + Send>, prefix: &str, to_err: bool, warnings: &Warnings) {
     for line in BufReader::new(stream).lines() {
         let Ok(line) = line else { return };
+        if let Some((_, text)) = line.split_once(" WARN ") {
+            // A poisoned map only means another forwarder panicked: keep printing.
+            let mut seen = warnings.lock().unwrap_or_else(|p| p.into_inner());
+            let n = seen.entry(text.to_string()).or_insert(0);
+            *n += 1;
+            if *n > 1 {
+                continue;
+            }
+        }
         if to_err {
             eprintln!("{prefix}{line}");
         } else {
@@ -734,6 +752,7 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
         t0: Instant::now(),
         events: Vec::new(),
         signals,
+        warnings: Warnings::default(),
     };
     eprintln!(
         "opros: running '{}' ({} components on {} nodes, namespace {ns})",
@@ -863,17 +882,32 @@ fn report(
         .collect::<Vec<_>>();
     let clean = watched.ok && nodes.iter().all(|n| !n.gave_up && n.report.is_some());
     let report = RunReport {
+        schema_version: super::report::SCHEMA_VERSION,
+        opros_version: env!("CARGO_PKG_VERSION").to_string(),
         application: d.plan.name.clone(),
         profile: args.file.display().to_string(),
         namespace: sup.namespace.clone(),
         duration_s: watched.duration.as_secs_f64(),
-        host: rt_executor::realtime::setup_process(false),
+        // The engines' view of the host (they warned about it already); this process reads
+        // it (and warns) only when no engine reported.
+        host: nodes
+            .iter()
+            .find_map(|n| n.report.as_ref().map(|r| r.host.clone()))
+            .unwrap_or_else(|| rt_executor::realtime::setup_process(false)),
         host_name: args.host.clone(),
         nodes,
         remote_nodes: d.remote.clone(),
         supervision: std::mem::take(&mut sup.events),
     };
     print_summary(&report);
+    let repeated: u32 = sup
+        .warnings
+        .lock()
+        .map(|w| w.values().map(|n| n - 1).sum())
+        .unwrap_or(0);
+    if repeated > 0 {
+        eprintln!("opros: {repeated} repeated warning(s) of the engines not printed again");
+    }
     let written = match report_file {
         Some(file) => {
             let path = file.path.clone();

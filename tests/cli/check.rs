@@ -37,8 +37,11 @@ fn check_of_the_hello_demo_prints_the_plan_and_exits_0() {
     );
 }
 
+/// The sample's profiles load (with their warts reported); it uses a struct port type,
+/// `UserDataType`, that the `opros` binary does not register, so that `opros run` with it
+/// would refuse the application: `check` says so, for each port, and exits 1.
 #[test]
-fn check_of_the_original_opros_sample_reports_its_warts_and_exits_0() {
+fn check_of_the_original_opros_sample_reports_its_warts_and_its_unregistered_type() {
     let out = opros()
         .args([
             "check",
@@ -46,13 +49,29 @@ fn check_of_the_original_opros_sample_reports_its_warts_and_exits_0() {
         ])
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}");
-    assert!(stdout.contains("hello.xml:31:63: warning"), "{stdout}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("hello.xml:31:63: warning"), "{stderr}");
     assert!(
-        stdout.contains("HelloMaker.xml:31:2: warning: <data_port> 'UserDataOut'"),
-        "{stdout}"
+        stderr.contains("HelloMaker.xml:31:2: warning: <data_port> 'UserDataOut'"),
+        "{stderr}"
     );
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.contains(": error: ")).collect();
+    assert_eq!(errors.len(), 2, "{stderr}");
+    for (file, port) in [
+        ("HelloMaker.xml:31:2", "'HelloMaker' port 'UserDataOut'"),
+        (
+            "MessagePrinter.xml:34:2",
+            "'MessagePrinter' port 'UserDataIn'",
+        ),
+    ] {
+        assert!(
+            errors.iter().any(|e| e.contains(file)
+                && e.contains(port)
+                && e.contains("needs Rust type 'UserDataType'")),
+            "{stderr}"
+        );
+    }
 }
 
 #[test]

@@ -28,13 +28,17 @@ fn a_new_crate_checks_builds_and_runs() {
     ] {
         assert!(krate.join(f).is_file(), "{f} missing");
     }
+    // `opros` itself cannot run it: it does not register the new type.
     let check = Command::new(env!("CARGO_BIN_EXE_opros"))
         .arg("check")
         .arg(krate.join("profiles/app.xml"))
         .output()
         .unwrap();
+    assert_eq!(check.status.code(), Some(1));
     assert!(
-        check.status.success(),
+        String::from_utf8_lossy(&check.stderr).contains(
+            "needs Rust component type 'LidarFilter' that this host binary does not register"
+        ),
         "{}",
         String::from_utf8_lossy(&check.stderr)
     );
@@ -56,6 +60,17 @@ fn a_new_crate_checks_builds_and_runs() {
         String::from_utf8_lossy(&build.stderr)
     );
     let bin = target.join("debug/demo_bot");
+    // Its own binary checks it.
+    let check = Command::new(&bin)
+        .arg("check")
+        .arg(krate.join("profiles/app.xml"))
+        .output()
+        .unwrap();
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
     let report = dir.path().join("r.json");
     let run = Command::new(&bin)
         .arg("run")
