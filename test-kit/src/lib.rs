@@ -13,3 +13,19 @@ pub mod netns;
 pub mod port_peer;
 pub mod pty;
 pub mod python;
+
+/// Whether the tests run under CI (`CI=true`), where a missing prerequisite is a failure.
+pub fn ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v == "true")
+}
+
+/// A test cannot run here (`why`: the prerequisite it lacks — root, a tool, a peer). Under
+/// `CI=true` it panics, so that CI never passes a test it did not run; elsewhere it prints
+/// `SKIPPED: <test>: <why>` and the caller returns.
+pub fn prerequisite_missing(test: &str, why: &str) {
+    assert!(
+        !ci(),
+        "{test}: CI=true and a prerequisite is missing: {why}"
+    );
+    println!("SKIPPED: {test}: {why}");
+}

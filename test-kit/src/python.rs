@@ -25,10 +25,7 @@ fn workspace() -> PathBuf {
     kit.parent().unwrap_or(kit).to_owned()
 }
 
-/// Whether the tests run under CI (`CI=true`), where a missing prerequisite is a failure.
-fn ci() -> bool {
-    std::env::var("CI").is_ok_and(|v| v == "true")
-}
+use crate::ci;
 
 /// The directory of the peer scripts.
 pub fn peers_dir() -> PathBuf {

@@ -62,7 +62,10 @@ fn without_privileges_the_run_goes_on_and_says_what_was_denied() {
         })
         .unwrap_or(false);
     if !is_root || !setpriv.exists() {
-        println!("SKIPPED: needs root and /usr/bin/setpriv to run as an unprivileged user");
+        test_kit::prerequisite_missing(
+            "opros latency without privileges",
+            "needs root and /usr/bin/setpriv to run as an unprivileged user",
+        );
         return;
     }
     let out = Command::new(setpriv)

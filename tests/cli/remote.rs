@@ -130,7 +130,10 @@ fn the_helloworld_on_two_hosts_exchanges_data_events_and_calls_over_zenoh() {
     let net = match net_pair() {
         Ok(n) => n,
         Err(e) => {
-            println!("SKIPPED: two-host run: network namespaces are not available here ({e})");
+            test_kit::prerequisite_missing(
+                "two-host run",
+                &format!("network namespaces are not available here ({e})"),
+            );
             return;
         }
     };
@@ -255,7 +258,10 @@ fn a_crashed_engine_on_one_host_is_restarted_and_the_other_host_sees_it_come_bac
     let net = match net_pair() {
         Ok(n) => n,
         Err(e) => {
-            println!("SKIPPED: two-host restart: network namespaces are not available here ({e})");
+            test_kit::prerequisite_missing(
+                "two-host restart",
+                &format!("network namespaces are not available here ({e})"),
+            );
             return;
         }
     };

@@ -2,18 +2,40 @@
 
 use super::*;
 
+fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// The copies match the originals' hashes and sizes recorded in `ORIGINALS.txt` (so that the
+/// test runs in any clone, without the originals).
 #[test]
-fn samples_are_byte_identical_copies_when_the_originals_are_present() {
-    let shared = Path::new("/work/shared/opros-samples/helloworld");
-    if !shared.exists() {
-        // A clean clone has only the copies.
-        return;
+fn samples_are_byte_identical_copies_of_the_originals() {
+    let manifest = std::fs::read_to_string(helloworld().join("ORIGINALS.txt")).expect("manifest");
+    let mut checked = Vec::new();
+    for line in manifest.lines().filter(|l| !l.starts_with('#')) {
+        let mut f = line.split_whitespace();
+        let (Some(hash), Some(size), Some(name)) = (f.next(), f.next(), f.next()) else {
+            panic!("bad manifest line '{line}'");
+        };
+        let copy = std::fs::read(helloworld().join(name)).expect("copy");
+        assert_eq!(
+            copy.len().to_string(),
+            size,
+            "{name}: size differs from the original"
+        );
+        assert_eq!(
+            format!("{:016x}", fnv1a64(&copy)),
+            hash,
+            "{name} differs from the OPRoS original"
+        );
+        checked.push(name.to_string());
     }
-    for f in SAMPLE_FILES {
-        let a = std::fs::read(shared.join(f)).expect("original");
-        let b = std::fs::read(helloworld().join(f)).expect("copy");
-        assert_eq!(a, b, "{f} differs from the OPRoS original");
-    }
+    checked.sort();
+    let mut expected: Vec<String> = SAMPLE_FILES.iter().map(|s| s.to_string()).collect();
+    expected.sort();
+    assert_eq!(checked, expected);
 }
 
 #[test]

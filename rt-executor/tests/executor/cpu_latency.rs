@@ -53,6 +53,13 @@ fn a_container_with_a_realtime_executor_holds_the_cpu_latency_request_while_it_l
                 "{:?}",
                 host.warnings
             );
+            // The grant is what the test is about: CI (`CI=true`) must run it where it is
+            // granted (as root).
+            assert!(
+                std::env::var("CI").as_deref() != Ok("true"),
+                "CI=true and the CPU latency request was denied (the test needs root): {:?}",
+                host.warnings
+            );
             println!(
                 "SKIPPED: the CPU latency request was denied here: {:?}",
                 host.warnings

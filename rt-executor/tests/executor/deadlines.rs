@@ -177,7 +177,13 @@ fn an_overrun_migrates_the_other_members_which_keep_their_period() {
         assert_eq!(comp.executor.as_ref(), Some(expected), "{}", comp.name);
         assert_eq!(comp.state, State::Inactive);
     }
-    assert!(ev.detection_latency_us >= 0.0);
+    // Detected once the deadline had passed, and the latency is that difference.
+    assert!(ev.detected_at_ns >= ev.deadline_ns, "{ev:?}");
+    assert_eq!(
+        ev.detection_latency_us,
+        (ev.detected_at_ns - ev.deadline_ns) as f64 / 1e3,
+        "{ev:?}"
+    );
     let m = &r
         .executors
         .iter()
