@@ -256,6 +256,10 @@ impl Supervisor {
                     && n.pid == Some(pid)
                 {
                     n.writer = Some(writer);
+                    // Told to stop before it could hear it: tell it now.
+                    if n.phase == Phase::Stopping {
+                        self.send(&node, SupervisorCmd::Stop);
+                    }
                 }
             }
             Event::Msg { node, pid, msg } => {
@@ -813,6 +817,17 @@ struct Watched {
 /// SIGINT/SIGTERM or the end of `--for`, and stops them all.
 fn watch(sup: &mut Supervisor, args: &RunArgs) -> Watched {
     let mut ok = sup.wait_all(Phase::Ready, args.init_timeout);
+    if !ok && sup.signals() == 0 {
+        // The init timeout is over: a node still initialising will not be waited for.
+        let late: Vec<usize> = (0..sup.nodes.len())
+            .filter(|&i| sup.nodes[i].phase == Phase::Starting)
+            .collect();
+        let why = format!(
+            "not ready within the init timeout ({})",
+            humantime::format_duration(args.init_timeout)
+        );
+        sup.kill(&late, &why);
+    }
     let mut started_at = Instant::now();
     if ok {
         let ids: Vec<String> = sup.nodes.iter().map(|n| n.id.clone()).collect();

@@ -272,3 +272,27 @@ fn a_second_interrupt_kills_the_engines_that_do_not_stop() {
     assert_eq!(printer_node["exit"], "killed by signal 9", "{printer_node}");
     assert_eq!(files_of(tmp.path(), &ns), Vec::<PathBuf>::new());
 }
+
+#[test]
+fn the_init_timeout_is_honoured() {
+    let tmp = tempfile::tempdir().expect("temporary directory");
+    let out = opros(tmp.path())
+        .arg("run")
+        .arg(hello())
+        .args(["--for", "10s", "--init-timeout", "0s"])
+        .output()
+        .expect("opros run");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    // Both nodes are killed at once, not stopped and waited for.
+    for node in ["maker", "printer"] {
+        assert!(
+            err.lines()
+                .any(|l| l.contains(&format!("node {node}: killed pid"))
+                    && l.contains("not ready within the init timeout (0s)")),
+            "{err}"
+        );
+    }
+    assert!(!err.contains("did not stop within"), "{err}");
+    assert!(!err.contains("all 2 nodes running"), "{err}");
+}
