@@ -164,11 +164,22 @@ impl ExecutorHandle {
         while !t.is_finished() {
             if start.elapsed() >= timeout {
                 let inside = self.shared.current_member.load(Ordering::Acquire);
+                let where_ = if self.shared.in_cycle.load(Ordering::Acquire) {
+                    format!(
+                        "a component is still inside a callback (slot {})",
+                        inside.saturating_sub(1)
+                    )
+                } else {
+                    format!(
+                        "its thread sleeps until its next release (period {} ms)",
+                        self.shared.config.period.as_secs_f64() * 1e3
+                    )
+                };
                 let msg = format!(
-                    "executor '{}' did not stop within {} ms: a component is still inside a                      callback (slot {}); its thread is left running until the process exits",
+                    "executor '{}' did not stop within {} ms: {where_}; its thread is left \
+                     running until the process exits",
                     self.shared.config.name,
                     timeout.as_millis(),
-                    inside.saturating_sub(1)
                 );
                 tracing::error!("{msg}");
                 return Err(msg);
