@@ -283,75 +283,7 @@ fn implementation_ports(s: &Subject<'_>, out: &mut Vec<Diagnostic>) {
                 }
             }
         }
-        for ss in &sig.services {
-            let Some(p) = c.ports.iter().find(|p| p.name == ss.name) else {
-                err(
-                    &ss.name,
-                    format!(
-                        "implementation {imp} opens '{}' as a {} service port of type {}, which the profile does not declare",
-                        ss.name,
-                        direction_word(ss.direction),
-                        ss.service_type
-                    ),
-                );
-                continue;
-            };
-            if p.kind != PortKind::Service || p.direction != ss.direction {
-                err(
-                    &p.name,
-                    format!(
-                        "'{}' is declared as a {} {} port, but implementation {imp} opens it as a {} service port",
-                        p.name,
-                        kind_word(p.kind),
-                        direction_word(p.direction),
-                        direction_word(ss.direction)
-                    ),
-                );
-                continue;
-            }
-            let Some(d) = decls.service(&p.name) else {
-                continue;
-            };
-            if d.service_type != ss.service_type {
-                err(
-                    &p.name,
-                    format!(
-                        "'{}' is declared with service type '{}', but implementation {imp} opens it as '{}'",
-                        p.name, d.service_type, ss.service_type
-                    ),
-                );
-                continue;
-            }
-            for m in &d.methods {
-                match ss.methods.iter().find(|c| c.name == m.name) {
-                    None => err(
-                        &p.name,
-                        format!(
-                            "method '{}' of service port '{}' is not implemented by {imp}",
-                            m.name, p.name
-                        ),
-                    ),
-                    Some(code)
-                        if code.request.name != m.request.name
-                            || code.response.name != m.response.name =>
-                    {
-                        err(
-                            &p.name,
-                            format!(
-                                "method '{}' of service port '{}' is declared ({}) -> {} but implemented by {imp} as ({}) -> {}",
-                                m.name,
-                                p.name,
-                                m.request.name,
-                                m.response.name,
-                                code.request.name,
-                                code.response.name
-                            ),
-                        )
-                    }
-                    Some(_) => {}
-                }
-            }
-        }
+        service_ports(c, sig, decls, &mut err);
         for p in &c.ports {
             let opened = match p.kind {
                 PortKind::Service => sig.services.iter().any(|x| x.name == p.name),
@@ -368,6 +300,85 @@ fn implementation_ports(s: &Subject<'_>, out: &mut Vec<Diagnostic>) {
                         p.name
                     ),
                 ));
+            }
+        }
+    }
+}
+
+/// The service ports of `c` against those its implementation opens ([`implementation_ports`]).
+fn service_ports(
+    c: &ComponentInstance,
+    sig: &rt_executor::registry::PortSignature,
+    decls: &PortDecls,
+    err: &mut impl FnMut(&str, String),
+) {
+    let imp = &c.implementation;
+    for ss in &sig.services {
+        let Some(p) = c.ports.iter().find(|p| p.name == ss.name) else {
+            err(
+                &ss.name,
+                format!(
+                    "implementation {imp} opens '{}' as a {} service port of type {}, which the profile does not declare",
+                    ss.name,
+                    direction_word(ss.direction),
+                    ss.service_type
+                ),
+            );
+            continue;
+        };
+        if p.kind != PortKind::Service || p.direction != ss.direction {
+            err(
+                &p.name,
+                format!(
+                    "'{}' is declared as a {} {} port, but implementation {imp} opens it as a {} service port",
+                    p.name,
+                    kind_word(p.kind),
+                    direction_word(p.direction),
+                    direction_word(ss.direction)
+                ),
+            );
+            continue;
+        }
+        let Some(d) = decls.service(&p.name) else {
+            continue;
+        };
+        if d.service_type != ss.service_type {
+            err(
+                &p.name,
+                format!(
+                    "'{}' is declared with service type '{}', but implementation {imp} opens it as '{}'",
+                    p.name, d.service_type, ss.service_type
+                ),
+            );
+            continue;
+        }
+        for m in &d.methods {
+            match ss.methods.iter().find(|c| c.name == m.name) {
+                None => err(
+                    &p.name,
+                    format!(
+                        "method '{}' of service port '{}' is not implemented by {imp}",
+                        m.name, p.name
+                    ),
+                ),
+                Some(code)
+                    if code.request.name != m.request.name
+                        || code.response.name != m.response.name =>
+                {
+                    err(
+                        &p.name,
+                        format!(
+                            "method '{}' of service port '{}' is declared ({}) -> {} but implemented by {imp} as ({}) -> {}",
+                            m.name,
+                            p.name,
+                            m.request.name,
+                            m.response.name,
+                            code.request.name,
+                            code.response.name
+                        ),
+                    )
+                }
+                Some(_) => {}
             }
         }
     }

@@ -3,8 +3,8 @@
 
 use super::component::read_cris_device;
 use super::fields::{Fields, fmt_duration, parse_ms};
-use super::{MAX_BACKOFF, MAX_QUEUE_SIZE, MAX_RESTARTS, QUEUE_WHY};
-use super::{Resolver, file_stem};
+use super::limits::{MAX_BACKOFF, MAX_QUEUE_SIZE, MAX_RESTARTS, QUEUE_WHY};
+use super::resolver::{Resolver, file_stem};
 use crate::diag::Diags;
 use crate::model::{
     ApplicationProfile, CompositeComponentProfile, Endpoint, ExportPort, NodeDecl, NodeSpec,

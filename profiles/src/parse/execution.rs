@@ -6,10 +6,13 @@ use std::time::Duration;
 use rt_executor::spec::{CoreSelection, ExecutionMode, MigrationPolicy, PeriodicSpec, SchedPolicy};
 
 use super::fields::{Fields, Value, fmt_duration, leaf_text, parse_ms};
-use super::{DEFAULT_PRIORITY, MAX_CORE, MAX_PERIOD, MIN_PERIOD};
+use super::limits::{MAX_CORE, MAX_PERIOD, MIN_PERIOD};
 use crate::diag::{Diags, Location};
 use crate::model::{ExecutionSemantics, ExecutionType};
 use crate::xml::{Element, shorten};
+
+/// Default priority of a real-time component whose profile names none.
+pub const DEFAULT_PRIORITY: u8 = 50;
 
 /// The semantics of a component whose profile has none (an error already reported).
 pub(super) fn placeholder_execution(loc: &Location) -> ExecutionSemantics {
