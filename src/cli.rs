@@ -24,6 +24,9 @@ enum Command {
     Check(check::CheckArgs),
     /// List the component types this host binary can instantiate.
     Components,
+    /// Remove what runs whose supervisor died left behind: their run directories, iceoryx2
+    /// directories and shared memory (`opros run` does this too before it starts).
+    Clean,
     /// Create a crate with a component skeleton, its profiles and a host binary.
     New(new::NewArgs),
     /// Bring up robot bases through the common robot interface set (CRIS).
@@ -36,26 +39,34 @@ enum Command {
     Engine(engine::node::EngineArgs),
 }
 
+/// What to log: `RUST_LOG` (tracing's `EnvFilter` syntax, e.g. `info` or
+/// `rt_executor=debug`), else `OPROS_LOG` (the same, kept for older scripts), else warnings.
+fn log_filter() -> tracing_subscriber::EnvFilter {
+    tracing_subscriber::EnvFilter::try_from_default_env()
+        .or_else(|_| tracing_subscriber::EnvFilter::try_from_env("OPROS_LOG"))
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"))
+}
+
 /// Parses the command line and runs it with `registry`; the process exit code.
 pub fn main(registry: Registry) -> std::process::ExitCode {
+    use std::io::IsTerminal as _;
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("OPROS_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
+        .with_env_filter(log_filter())
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
     let result: anyhow::Result<bool> = match cli.command {
         Command::Run(a) => engine::supervisor::run(a, &registry).map_err(Into::into),
-        Command::Check(a) => check::run(a).map_err(Into::into),
+        Command::Check(a) => check::run(a, &registry).map_err(Into::into),
         Command::Components => {
             for (name, t) in registry.components() {
                 println!("{name:<20} {}", t.description);
             }
             Ok(true)
         }
-        Command::New(a) => new::run(a).map_err(Into::into),
+        Command::Clean => Ok(engine::rundir::clean_command()),
+        Command::New(a) => new::run(a, &registry.component_names()).map_err(Into::into),
         Command::Cris(c) => cris_cmd::run(c).map(|()| true).map_err(Into::into),
         Command::Latency(a) => wakeup::run(a).map(|()| true).map_err(Into::into),
         Command::Engine(a) => engine::node::run(a, &registry).map_err(Into::into),

@@ -9,6 +9,7 @@ pub mod cli;
 pub mod cris_cmd;
 pub mod engine;
 pub mod new;
+pub mod validate;
 pub mod wakeup;
 
 pub use rt_executor::registry::Registry;

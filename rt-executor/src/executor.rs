@@ -340,12 +340,23 @@ impl ExecutorHandle {
         let start = MonoTime::now();
         while !t.is_finished() {
             if start.elapsed() >= timeout {
-                let inside = self.shared.state.read().map_or(0, |s| s.member);
+                let snap = self.shared.state.read();
+                let where_ = match snap {
+                    Some(s) if s.in_cycle => format!(
+                        "a component is still inside a callback (slot {})",
+                        s.member.saturating_sub(1)
+                    ),
+                    None => "its thread is inside a cycle (its state was being written)".into(),
+                    Some(_) => format!(
+                        "its thread sleeps until its next release (period {} ms)",
+                        self.shared.config.period.as_secs_f64() * 1e3
+                    ),
+                };
                 let msg = format!(
-                    "executor '{}' did not stop within {} ms: a component is still inside a                      callback (slot {}); its thread is left running until the process exits",
+                    "executor '{}' did not stop within {} ms: {where_}; its thread is left \
+                     running until the process exits",
                     self.shared.config.name,
                     timeout.as_millis(),
-                    inside.saturating_sub(1)
                 );
                 tracing::error!("{msg}");
                 return Err(msg);

@@ -9,6 +9,7 @@ pub mod table;
 pub mod zenoh;
 
 pub use common::thread::ServiceThreadConfig;
+pub use iox::check_port_names;
 pub use iox::client::CallWait;
 pub use iox::thread::ServiceThreadStats;
 pub use iox::{

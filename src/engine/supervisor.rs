@@ -7,23 +7,25 @@
 //! at the end), and `report` (merge the engines' reports, print the summary, write the run
 //! report, clean up).
 
+use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Read};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus, Stdio};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender};
 use std::time::{Duration, Instant};
 
 use rt_executor::registry::Registry;
 
+use super::error_chain;
 use super::protocol::{self, EngineMsg, SupervisorCmd};
 use super::report::{
     EngineReport, NodeReport, RemoteNode, RunReport, SupervisionEvent, print_summary,
 };
-use super::{DeclError, error_chain};
+use super::rundir;
 
 /// Options of `opros run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -44,6 +46,11 @@ pub struct RunArgs {
     /// per host, each with the same profile.
     #[arg(long, value_name = "NAME")]
     pub host: Option<String>,
+    /// A directory of components, searched for a reference that names a bare file not found
+    /// beside its profile (as `opros check --components`). Repeatable; before
+    /// `OPROS_COMPONENT_PATH`.
+    #[arg(long = "components", value_name = "DIR")]
+    pub components: Vec<PathBuf>,
     /// Base of the Zenoh ports between hosts: node i of the application listens on BASE + i
     /// (default: 17000 + 10 × (a hash of the application name mod 1000)). Every host must
     /// use the same.
@@ -83,6 +90,18 @@ enum Phase {
     Dead,
 }
 
+impl std::fmt::Display for Phase {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Phase::Starting => "starting",
+            Phase::Ready => "ready",
+            Phase::Running => "running",
+            Phase::Stopping => "stopping",
+            Phase::Dead => "not running",
+        })
+    }
+}
+
 struct NodeState {
     id: String,
     spec: profiles::NodeSpec,
@@ -113,6 +132,10 @@ struct Supervisor {
     rx: Receiver<Event>,
     t0: Instant,
     events: Vec<SupervisionEvent>,
+    /// SIGINTs and SIGTERMs received.
+    signals: Arc<AtomicUsize>,
+    /// The engines' warnings (see [`forward`]).
+    warnings: Warnings,
 }
 
 fn describe(status: &std::io::Result<ExitStatus>) -> String {
@@ -197,7 +220,8 @@ impl Supervisor {
         ] {
             if let Some(s) = stream {
                 let prefix = format!("[{id}] ");
-                std::thread::spawn(move || forward(s, &prefix, to_err));
+                let warnings = self.warnings.clone();
+                std::thread::spawn(move || forward(s, &prefix, to_err, &warnings));
             }
         }
         let tx = self.tx.clone();
@@ -232,6 +256,10 @@ impl Supervisor {
                     && n.pid == Some(pid)
                 {
                     n.writer = Some(writer);
+                    // Told to stop before it could hear it: tell it now.
+                    if n.phase == Phase::Stopping {
+                        self.send(&node, SupervisorCmd::Stop);
+                    }
                 }
             }
             Event::Msg { node, pid, msg } => {
@@ -330,7 +358,7 @@ impl Supervisor {
             if !pending {
                 return self.nodes.iter().all(|n| n.phase == phase);
             }
-            if Instant::now() >= deadline {
+            if Instant::now() >= deadline || self.signals() > 0 {
                 return false;
             }
             self.pump(Duration::from_millis(20), false);
@@ -352,37 +380,107 @@ impl Supervisor {
         }
     }
 
-    /// Stops the nodes one by one in reverse order; kills one that does not stop in 15 s.
+    fn signals(&self) -> usize {
+        self.signals.load(Ordering::Acquire)
+    }
+
+    /// Whether the stop that began after `at_stop` signals must hurry: a signal came during
+    /// it, or two came before it.
+    fn hurried(&self, at_stop: usize) -> bool {
+        let now = self.signals();
+        now > at_stop || now >= 2
+    }
+
+    fn alive(&self, idx: usize) -> bool {
+        self.nodes[idx].pid.is_some()
+    }
+
+    /// Stops the nodes one by one in reverse order; kills one that does not stop in 15 s. A
+    /// signal during the stop (a second SIGINT after the one that began it) hurries it: every
+    /// node still alive is told to stop, gets [`HURRY_GRACE`] to save its report, and is
+    /// killed.
     fn stop_all(&mut self) {
+        let at_stop = self.signals();
         for idx in (0..self.nodes.len()).rev() {
-            let id = self.nodes[idx].id.clone();
-            if self.nodes[idx].phase == Phase::Dead {
+            if !self.alive(idx) {
                 continue;
             }
+            let id = self.nodes[idx].id.clone();
             self.nodes[idx].phase = Phase::Stopping;
             self.send(&id, SupervisorCmd::Stop);
-            let deadline = Instant::now() + Duration::from_secs(15);
-            while self.nodes[idx].pid.is_some() && Instant::now() < deadline {
+            let deadline = Instant::now() + STOP_TIMEOUT;
+            while self.alive(idx) && Instant::now() < deadline && !self.hurried(at_stop) {
                 self.pump(Duration::from_millis(20), false);
             }
+            if self.hurried(at_stop) {
+                self.hurry();
+                return;
+            }
             if let Some(pid) = self.nodes[idx].pid {
-                self.record(&id, "killed", format!("pid {pid} did not stop within 15 s"));
+                let why = format!("pid {pid} did not stop within {} s", STOP_TIMEOUT.as_secs());
+                self.kill(&[idx], &why);
+            }
+        }
+    }
+
+    /// Tells every live node to stop, waits [`HURRY_GRACE`] and kills the others.
+    fn hurry(&mut self) {
+        let live: Vec<usize> = (0..self.nodes.len()).filter(|&i| self.alive(i)).collect();
+        for &i in &live {
+            let id = self.nodes[i].id.clone();
+            self.nodes[i].phase = Phase::Stopping;
+            self.send(&id, SupervisorCmd::Stop);
+        }
+        let deadline = Instant::now() + HURRY_GRACE;
+        while live.iter().any(|&i| self.alive(i)) && Instant::now() < deadline {
+            self.pump(Duration::from_millis(10), false);
+        }
+        let live: Vec<usize> = live.into_iter().filter(|&i| self.alive(i)).collect();
+        self.kill(&live, "interrupted again while stopping");
+    }
+
+    /// Kills the engines of `nodes` and waits (up to 5 s) until they are reaped.
+    fn kill(&mut self, nodes: &[usize], why: &str) {
+        for &i in nodes {
+            if let Some(pid) = self.nodes[i].pid {
+                let id = self.nodes[i].id.clone();
+                self.record(&id, "killed", format!("pid {pid}: {why}"));
                 let _ = nix::sys::signal::kill(
                     nix::unistd::Pid::from_raw(pid as i32),
                     nix::sys::signal::Signal::SIGKILL,
                 );
-                let deadline = Instant::now() + Duration::from_secs(5);
-                while self.nodes[idx].pid.is_some() && Instant::now() < deadline {
-                    self.pump(Duration::from_millis(20), false);
-                }
             }
+        }
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while nodes.iter().any(|&i| self.alive(i)) && Instant::now() < deadline {
+            self.pump(Duration::from_millis(10), false);
         }
     }
 }
 
-fn forward(stream: Box<dyn Read + Send>, prefix: &str, to_err: bool) {
+/// How long a node may take to stop before it is killed.
+const STOP_TIMEOUT: Duration = Duration::from_secs(15);
+
+/// How long nodes may take to save their reports once a second interrupt hurries the stop.
+const HURRY_GRACE: Duration = Duration::from_millis(300);
+
+/// Warnings the engines logged, by text, with how often each came (the first is printed).
+type Warnings = Arc<std::sync::Mutex<BTreeMap<String, u32>>>;
+
+/// Copies an engine's output to ours, each line prefixed with its node; a warning already
+/// printed (the same text from another engine or a restart) is counted, not printed again.
+fn forward(stream: Box<dyn Read + Send>, prefix: &str, to_err: bool, warnings: &Warnings) {
     for line in BufReader::new(stream).lines() {
         let Ok(line) = line else { return };
+        if let Some((_, text)) = line.split_once(" WARN ") {
+            // A poisoned map only means another forwarder panicked: keep printing.
+            let mut seen = warnings.lock().unwrap_or_else(|p| p.into_inner());
+            let n = seen.entry(text.to_string()).or_insert(0);
+            *n += 1;
+            if *n > 1 {
+                continue;
+            }
+        }
         if to_err {
             eprintln!("{prefix}{line}");
         } else {
@@ -426,33 +524,17 @@ fn accept_loop(listener: UnixListener, tx: Sender<Event>) {
     }
 }
 
-/// A namespace unique to this run.
-fn namespace() -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.subsec_nanos())
-        .unwrap_or(0);
-    format!("run{}x{:x}", std::process::id(), nanos)
-}
-
 /// Why `opros run` could not run an application. (Problems in the profiles are diagnostics:
 /// `run` prints them and returns `Ok(false)`.)
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    /// Payload types the plan names are not registered (one line each).
-    #[error("{}", .0.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("\n"))]
-    Declarations(Vec<DeclError>),
-    /// No node of the application runs on this host.
-    #[error(
-        "no node of '{application}' runs on {here}: {elsewhere}; start `opros run` on those hosts, or choose one with --host NAME"
-    )]
-    NoLocalNode {
-        /// The application.
-        application: String,
-        /// `this host` or `host NAME`.
-        here: String,
-        /// The nodes and their hosts.
-        elsewhere: String,
+    /// The profile is not an application or composite.
+    #[error("{}: a {kind} cannot be run; run an application or composite component profile", file.display())]
+    NotDeployable {
+        /// The profile.
+        file: PathBuf,
+        /// Its kind.
+        kind: String,
     },
     /// A file or socket of the run could not be made.
     #[error("cannot {what} {}", path.display())]
@@ -493,9 +575,76 @@ pub fn run(args: RunArgs, registry: &Registry) -> Result<bool, RunError> {
     let Some(decision) = decide(&args, registry)? else {
         return Ok(false);
     };
-    let (mut sup, stop) = spawn(&args, &decision)?;
-    let watched = watch(&mut sup, &args, &stop);
-    report(&args, &decision, sup, watched)
+    let report_file = args.report.as_deref().map(ReportFile::open).transpose()?;
+    let mut sup = match spawn(&args, &decision) {
+        Ok(sup) => sup,
+        Err(e) => {
+            if let Some(r) = report_file {
+                r.discard();
+            }
+            return Err(e);
+        }
+    };
+    let watched = watch(&mut sup, &args);
+    report(&args, &decision, sup, watched, report_file)
+}
+
+/// The `--report` file, opened before anything starts, so that a path that cannot be written
+/// is refused then and not after the run.
+struct ReportFile {
+    path: PathBuf,
+    file: std::fs::File,
+    /// Whether this run created it (and so removes it if it writes nothing).
+    created: bool,
+}
+
+impl ReportFile {
+    fn open(path: &Path) -> Result<ReportFile, RunError> {
+        let err = |source| RunError::File {
+            what: "write the report to",
+            path: path.to_path_buf(),
+            source,
+        };
+        if path.is_dir() {
+            return Err(err(std::io::Error::other("it is a directory")));
+        }
+        let created = !path.exists();
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(err)?;
+        Ok(ReportFile {
+            path: path.to_path_buf(),
+            file,
+            created,
+        })
+    }
+
+    /// Removes the file if this run created it.
+    fn discard(self) {
+        if self.created {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+
+    fn write(mut self, report: &RunReport) -> Result<(), RunError> {
+        use std::io::{Seek, Write};
+        let json = serde_json::to_vec_pretty(report).map_err(|source| RunError::Serialize {
+            what: "report",
+            source,
+        })?;
+        let err = |source| RunError::File {
+            what: "write",
+            path: self.path.clone(),
+            source,
+        };
+        self.file.set_len(0).map_err(err)?;
+        self.file.rewind().map_err(err)?;
+        self.file.write_all(&json).map_err(err)?;
+        self.file.flush().map_err(err)
+    }
 }
 
 /// What this supervisor runs: the plan, the nodes of this host, and the others'.
@@ -508,98 +657,54 @@ pub struct Decision {
     pub remote: Vec<RemoteNode>,
 }
 
-/// Loads, checks and lowers the profile, checks that the host binary registers everything it
-/// names, and picks the nodes of this host. `Ok(None)`: the profile or the registrations have
-/// problems (printed).
+/// Validates the profile as `opros check` does ([`crate::validate::validate`], the same
+/// function) and picks the nodes of this host. `Ok(None)`: the profile has problems (printed,
+/// the same lines `opros check` prints).
 pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, RunError> {
-    let (plan, warnings) = match profiles::load_plan(&args.file) {
-        Ok(x) => x,
+    let options = crate::validate::load_options(&args.components);
+    let request = crate::validate::Request {
+        file: &args.file,
+        options: &options,
+        registry,
+        host: args.host.as_deref(),
+    };
+    let validated = match crate::validate::validate(request) {
+        Ok(v) => v,
         Err(e) => {
             eprintln!("{e}");
             return Ok(None);
         }
     };
-    for w in &warnings {
+    for w in &validated.outcome.diagnostics {
         eprintln!("{w}");
     }
-    // Every component type and port type must have a Rust implementation.
-    let missing = plan.missing_registrations(
-        |c| registry.component_type(c).is_some(),
-        |t| registry.payload_type(t).is_some(),
-    );
-    if !missing.is_empty() {
-        for m in &missing {
-            eprintln!("error: {m}");
-        }
-        eprintln!(
-            "registered component types: {}",
-            registry.component_names().join(", ")
-        );
-        return Ok(None);
-    }
-    let mut undeclared = Vec::new();
-    for c in &plan.components {
-        if let Err(e) = super::port_decls(registry, c) {
-            undeclared.extend(e);
-        }
-    }
-    if !undeclared.is_empty() {
-        return Err(RunError::Declarations(undeclared));
-    }
-    // The nodes of this host; the others are run by their hosts' supervisors.
-    let is_local = |n: &profiles::NodePlan| -> bool {
-        let h = n
-            .spec
-            .host
-            .as_deref()
-            .filter(|h| !matches!(*h, "localhost" | "127.0.0.1" | "::1"));
-        match (&args.host, h) {
-            (Some(want), Some(h)) => want == h,
-            (Some(want), None) => matches!(want.as_str(), "localhost" | "127.0.0.1" | "::1"),
-            (None, None) => true,
-            (None, Some(h)) => super::host_is_here(h),
-        }
-    };
-    let local: Vec<profiles::NodePlan> =
-        plan.nodes.iter().filter(|n| is_local(n)).cloned().collect();
-    let remote: Vec<RemoteNode> = plan
-        .nodes
-        .iter()
-        .filter(|n| !is_local(n))
-        .map(|n| RemoteNode {
-            node: n.id().to_string(),
-            host: n.spec.host.clone().unwrap_or_else(|| "this host".into()),
-        })
-        .collect();
-    if local.is_empty() {
-        let hosts: Vec<String> = remote
-            .iter()
-            .map(|r| format!("{} on {}", r.node, r.host))
-            .collect();
-        return Err(RunError::NoLocalNode {
-            application: plan.name.clone(),
-            here: args
-                .host
-                .as_deref()
-                .map_or("this host".to_string(), |h| format!("host {h}")),
-            elsewhere: hosts.join(", "),
+    let (Some(plan), Some(placement)) = (validated.outcome.plan, validated.placement) else {
+        return Err(RunError::NotDeployable {
+            file: args.file.clone(),
+            kind: validated.outcome.kind.to_string(),
         });
-    }
+    };
     Ok(Some(Decision {
         plan,
-        local,
-        remote,
+        local: placement.local,
+        remote: placement
+            .remote
+            .into_iter()
+            .map(|(node, host)| RemoteNode { node, host })
+            .collect(),
     }))
 }
 
 /// Writes the plan, opens the control socket and starts one engine per node of this host.
-/// Returns the supervisor and the flag SIGINT/SIGTERM raise.
-fn spawn(args: &RunArgs, d: &Decision) -> Result<(Supervisor, Arc<AtomicBool>), RunError> {
-    let ns = namespace();
-    let dir = std::env::temp_dir().join(format!("opros-{ns}"));
-    std::fs::create_dir_all(&dir).map_err(|source| RunError::File {
+/// First removes what runs whose supervisor died left behind ([`rundir::clean_stale`]).
+fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
+    for c in rundir::clean_stale() {
+        eprintln!("opros: {c}");
+    }
+    let ns = rundir::new_namespace();
+    let dir = rundir::create(&ns).map_err(|source| RunError::File {
         what: "create",
-        path: dir.clone(),
+        path: rundir::run_dir(&ns),
         source,
     })?;
     let plan_path = dir.join("plan.json");
@@ -623,11 +728,20 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<(Supervisor, Arc<AtomicBool>), 
         let tx = tx.clone();
         std::thread::spawn(move || accept_loop(listener, tx));
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())
+    let signals = Arc::new(AtomicUsize::new(0));
+    {
+        let mut incoming = signal_hook::iterator::Signals::new([
+            signal_hook::consts::SIGINT,
+            signal_hook::consts::SIGTERM,
+        ])
         .map_err(RunError::Signals)?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())
-        .map_err(RunError::Signals)?;
+        let signals = signals.clone();
+        std::thread::spawn(move || {
+            for _ in incoming.forever() {
+                signals.fetch_add(1, Ordering::AcqRel);
+            }
+        });
+    }
 
     let mut sup = Supervisor {
         exe: std::env::current_exe().map_err(RunError::HostBinary)?,
@@ -641,6 +755,8 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<(Supervisor, Arc<AtomicBool>), 
         rx,
         t0: Instant::now(),
         events: Vec::new(),
+        signals,
+        warnings: Warnings::default(),
     };
     eprintln!(
         "opros: running '{}' ({} components on {} nodes, namespace {ns})",
@@ -657,7 +773,7 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<(Supervisor, Arc<AtomicBool>), 
     for i in 0..sup.nodes.len() {
         sup.spawn(i)?;
     }
-    Ok((sup, stop))
+    Ok(sup)
 }
 
 /// The supervision state of each node, with where its executors start on the cores (after
@@ -699,8 +815,19 @@ struct Watched {
 
 /// Starts every node once all are ready, then watches them (restarting crashed ones) until
 /// SIGINT/SIGTERM or the end of `--for`, and stops them all.
-fn watch(sup: &mut Supervisor, args: &RunArgs, stop: &AtomicBool) -> Watched {
+fn watch(sup: &mut Supervisor, args: &RunArgs) -> Watched {
     let mut ok = sup.wait_all(Phase::Ready, args.init_timeout);
+    if !ok && sup.signals() == 0 {
+        // The init timeout is over: a node still initialising will not be waited for.
+        let late: Vec<usize> = (0..sup.nodes.len())
+            .filter(|&i| sup.nodes[i].phase == Phase::Starting)
+            .collect();
+        let why = format!(
+            "not ready within the init timeout ({})",
+            humantime::format_duration(args.init_timeout)
+        );
+        sup.kill(&late, &why);
+    }
     let mut started_at = Instant::now();
     if ok {
         let ids: Vec<String> = sup.nodes.iter().map(|n| n.id.clone()).collect();
@@ -710,23 +837,28 @@ fn watch(sup: &mut Supervisor, args: &RunArgs, stop: &AtomicBool) -> Watched {
         ok = sup.wait_all(Phase::Running, Duration::from_secs(30));
         started_at = Instant::now();
     }
-    if !ok {
+    if !ok && sup.signals() > 0 {
+        eprintln!("opros: interrupted before every node was running");
+    } else if !ok {
         for n in &sup.nodes {
             if let Some(f) = &n.failure {
                 eprintln!("error: node {}: {f}", n.id);
             } else if n.phase != Phase::Running {
-                eprintln!("error: node {} did not come up ({:?})", n.id, n.phase);
+                eprintln!("error: node {} did not come up ({})", n.id, n.phase);
             }
         }
     } else {
         eprintln!("opros: all {} nodes running", sup.nodes.len());
         let deadline = args.for_.map(|d| started_at + d);
-        while !stop.load(Ordering::Acquire) && deadline.is_none_or(|d| Instant::now() < d) {
+        while sup.signals() == 0 && deadline.is_none_or(|d| Instant::now() < d) {
             sup.pump(Duration::from_millis(20), true);
             sup.restart_due();
         }
     }
     let duration = started_at.elapsed();
+    if sup.signals() > 0 {
+        eprintln!("opros: interrupted: stopping (interrupt again to kill what does not stop)");
+    }
     sup.stop_all();
     Watched { ok, duration }
 }
@@ -738,6 +870,7 @@ fn report(
     d: &Decision,
     mut sup: Supervisor,
     watched: Watched,
+    report_file: Option<ReportFile>,
 ) -> Result<bool, RunError> {
     let nodes = sup
         .nodes
@@ -764,37 +897,42 @@ fn report(
         .collect::<Vec<_>>();
     let clean = watched.ok && nodes.iter().all(|n| !n.gave_up && n.report.is_some());
     let report = RunReport {
+        schema_version: super::report::SCHEMA_VERSION,
+        opros_version: env!("CARGO_PKG_VERSION").to_string(),
         application: d.plan.name.clone(),
         profile: args.file.display().to_string(),
         namespace: sup.namespace.clone(),
         duration_s: watched.duration.as_secs_f64(),
-        host: rt_executor::realtime::setup_process(false),
+        // The engines' view of the host (they warned about it already); this process reads
+        // it (and warns) only when no engine reported.
+        host: nodes
+            .iter()
+            .find_map(|n| n.report.as_ref().map(|r| r.host.clone()))
+            .unwrap_or_else(|| rt_executor::realtime::setup_process(false)),
         host_name: args.host.clone(),
         nodes,
         remote_nodes: d.remote.clone(),
         supervision: std::mem::take(&mut sup.events),
     };
     print_summary(&report);
-    let written = match &args.report {
-        Some(path) => write_report(path, &report).map(|()| {
-            eprintln!("opros: report written to {}", path.display());
-        }),
+    let repeated: u32 = sup
+        .warnings
+        .lock()
+        .map(|w| w.values().map(|n| n - 1).sum())
+        .unwrap_or(0);
+    if repeated > 0 {
+        eprintln!("opros: {repeated} repeated warning(s) of the engines not printed again");
+    }
+    let written = match report_file {
+        Some(file) => {
+            let path = file.path.clone();
+            file.write(&report).map(|()| {
+                eprintln!("opros: report written to {}", path.display());
+            })
+        }
         None => Ok(()),
     };
-    let _ = shm_ports::remove_namespace(&sup.namespace);
-    let _ = std::fs::remove_dir_all(&sup.dir);
+    let _ = rundir::remove(&sup.namespace);
     written?;
     Ok(clean)
-}
-
-fn write_report(path: &Path, report: &RunReport) -> Result<(), RunError> {
-    let json = serde_json::to_vec_pretty(report).map_err(|source| RunError::Serialize {
-        what: "report",
-        source,
-    })?;
-    std::fs::write(path, json).map_err(|source| RunError::File {
-        what: "write",
-        path: path.to_path_buf(),
-        source,
-    })
 }

@@ -1,10 +1,13 @@
 //! Tests of the `opros` command line, running the built binary.
 
 mod check;
+mod cleanup;
 mod cris;
 mod engine;
 mod latency;
 mod new;
+mod output;
+mod parity;
 #[cfg(feature = "remote")]
 mod remote;
 mod routes;

@@ -28,13 +28,17 @@ fn a_new_crate_checks_builds_and_runs() {
     ] {
         assert!(krate.join(f).is_file(), "{f} missing");
     }
+    // `opros` itself cannot run it: it does not register the new type.
     let check = Command::new(env!("CARGO_BIN_EXE_opros"))
         .arg("check")
         .arg(krate.join("profiles/app.xml"))
         .output()
         .unwrap();
+    assert_eq!(check.status.code(), Some(1));
     assert!(
-        check.status.success(),
+        String::from_utf8_lossy(&check.stderr).contains(
+            "needs Rust component type 'LidarFilter' that this host binary does not register"
+        ),
         "{}",
         String::from_utf8_lossy(&check.stderr)
     );
@@ -56,6 +60,17 @@ fn a_new_crate_checks_builds_and_runs() {
         String::from_utf8_lossy(&build.stderr)
     );
     let bin = target.join("debug/demo_bot");
+    // Its own binary checks it.
+    let check = Command::new(&bin)
+        .arg("check")
+        .arg(krate.join("profiles/app.xml"))
+        .output()
+        .unwrap();
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
     let report = dir.path().join("r.json");
     let run = Command::new(&bin)
         .arg("run")
@@ -94,4 +109,48 @@ fn new_refuses_bad_names_and_existing_directories() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not empty"));
+}
+
+#[test]
+fn new_refuses_names_that_would_not_compile_or_replace_a_registered_type() {
+    let dir = tempfile::tempdir().unwrap();
+    for (args, said) in [
+        (
+            vec!["self"],
+            "'self' cannot name a crate: it is a Rust keyword",
+        ),
+        (
+            vec!["test"],
+            "'test' cannot name a crate: it is the name of a Rust built-in library",
+        ),
+        (
+            vec!["opros"],
+            "'opros' cannot name a crate: the new crate depends on a package",
+        ),
+        (
+            vec!["bot", "--component", "Self"],
+            "'Self' cannot name a new component type: it is a Rust keyword",
+        ),
+        (
+            vec!["bot", "--component", "Type"],
+            "'Type' cannot name a new component type: its module 'type' would be a Rust keyword",
+        ),
+        (
+            vec!["bot", "--component", "MessagePrinter"],
+            "'MessagePrinter' cannot name a new component type: a component type of that name is already registered",
+        ),
+    ] {
+        let target = dir.path().join("x");
+        let out = Command::new(env!("CARGO_BIN_EXE_opros"))
+            .arg("new")
+            .args(&args)
+            .arg("--path")
+            .arg(&target)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
+        assert!(stderr.contains(said), "{args:?}: {stderr}");
+        assert!(!target.exists(), "{args:?} wrote {}", target.display());
+    }
 }

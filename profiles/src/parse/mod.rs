@@ -11,6 +11,7 @@ mod application;
 mod component;
 mod execution;
 mod fields;
+mod limits;
 mod ports;
 mod resolver;
 mod types;
@@ -24,6 +25,7 @@ use crate::xml::Document;
 
 pub use execution::DEFAULT_PRIORITY;
 pub use fields::fmt_duration;
+pub use limits::{MAX_BACKOFF, MAX_CORE, MAX_PERIOD, MAX_QUEUE_SIZE, MAX_RESTARTS, MIN_PERIOD};
 pub use ports::DEFAULT_QUEUE_SIZE;
 pub(crate) use ports::apply_queue;
 pub(crate) use resolver::{NoFiles, Resolver, resolve_reference};

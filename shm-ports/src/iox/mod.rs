@@ -13,6 +13,7 @@
 //! | the port service thread | event `opros/ctl/<node id>` (commands, stop) |
 
 pub mod client;
+mod names;
 pub(crate) mod open;
 pub mod pool;
 pub(crate) mod ports;
@@ -25,6 +26,7 @@ pub mod thread;
 pub(crate) mod wire;
 
 pub use crate::common::Line64;
+pub use names::check_port_names;
 pub use ports::{
     ShmPorts, ShmPortsBuilder, ShmPortsError, remove_namespace, root_dir, shm_prefix, shm_usage,
 };

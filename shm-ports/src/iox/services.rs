@@ -48,7 +48,7 @@ fn verifier(at: &Endpoint, t: &TypeKey) -> Result<AttributeVerifier, PortOpenErr
         .map_err(|e| open_err(at, format!("attributes: {e:?}")))
 }
 
-fn specifier(at: &Endpoint, t: &TypeKey) -> Result<AttributeSpecifier, PortOpenError> {
+pub(crate) fn specifier(at: &Endpoint, t: &TypeKey) -> Result<AttributeSpecifier, PortOpenError> {
     let (k1, v1) = attr(at, ATTR_TYPE, &t.name)?;
     let (k2, v2) = attr(at, ATTR_LAYOUT, &t.layout)?;
     let (k3, v3) = attr(at, ATTR_CREATOR, &at.to_string())?;
