@@ -3,6 +3,8 @@
 //! run them in a container of their own. The binary (`src/main.rs`) is the benchmark, and also
 //! the host binary of its engines: it registers the probes beside the platform's components and
 //! runs `opros::cli::main` with that registry when re-executed as `engine` (see `README.md`).
+
+#![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
 pub mod probes;

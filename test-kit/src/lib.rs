@@ -8,6 +8,8 @@
 //! * [`pty`]: a pseudo-terminal pair standing in for a serial cable.
 //! * [`python`]: the Python robot peers.
 
+#![deny(missing_docs)]
+
 pub mod alloc;
 pub mod netns;
 pub mod port_peer;
