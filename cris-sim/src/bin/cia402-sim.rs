@@ -114,7 +114,7 @@ fn main() {
     })
     .collect();
     let server = match &args.socketcan {
-        Some(iface) => SocketCanBus::open(iface)
+        Some(iface) => SocketCanBus::open_as_peer(iface)
             .map_err(|e| e.to_string())
             .and_then(|bus| SimServer::spawn(Box::new(bus), drives).map_err(|e| e.to_string())),
         None => SimServer::spawn_pty(drives, args.alias.as_deref()).map_err(|e| e.to_string()),

@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 
 use cris::can::SocketCanBus;
 use cris::cia402::{Cia402Base, Cia402Config, Side};
-use cris::{BaseIoError, DeviceSpec, Driver, Fault, MobileBase, Timestamp, Twist};
+use cris::{BaseIoError, DeviceError, DeviceSpec, Driver, Fault, MobileBase, Timestamp, Twist};
 use cris_sim::cia402::{DriveSim, DriveSimConfig, SimServer};
 
 type Check = Result<String, String>;
@@ -142,7 +142,7 @@ fn cia402_over_socketcan() -> Check {
             .ok_or("bad node id")
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let sim_bus = SocketCanBus::open("vcan0").map_err(|e| e.to_string())?;
+    let sim_bus = SocketCanBus::open_as_peer("vcan0").map_err(|e| e.to_string())?;
     let server = SimServer::spawn(Box::new(sim_bus), drives).map_err(|e| e.to_string())?;
     let DeviceSpec::Cia402(spec) =
         DeviceSpec::parse("cia402:socketcan:vcan0#left=2,right=3,invert=right")
@@ -166,6 +166,12 @@ fn cia402_over_socketcan() -> Check {
         d.is_enabled()
     })?;
     let mut notes = vec![format!("enabled in {t:?}")];
+    // One owner per interface: a second master is refused, naming the first one.
+    match SocketCanBus::open("vcan0") {
+        Err(DeviceError::InUse { .. }) => notes.push("second owner refused".into()),
+        Err(e) => return Err(format!("a second owner of vcan0: {e}, expected in use")),
+        Ok(_) => return Err("a second owner of vcan0 was let in".into()),
+    }
     run(
         &mut drv,
         Duration::from_millis(1000),

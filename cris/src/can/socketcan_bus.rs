@@ -25,7 +25,8 @@ const MAX_ERROR_FRAMES_PER_RECV: usize = 16;
 #[derive(Debug)]
 pub struct SocketCanBus {
     socket: Option<CanSocket>,
-    _lock: LockFile,
+    /// The owner's lock; `None` for a peer opened with [`SocketCanBus::open_as_peer`].
+    _lock: Option<LockFile>,
     interface: String,
     name: String,
     stats: CanStats,
@@ -52,10 +53,26 @@ fn map_io(e: &io::Error) -> Result<bool, LinkIoError> {
 }
 
 impl SocketCanBus {
-    /// Opens `interface` (it must exist and be up). Cold path.
+    /// Opens `interface` (it must exist and be up) as its one owner (the master of the bus).
+    /// Cold path.
     pub fn open(interface: &str) -> Result<Self, DeviceError> {
         let name = format!("socketcan:{interface}");
         let lock = lock_can_interface(interface, &name)?;
+        Self::open_socket_of(interface, name, Some(lock))
+    }
+
+    /// Opens `interface` as one more node on the bus, not its owner: a simulated drive or a
+    /// listener beside the master (the drive simulators of `opros-cris-sim` on a vcan). Takes
+    /// no lock, so it is neither refused by the owner nor refuses it. Cold path.
+    pub fn open_as_peer(interface: &str) -> Result<Self, DeviceError> {
+        Self::open_socket_of(interface, format!("socketcan:{interface}"), None)
+    }
+
+    fn open_socket_of(
+        interface: &str,
+        name: String,
+        lock: Option<LockFile>,
+    ) -> Result<Self, DeviceError> {
         let socket = open_socket(interface).map_err(|cause| DeviceError::Open {
             device: name.clone(),
             cause,
