@@ -110,7 +110,13 @@ impl CanBus for SocketCanBus {
                 Ok(socketcan::CanFrame::Error(e)) => {
                     self.stats.bytes_received += WIRE_FRAME;
                     self.stats.error_frames += 1;
-                    if matches!(e.into_error(), socketcan::CanError::BusOff) {
+                    // An error frame's causes (socketcan keeps a few inline; the cold path of
+                    // a bus in trouble, not the steady state).
+                    let bus_off = e
+                        .into_error()
+                        .causes()
+                        .any(|c| matches!(c, socketcan::ErrorCause::BusOff));
+                    if bus_off {
                         self.stats.bus_off += 1;
                     }
                 }
