@@ -87,6 +87,9 @@ pub struct ExecutorShared {
     /// Time origin of the release timeline (ns); 0 until the container releases the executor.
     t0: AtomicU64,
     stop: AtomicBool,
+    /// Changed (and its sleepers woken) by a stop request, so that a thread asleep until a
+    /// distant release stops at once.
+    wake: AtomicU32,
     pub(crate) obtained: Mutex<Option<RtObtained>>,
     /// Cycles run.
     pub(crate) cycles: AtomicU64,
@@ -142,6 +145,8 @@ impl ExecutorShared {
     /// Asks the thread to finish after its current cycle.
     pub(crate) fn request_stop(&self) {
         self.stop.store(true, Ordering::Release);
+        self.wake.fetch_add(1, Ordering::AcqRel);
+        crate::os::wake_sleepers(&self.wake);
     }
 
     /// The executor thread's CPU-time clock (`None` before the thread has set up, or where the
@@ -419,6 +424,7 @@ fn new_shared_with(
         demoted: AtomicBool::new(false),
         alive: AtomicBool::new(true),
         moving: AtomicU32::new(0),
+        wake: AtomicU32::new(0),
     });
     (shared, rec)
 }
@@ -508,10 +514,27 @@ pub(crate) fn spawn_periodic(job: PeriodicJob) -> std::io::Result<ExecutorHandle
         .name(truncate_thread_name(&shared.config.name))
         .stack_size(EXECUTOR_STACK_SIZE)
         .spawn(move || job.run())?;
+    apply_from_spawner(&thread, &shared.config);
     Ok(ExecutorHandle {
         shared,
         thread: Some(thread),
     })
+}
+
+/// Applies an executor's core and policy to its thread from the thread that spawned or woke it,
+/// through the pthread handle, which exists before the thread has run. Left to itself, a thread
+/// created by a migration starts as an ordinary thread on the core it inherits and waits behind
+/// any realtime thread there — the demoted offender it replaces included — before it can raise
+/// its own priority. Failures are left to the thread's own setup, which reports them.
+fn apply_from_spawner(thread: &JoinHandle<()>, config: &ExecutorConfig) {
+    use std::os::unix::thread::JoinHandleExt;
+    let handle = thread.as_pthread_t();
+    if let Some(core) = config.core {
+        let _ = crate::os::pin_pthread(handle, core);
+    }
+    if config.policy != SchedPolicy::Other {
+        let _ = crate::os::set_pthread_scheduler(handle, config.policy, config.priority);
+    }
 }
 
 /// A parked thread with a prefaulted stack, waiting to become an executor: a migration hands it
@@ -519,7 +542,6 @@ pub(crate) fn spawn_periodic(job: PeriodicJob) -> std::io::Result<ExecutorHandle
 /// spawning thread: milliseconds), so that moved members run again within microseconds.
 pub(crate) struct Standby {
     job: Arc<Mutex<Option<PeriodicJob>>>,
-    tid: Arc<std::sync::atomic::AtomicI32>,
     thread: JoinHandle<()>,
     /// Histograms for the executor it will become.
     pub(crate) hist: Option<(Recorder<ExecutorHistograms>, Reader<ExecutorHistograms>)>,
@@ -529,14 +551,12 @@ impl Standby {
     /// Spawns a standby thread that prefaults `prefault_stack` bytes of its stack and parks.
     pub(crate) fn spawn(prefault_stack: usize, stop: Arc<AtomicBool>) -> std::io::Result<Standby> {
         let job: Arc<Mutex<Option<PeriodicJob>>> = Arc::default();
-        let tid: Arc<std::sync::atomic::AtomicI32> = Arc::default();
-        let (j, t) = (job.clone(), tid.clone());
+        let j = job.clone();
         let thread = std::thread::Builder::new()
             .name("standby".into())
             .stack_size(EXECUTOR_STACK_SIZE)
             .spawn(move || {
                 crate::os::prefault_stack(prefault_stack);
-                t.store(crate::os::current_tid(), Ordering::Release);
                 loop {
                     let taken = match j.lock() {
                         Ok(mut g) => g.take(),
@@ -554,7 +574,6 @@ impl Standby {
             })?;
         Ok(Standby {
             job,
-            tid,
             thread,
             hist: Some(stats::channel()),
         })
@@ -565,14 +584,8 @@ impl Standby {
     /// offender it replaces on the core it last ran on.
     pub(crate) fn start(self, job: PeriodicJob) -> ExecutorHandle {
         let shared = job.shared.clone();
-        let tid = self.tid.load(Ordering::Acquire);
-        if tid != 0 {
-            if let Some(core) = shared.config.core {
-                let _ = crate::os::pin_thread(tid, core);
-            }
-            let _ =
-                crate::os::set_thread_scheduler(tid, shared.config.policy, shared.config.priority);
-        }
+        // Through the handle, not the tid: a standby taken before it first ran has no tid yet.
+        apply_from_spawner(&self.thread, &shared.config);
         match self.job.lock() {
             Ok(mut g) => *g = Some(job),
             Err(p) => *p.into_inner() = Some(job),
@@ -766,7 +779,11 @@ fn periodic_main(
         shared
             .state
             .sleep_for(k, release, MonoTime::now() < release);
-        crate::os::sleep_until_ns(release.as_nanos());
+        let seen = shared.wake.load(Ordering::Acquire);
+        if shared.stop.load(Ordering::Acquire) {
+            break;
+        }
+        crate::os::sleep_until_ns_or_woken(release.as_nanos(), &shared.wake, seen);
         while shared.moving.load(Ordering::SeqCst) != 0 && !shared.stop.load(Ordering::Acquire) {
             // Members are leaving: their successor takes the cycle over (see
             // `monitor::move_to_successor`).

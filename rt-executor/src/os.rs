@@ -125,6 +125,73 @@ pub fn sleep_until_ns(ns: u64) {
     }
 }
 
+/// Sleeps until the absolute `CLOCK_MONOTONIC` time `ns`, or until `word` no longer holds `seen`
+/// (another thread changed it and called [`wake_sleepers`]). Returns whether it was woken before
+/// `ns`.
+///
+/// One `futex(FUTEX_WAIT_BITSET)` with an absolute monotonic timeout: the same hrtimer and the
+/// same single system call as `clock_nanosleep(TIMER_ABSTIME)`, but a stop request can end it at
+/// once instead of after a whole period. Written against the system call because no crate offers
+/// an absolute-deadline futex wait without allocating or locking.
+pub fn sleep_until_ns_or_woken(ns: u64, word: &std::sync::atomic::AtomicU32, seen: u32) -> bool {
+    use std::sync::atomic::Ordering;
+    let ts = libc::timespec {
+        tv_sec: (ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        if word.load(Ordering::Acquire) != seen {
+            return true;
+        }
+        // SAFETY: `word` is a live, aligned 32-bit atomic for the duration of the call; `ts` is a
+        // valid timespec; FUTEX_WAIT_BITSET takes an absolute CLOCK_MONOTONIC timeout (without
+        // FUTEX_CLOCK_REALTIME); the other pointers are unused by this operation.
+        let rc = unsafe {
+            libc::syscall(
+                libc::SYS_futex,
+                word.as_ptr(),
+                libc::FUTEX_WAIT_BITSET | libc::FUTEX_PRIVATE_FLAG,
+                seen,
+                &ts as *const libc::timespec,
+                std::ptr::null::<u32>(),
+                libc::FUTEX_BITSET_MATCH_ANY,
+            )
+        };
+        if rc == 0 {
+            // Woken (or spuriously): the word tells which.
+            if word.load(Ordering::Acquire) != seen {
+                return true;
+            }
+            continue;
+        }
+        match std::io::Error::last_os_error().raw_os_error() {
+            Some(libc::ETIMEDOUT) => return false,
+            // The word changed before the kernel compared it.
+            Some(libc::EAGAIN) => return true,
+            // EINTR: resume; anything else (ENOSYS on an exotic kernel): fall back to a plain
+            // sleep, which still ends at `ns`.
+            Some(libc::EINTR) => {}
+            _ => {
+                sleep_until_ns(ns);
+                return word.load(Ordering::Acquire) != seen;
+            }
+        }
+    }
+}
+
+/// Wakes every thread in [`sleep_until_ns_or_woken`] on `word`; the caller changes `word` first.
+pub fn wake_sleepers(word: &std::sync::atomic::AtomicU32) {
+    // SAFETY: `word` is a live, aligned 32-bit atomic; FUTEX_WAKE reads no other argument.
+    unsafe {
+        libc::syscall(
+            libc::SYS_futex,
+            word.as_ptr(),
+            libc::FUTEX_WAKE | libc::FUTEX_PRIVATE_FLAG,
+            i32::MAX,
+        );
+    }
+}
+
 /// Sleeps for a relative duration on `CLOCK_MONOTONIC`.
 pub fn sleep_for(d: Duration) {
     let d = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);
@@ -169,6 +236,54 @@ pub fn set_thread_scheduler(tid: i32, policy: SchedPolicy, priority: u8) -> Resu
         Ok(())
     } else {
         Err(OsError::last("sched_setscheduler"))
+    }
+}
+
+/// Applies a scheduling policy and priority to a thread by its pthread handle. Unlike the tid,
+/// the handle exists as soon as `pthread_create` returns, before the new thread has run: a
+/// spawner uses it so that a thread never runs a single instruction under the wrong policy.
+pub fn set_pthread_scheduler(
+    thread: libc::pthread_t,
+    policy: SchedPolicy,
+    priority: u8,
+) -> Result<(), OsError> {
+    let (pol, param) = sched_param(policy, priority);
+    // SAFETY: `thread` is the handle of a live thread of this process (its JoinHandle is held
+    // by the caller, so it cannot have been joined); `param` is a valid sched_param.
+    let rc = unsafe { libc::pthread_setschedparam(thread, pol, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(OsError {
+            call: "pthread_setschedparam",
+            errno: rc,
+        })
+    }
+}
+
+/// Pins a thread to one CPU core by its pthread handle (see [`set_pthread_scheduler`]).
+pub fn pin_pthread(thread: libc::pthread_t, core: usize) -> Result<(), OsError> {
+    if core >= libc::CPU_SETSIZE as usize {
+        return Err(OsError {
+            call: "pthread_setaffinity_np",
+            errno: libc::EINVAL,
+        });
+    }
+    // SAFETY: cpu_set_t is plain data; zeroed is the empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: `core` < CPU_SETSIZE, checked above.
+    unsafe { libc::CPU_SET(core, &mut set) };
+    // SAFETY: `thread` is a live thread's handle (see above); `set` is a valid cpu_set_t.
+    let rc = unsafe {
+        libc::pthread_setaffinity_np(thread, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(OsError {
+            call: "pthread_setaffinity_np",
+            errno: rc,
+        })
     }
 }
 

@@ -248,3 +248,35 @@ fn a_panicking_member_goes_to_error_alone_and_the_others_keep_their_period() {
     // Recovery brings it back.
     assert_eq!(c.request("m1", Request::Recover).unwrap(), State::Ready);
 }
+
+#[test]
+fn an_executor_asleep_until_a_distant_release_stops_at_once() {
+    // A one-hour period: the executor sleeps until a release up to an hour away.
+    // A stop request wakes it; before, the stop waited out the request timeout and reported the
+    // executor as left running.
+    let trace: Trace = Arc::default();
+    let mut c = container();
+    c.add(
+        ComponentSpec::new("hourly", periodic(3_600_000_000, 10)),
+        Box::new(Tracer {
+            name: "hourly",
+            trace: trace.clone(),
+        }),
+    )
+    .unwrap();
+    c.initialize().unwrap();
+    c.start().unwrap();
+    assert_eq!(c.state("hourly"), Some(State::Active));
+    // Its first release is aligned to a multiple of the hour: the thread is asleep for it (or
+    // about to be; either way the stop must not wait for the release).
+    std::thread::sleep(Duration::from_millis(100));
+    c.stop().unwrap();
+    assert!(c.stop_failures().is_empty(), "{:?}", c.stop_failures());
+    assert_eq!(c.state("hourly"), Some(State::Inactive));
+    let t = trace.lock().unwrap();
+    assert!(t.iter().any(|x| x.1 == Callback::Stop), "{t:?}");
+    assert!(
+        !t.iter().any(|x| x.1 == Callback::Execute && x.2 > 0),
+        "no cycle past the first release: {t:?}"
+    );
+}
