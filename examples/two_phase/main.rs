@@ -106,8 +106,8 @@ fn main() -> anyhow::Result<()> {
         println!("executor {}", e.name);
         println!("  obtained: {policy} priority {prio}, core {core:?}");
         println!(
-            "  cycles {}, overruns {}, skipped releases {}, member deadline misses {misses}",
-            e.cycles, e.overruns, e.skipped_releases
+            "  cycles {}, late cycles {}, skipped releases {}, member deadline misses {misses}",
+            e.cycles, e.late_cycles, e.skipped_releases
         );
         println!(
             "  wakeup latency µs: p50 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}",

@@ -642,7 +642,7 @@ impl Container {
                     requested_core: s.config.core,
                     obtained,
                     cycles: s.cycles.load(Ordering::Relaxed),
-                    overruns: s.overruns.load(Ordering::Relaxed),
+                    late_cycles: s.late_cycles.load(Ordering::Relaxed),
                     skipped_releases: s.skipped_releases.load(Ordering::Relaxed),
                     host_stalls: s.host_stalls.load(Ordering::Relaxed),
                     host_stall_total_us: s.host_stall_total_ns.load(Ordering::Relaxed) as f64 / 1e3,

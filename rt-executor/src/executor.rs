@@ -94,7 +94,7 @@ pub struct ExecutorShared {
     /// Cycles run.
     pub(crate) cycles: AtomicU64,
     /// Cycles whose end was after the next release.
-    pub(crate) overruns: AtomicU64,
+    pub(crate) late_cycles: AtomicU64,
     /// Releases skipped after an overrun.
     pub(crate) skipped_releases: AtomicU64,
     /// Where the thread is in its cycle, for the monitor and rehoming (one consistent snapshot).
@@ -408,7 +408,7 @@ fn new_shared_with(
         stop: AtomicBool::new(false),
         obtained: Mutex::new(None),
         cycles: AtomicU64::new(0),
-        overruns: AtomicU64::new(0),
+        late_cycles: AtomicU64::new(0),
         skipped_releases: AtomicU64::new(0),
         state: CycleState::new(),
         cpu_clock: AtomicU64::new(0),
@@ -744,7 +744,7 @@ fn run_member(
         if let Some(b) = m.budget
             && m.exec_ns + if cb == Callback::Update { spent } else { 0 } > nanos(b)
         {
-            stats::bump(&slot.counters.budget_overruns);
+            stats::bump(&slot.counters.over_budget);
         }
         inner.hist.maybe_publish(end, false);
     }
@@ -851,7 +851,7 @@ fn periodic_main(
         let next = release.as_nanos() + period_ns;
         let mut next_k = k + 1;
         if end.as_nanos() > next {
-            shared.overruns.fetch_add(1, Ordering::Relaxed);
+            shared.late_cycles.fetch_add(1, Ordering::Relaxed);
             // The next cycle runs at once, late, if its period has not wholly passed; releases
             // whose whole period has passed are skipped and counted.
             let now = MonoTime::now().as_nanos();

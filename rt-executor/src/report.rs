@@ -1,4 +1,25 @@
 //! The run report: what ran, what it obtained, and how it behaved. Serialises to JSON.
+//!
+//! # Definitions
+//!
+//! One word per thing counted, used alike in the report, the engine's summary and the docs:
+//!
+//! * **deadline miss** (component, `counters.deadline_misses`): a cycle in which the component's
+//!   callbacks finished after its deadline, whatever the cause.
+//! * **overrun** (component, `counters.overruns`; one entry each in [`ContainerReport::overruns`]):
+//!   a deadline miss the deadline monitor attributed to the component itself, because the
+//!   component was running past its deadline on its own CPU time. Only an overrun triggers the
+//!   component's [`MigrationPolicy`](crate::MigrationPolicy).
+//! * **host stall** (executor, `host_stalls`): a deadline that passed while the executor's thread
+//!   did not get the CPU (see [`crate::monitor`]). Never an overrun, never blamed on a member.
+//! * **late cycle** (executor, `late_cycles`): a cycle that ended after the next release,
+//!   whatever the cause; the releases it swallowed are `skipped_releases`.
+//! * **over budget** (component, `counters.over_budget`): a cycle whose `on_execute` +
+//!   `on_update` took longer than the component's execution budget. Counted, never acted upon.
+//!
+//! So for each component `counters.overruns` equals the number of `overruns[]` entries naming
+//! it, and never exceeds `counters.deadline_misses` plus the overruns of callbacks that were
+//! still running when the report was taken.
 
 use serde::{Deserialize, Serialize};
 
@@ -124,9 +145,9 @@ pub struct ExecutorReport {
     pub obtained: Option<RtObtained>,
     /// Cycles (iterations) run.
     pub cycles: u64,
-    /// Cycles that ended after the next release.
-    pub overruns: u64,
-    /// Releases skipped after overruns.
+    /// Late cycles: cycles that ended after the next release (whatever the cause).
+    pub late_cycles: u64,
+    /// Releases skipped after late cycles.
     pub skipped_releases: u64,
     /// Host stalls: cycles whose deadline passed while the executor's thread did not get the CPU
     /// (see the deadline monitor). Never a migration, never blamed on a member.
@@ -201,7 +222,7 @@ impl ContainerReport {
             };
             let _ = writeln!(
                 s,
-                "executor {} ({}): obtained {ob}; cycles {}, overruns {}, skipped {}, host stalls \
+                "executor {} ({}): obtained {ob}; cycles {}, late cycles {}, skipped {}, host stalls \
                  {} ({:.1} µs in all, longest {:.1} µs)",
                 e.name,
                 if e.periodic {
@@ -210,7 +231,7 @@ impl ContainerReport {
                     "non-periodic".into()
                 },
                 e.cycles,
-                e.overruns,
+                e.late_cycles,
                 e.skipped_releases,
                 e.host_stalls,
                 e.host_stall_total_us,

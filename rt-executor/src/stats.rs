@@ -257,10 +257,11 @@ pub struct ComponentCounters {
     pub executions: AtomicU64,
     /// `on_update` calls.
     pub updates: AtomicU64,
-    /// Cycles in which the component finished after its deadline.
+    /// Deadline misses: cycles in which the component finished after its deadline, whatever the
+    /// cause (its own overrun, a host stall, an earlier member).
     pub deadline_misses: AtomicU64,
     /// Cycles in which `on_execute` + `on_update` took longer than the budget.
-    pub budget_overruns: AtomicU64,
+    pub over_budget: AtomicU64,
     /// Callbacks that returned an error.
     pub errors: AtomicU64,
     /// Callbacks that panicked.
@@ -278,7 +279,8 @@ pub struct ComponentCounters {
     pub contention_skips: AtomicU64,
     /// Passive triggers (on_execute runs caused by a port or a call).
     pub triggers: AtomicU64,
-    /// Deadline overruns detected by the monitor while the component was still running.
+    /// Overruns: deadline misses the monitor attributed to this component's own CPU time, one per
+    /// entry of the report's `overruns[]` (see [`crate::report`]).
     pub overruns: AtomicU64,
 }
 
@@ -291,8 +293,8 @@ pub struct ComponentCountersSnapshot {
     pub updates: u64,
     /// See [`ComponentCounters::deadline_misses`].
     pub deadline_misses: u64,
-    /// See [`ComponentCounters::budget_overruns`].
-    pub budget_overruns: u64,
+    /// See [`ComponentCounters::over_budget`].
+    pub over_budget: u64,
     /// See [`ComponentCounters::errors`].
     pub errors: u64,
     /// See [`ComponentCounters::panics`].
@@ -321,7 +323,7 @@ impl ComponentCounters {
             executions: r(&self.executions),
             updates: r(&self.updates),
             deadline_misses: r(&self.deadline_misses),
-            budget_overruns: r(&self.budget_overruns),
+            over_budget: r(&self.over_budget),
             errors: r(&self.errors),
             panics: r(&self.panics),
             events: r(&self.events),

@@ -13,7 +13,7 @@
 //! | `host` | kernel, PREEMPT_RT, CPU, cores, RT throttling (as `rt_executor::realtime::HostReport`, as the first engine reported it) |
 //! | `host_name` | the host this supervisor runs the nodes of (`--host`, or `null`: this machine) |
 //! | `nodes[]` | one per node this supervisor ran: `node`, `starts` (1 + restarts), `restarts`, `pids`, `exit` (how the last process ended), `gave_up`, `report`, `zenoh` |
-//! | `nodes[].report` | the last engine process' report (`rt_executor::report::ContainerReport`): `executors[]` with `name`, `period_ms`, requested and `obtained` policy/priority/core, `cycles`, `overruns`, `skipped_releases`, `host_stalls`, `host_stall_total_us`, `host_stall_max_us`, `wakeup` and `cycle` percentiles (`min_us`, `avg_us`, `p50_us`, `p90_us`, `p99_us`, `p999_us`, `max_us`, `count`), `migrations[]`; `components[]` with `name`, `state`, `mode`, `executor`, `execute` and `update` percentiles, `counters` (executions, deadline misses, errors, panics, events, requests...), `ports[]` with their counters (`sent`, `received`, `dropped`, `overwritten`, ...), `last_fault`; `overruns[]` |
+//! | `nodes[].report` | the last engine process' report (`rt_executor::report::ContainerReport`): `executors[]` with `name`, `period_ms`, requested and `obtained` policy/priority/core, `cycles`, `late_cycles`, `skipped_releases`, `host_stalls`, `host_stall_total_us`, `host_stall_max_us`, `wakeup` and `cycle` percentiles (`min_us`, `avg_us`, `p50_us`, `p90_us`, `p99_us`, `p999_us`, `max_us`, `count`), `migrations[]`; `components[]` with `name`, `state`, `mode`, `executor`, `execute` and `update` percentiles, `counters` (executions, deadline misses, errors, panics, events, requests...), `ports[]` with their counters (`sent`, `received`, `dropped`, `overwritten`, ...), `last_fault`; `overruns[]` |
 //! | `nodes[].zenoh` | for a node with connections to other hosts (else `null`): `zid` (its Zenoh id), `listen` and `connect` (its endpoints), `peers[]` (the other engines of the application it saw: `node`, `alive` at its stop, `joined` and `left` counts, `first_seen_s` and `last_change_s` since its start), `incompatible_peers` (peer ports that appeared with another type) |
 //! | `remote_nodes[]` | the nodes of the application that run on other hosts (started by their own supervisor): `node`, `host` |
 //! | `supervision[]` | every supervision event: `at_s` (since the run started), `node`, `event` (`started`, `crashed`, `restarting`, `gave_up`, `stopped`), `detail` |
@@ -27,7 +27,7 @@ use rt_executor::report::ContainerReport;
 
 /// The version of the run report's schema ([`RunReport::schema_version`]): raised whenever a
 /// field changes meaning or goes away (added fields keep it).
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// The whole run.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -273,24 +273,26 @@ pub fn print_summary(r: &RunReport) {
                 })
                 .unwrap_or_else(|| "-".into());
             eprintln!(
-                "    executor {} ({} ms, {ob}): {} cycles, wakeup p50 {:.1} p99 {:.1} max {:.1} µs, {} overruns",
+                "    executor {} ({} ms, {ob}): {} cycles, wakeup p50 {:.1} p99 {:.1} max {:.1} µs, {} late cycles, {} host stalls",
                 e.name,
                 e.period_ms,
                 e.cycles,
                 e.wakeup.p50_us,
                 e.wakeup.p99_us,
                 e.wakeup.max_us,
-                e.overruns
+                e.late_cycles,
+                e.host_stalls
             );
         }
         for c in &rep.components {
             let drops: u64 = c.ports.iter().map(|p| p.counters.dropped).sum();
             eprintln!(
-                "    component {} [{}]: {} executions, {} misses, {} events, {} requests, {} dropped",
+                "    component {} [{}]: {} executions, {} deadline misses ({} overruns), {} events, {} requests, {} dropped",
                 c.name,
                 c.state,
                 c.counters.executions,
                 c.counters.deadline_misses,
+                c.counters.overruns,
                 c.counters.events,
                 c.counters.requests,
                 drops

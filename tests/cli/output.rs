@@ -34,7 +34,7 @@ fn run_hello(log: Option<&str>) -> (String, serde_json::Value) {
 #[test]
 fn the_report_names_its_schema_and_the_opros_version() {
     let (_, r) = run_hello(None);
-    assert_eq!(r["schema_version"], 1, "{r}");
+    assert_eq!(r["schema_version"], 2, "{r}");
     assert_eq!(r["opros_version"], env!("CARGO_PKG_VERSION"), "{r}");
 }
 

@@ -1,6 +1,6 @@
 //! Deadline enforcement: detection while running, migration, policies.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -18,7 +18,40 @@ use crate::common::*;
 // ------------------------------------------------------------------------------------------
 
 /// What a member did: (cycle, callback, time ns).
-type Runs = Arc<Mutex<Vec<(u64, Callback, u64)>>>;
+type Runs = Arc<Record>;
+
+/// A member's record. The test thread polls `len` without taking the lock: an ordinary thread
+/// preempted while holding it would block the realtime member that records next (a priority
+/// inversion that reads as a late successor); the log is preallocated so that recording never
+/// reallocates inside a cycle.
+struct Record {
+    log: Mutex<Vec<(u64, Callback, u64)>>,
+    len: AtomicUsize,
+}
+
+impl Default for Record {
+    fn default() -> Self {
+        Record {
+            log: Mutex::new(Vec::with_capacity(1 << 16)),
+            len: AtomicUsize::new(0),
+        }
+    }
+}
+
+impl Record {
+    fn push(&self, x: (u64, Callback, u64)) {
+        let mut g = self.log.lock().unwrap();
+        g.push(x);
+        self.len.store(g.len(), Ordering::Release);
+    }
+    /// Entries so far, without the lock.
+    fn len(&self) -> usize {
+        self.len.load(Ordering::Acquire)
+    }
+    fn lock(&self) -> std::sync::LockResult<std::sync::MutexGuard<'_, Vec<(u64, Callback, u64)>>> {
+        self.log.lock()
+    }
+}
 
 /// A member that records its cycles and, when told, spins (burns CPU) or sleeps (leaves the CPU)
 /// in `on_execute`.
@@ -59,10 +92,7 @@ impl Component for Worker {
     fn on_execute(&mut self, ctx: &mut Context) -> ComponentResult {
         self.executions += 1;
         let now = ctx.now().as_nanos();
-        self.runs
-            .lock()
-            .unwrap()
-            .push((ctx.cycle().index, Callback::Execute, now));
+        self.runs.push((ctx.cycle().index, Callback::Execute, now));
         if let Some(&(_, ms)) = self.spins.iter().find(|(at, _)| *at == self.executions) {
             spin_for(Duration::from_millis(ms));
         }
@@ -88,10 +118,7 @@ impl Component for Worker {
     }
     fn on_update(&mut self, ctx: &mut Context) -> ComponentResult {
         let now = ctx.now().as_nanos();
-        self.runs
-            .lock()
-            .unwrap()
-            .push((ctx.cycle().index, Callback::Update, now));
+        self.runs.push((ctx.cycle().index, Callback::Update, now));
         Ok(())
     }
 }
@@ -170,7 +197,7 @@ fn an_overrun_migrates_the_other_members_which_keep_their_period() {
     c.start().unwrap();
     let original = c.report().executors[0].name.clone();
     assert!(wait_until(Duration::from_secs(30), || {
-        runs[0].lock().unwrap().len() >= 2 * 400 && runs[1].lock().unwrap().len() >= 2 * 200
+        runs[0].len() >= 2 * 400 && runs[1].len() >= 2 * 200
     }));
     c.stop().unwrap();
     let r = c.report();
@@ -290,7 +317,7 @@ fn overrun_policies_stop_and_ignore() {
     c.initialize().unwrap();
     c.start().unwrap();
     assert!(wait_until(Duration::from_secs(30), || {
-        runs[3].lock().unwrap().len() >= 2 * 150 && runs[0].lock().unwrap().len() >= 2 * 150
+        runs[3].len() >= 2 * 150 && runs[0].len() >= 2 * 150
     }));
     c.stop().unwrap();
     let r = c.report();
@@ -352,7 +379,7 @@ fn a_member_off_the_cpu_past_its_deadline_is_a_host_stall_not_an_overrun() {
     let original = c.report().executors[0].name.clone();
     assert!(wait_until(Duration::from_secs(30), || runs
         .iter()
-        .all(|r| r.lock().unwrap().len() >= 2 * 150)));
+        .all(|r| r.len() >= 2 * 150)));
     c.stop().unwrap();
     let r = c.report();
     let e = r.executors.iter().find(|e| e.name == original).unwrap();
@@ -390,11 +417,7 @@ fn repeated_overruns_first_migrate_then_find_the_offender_alone() {
     }
     c.initialize().unwrap();
     c.start().unwrap();
-    assert!(wait_until(Duration::from_secs(30), || runs[0]
-        .lock()
-        .unwrap()
-        .len()
-        >= 2 * 220));
+    assert!(wait_until(Duration::from_secs(30), || runs[0].len() >= 2 * 220));
     c.stop().unwrap();
     let r = c.report();
     let kinds: Vec<&OverrunAction> = r.overruns.iter().map(|e| &e.action).collect();
@@ -429,12 +452,8 @@ fn two_offenders_at_once_on_two_executors() {
     c.start().unwrap();
     assert!(wait_until(Duration::from_secs(30), || c.overruns().len() >= 2));
     // Both hold their executors; release them after the others made progress.
-    let n1 = runs[1].lock().unwrap().len();
-    assert!(wait_until(Duration::from_secs(30), || runs[1]
-        .lock()
-        .unwrap()
-        .len()
-        >= n1 + 40));
+    let n1 = runs[1].len();
+    assert!(wait_until(Duration::from_secs(30), || runs[1].len() >= n1 + 40));
     go.store(false, Ordering::Release);
     c.stop().unwrap();
     let r = c.report();
@@ -487,11 +506,7 @@ fn out_of_cores_the_successor_shares_the_core_and_the_offender_is_demoted() {
     }
     c.initialize().unwrap();
     c.start().unwrap();
-    assert!(wait_until(Duration::from_secs(30), || runs[1]
-        .lock()
-        .unwrap()
-        .len()
-        >= 2 * 250));
+    assert!(wait_until(Duration::from_secs(30), || runs[1].len() >= 2 * 250));
     c.stop().unwrap();
     let r = c.report();
     assert_eq!(
@@ -548,10 +563,14 @@ fn out_of_cores_the_successor_shares_the_core_and_the_offender_is_demoted() {
             during >= 15,
             "moved members ran {during} cycles during the 100 ms overrun; o1's executes around \
              it (µs from its start) {around:?}; overrun detected {} µs after the spin began: \
-             {:?}; migration {:?}",
+             {:?}; migration {:?}; executors {:?}",
             (r.overruns[0].detected_at_ns as i64 - spin_start as i64) / 1000,
             r.overruns[0],
-            r.executors[0].migrations
+            r.executors[0].migrations,
+            r.executors
+                .iter()
+                .map(|e| (&e.name, &e.obtained, e.host_stalls, e.host_stall_max_us))
+                .collect::<Vec<_>>()
         );
     }
 }
@@ -583,12 +602,8 @@ fn an_offender_that_never_returns_does_not_block_the_others_or_stop() {
     assert!(wait_until(Duration::from_secs(30), || !c
         .overruns()
         .is_empty()));
-    let n0 = runs[0].lock().unwrap().len();
-    assert!(wait_until(Duration::from_secs(30), || runs[0]
-        .lock()
-        .unwrap()
-        .len()
-        >= n0 + 100));
+    let n0 = runs[0].len();
+    assert!(wait_until(Duration::from_secs(30), || runs[0].len() >= n0 + 100));
     // n2 is still inside on_execute: stopping it times out; the others stop; stop returns.
     let err = c.stop().unwrap_err().to_string();
     assert!(err.contains("n2") && err.contains("busy"), "{err}");
@@ -626,7 +641,7 @@ fn a_successor_completes_the_cycle_of_a_member_its_predecessor_still_holds() {
     let name = c.rehome(&original, None).unwrap();
     assert!(wait_until(Duration::from_secs(30), || runs
         .iter()
-        .all(|r| r.lock().unwrap().len() >= 2 * 100)));
+        .all(|r| r.len() >= 2 * 100)));
     c.stop().unwrap();
     let r = c.report();
     assert!(r.overruns.is_empty(), "{:?}", r.overruns);
@@ -681,7 +696,7 @@ fn back_to_back_rehomes_start_where_the_predecessor_is_due() {
     }
     assert!(wait_until(Duration::from_secs(30), || runs
         .iter()
-        .all(|r| r.lock().unwrap().len() >= 2 * 300)));
+        .all(|r| r.len() >= 2 * 300)));
     c.stop().unwrap();
     let r = c.report();
     assert!(r.overruns.is_empty(), "{:?}", r.overruns);
@@ -758,7 +773,7 @@ fn a_thousand_forced_migrations_never_run_a_cycle_twice_nor_miss_one() {
     assert!(wait_until(Duration::from_secs(30), || last_ran(&c)));
     assert!(wait_until(Duration::from_secs(30), || runs
         .iter()
-        .all(|r| r.lock().unwrap().len() >= 2 * 500)));
+        .all(|r| r.len() >= 2 * 500)));
     c.stop().unwrap();
     let r = c.report();
     assert!(r.executors.len() >= 1001);
