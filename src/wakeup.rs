@@ -42,6 +42,10 @@ pub struct LatencyArgs {
     /// Do not lock memory (mlockall is on by default, like cyclictest -m).
     #[arg(long)]
     pub no_mlock: bool,
+    /// Spin-before-release in µs: sleep until release − spin, then spin on the clock to the
+    /// release (at most half the interval); its CPU cost is reported.
+    #[arg(long, default_value_t = 0)]
+    pub spin_us: u64,
     /// Print JSON instead of text.
     #[arg(long)]
     pub json: bool,
@@ -63,6 +67,8 @@ struct CoreFigures {
     priority: u8,
     tid: i32,
     cycles: u64,
+    /// CPU time spent spinning before releases, as a share of the periods run.
+    spin_cpu_share: f64,
     min_us: f64,
     avg_us: f64,
     p50_us: f64,
@@ -74,6 +80,7 @@ struct CoreFigures {
 #[derive(Serialize)]
 struct LatencyOutput {
     interval_us: u64,
+    spin_us: u64,
     duration_s: f64,
     requested_policy: String,
     requested_priority: u8,
@@ -132,6 +139,14 @@ fn scheduling(args: &LatencyArgs) -> Result<(SchedPolicy, u8), WakeupError> {
             "--interval must be greater than 0 µs".into(),
         ));
     }
+    if args.spin_us > args.interval / 2 {
+        return Err(WakeupError::Usage(format!(
+            "--spin-us {} exceeds half the interval ({} µs): spinning is realtime CPU time, and \
+             more would bring the core near the kernel's realtime throttling limit",
+            args.spin_us,
+            args.interval / 2
+        )));
+    }
     let policy = SchedPolicy::parse(&args.policy).ok_or_else(|| {
         WakeupError::Usage(format!(
             "unknown policy '{}' (fifo, rr, other)",
@@ -166,6 +181,7 @@ fn measure(
         spec.policy = policy;
         spec.exclusive = true;
         spec.core = CoreSelection::Pinned(core);
+        spec.spin = (args.spin_us > 0).then(|| Duration::from_micros(args.spin_us));
         container.add(
             ComponentSpec::new(&format!("core{core}"), ExecutionMode::Periodic(spec)),
             Box::new(Empty),
@@ -203,6 +219,7 @@ fn figures(
             priority: ob.as_ref().map_or(0, |o| o.priority),
             tid: ob.as_ref().map_or(0, |o| o.tid),
             cycles: s.count,
+            spin_cpu_share: e.map_or(0.0, |e| e.spin_share),
             min_us: s.min_us,
             avg_us: s.avg_us,
             p50_us: s.p50_us,
@@ -225,6 +242,7 @@ fn figures(
     overall.priority = per_core.first().map_or(0, |c| c.priority);
     LatencyOutput {
         interval_us: args.interval,
+        spin_us: args.spin_us,
         duration_s: args.duration.as_secs_f64(),
         requested_policy: policy.to_string(),
         requested_priority: priority,
@@ -285,4 +303,13 @@ fn print_table(out: &LatencyOutput, report: &ContainerReport) {
     }
     row(&out.overall, "all".into());
     println!("(wakeup latency in µs: actual start of the cycle − its absolute release)");
+    if out.spin_us > 0 {
+        let share = |c: &CoreFigures| format!("{:.1} %", c.spin_cpu_share * 100.0);
+        let shares: Vec<String> = out.cores.iter().map(share).collect();
+        println!(
+            "spin-before-release {} µs: CPU spent spinning per core {}",
+            out.spin_us,
+            shares.join(", ")
+        );
+    }
 }

@@ -405,6 +405,9 @@ pub struct ExecutionSemantics {
     pub budget: Option<Duration>,
     /// Our `overrun_policy`.
     pub overrun_policy: Option<MigrationPolicy>,
+    /// Our `spin_us`: spin-before-release (µs), at most half the period.
+    #[serde(default)]
+    pub spin: Option<Duration>,
     /// The mode these values lower into (see the crate docs for the defaults).
     pub mode: ExecutionMode,
 }

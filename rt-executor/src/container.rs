@@ -282,10 +282,15 @@ impl Container {
             match slot.mode {
                 ExecutionMode::Periodic(p) => {
                     let key = (nanos(p.period), p.priority, p.policy, p.core);
+                    let spin = p
+                        .spin
+                        .unwrap_or_default()
+                        .min(crate::spec::PeriodicSpec::max_spin(p.period));
                     if !p.exclusive
                         && let Some(&i) = shared.get(&key)
                     {
                         plans[i].members.push(slot.name.to_string());
+                        plans[i].config.spin = plans[i].config.spin.max(spin);
                         continue;
                     }
                     let name = if p.exclusive {
@@ -302,6 +307,7 @@ impl Container {
                             priority: p.priority,
                             core: auto_core(p.core),
                             prefault_stack: self.config.prefault_stack,
+                            spin,
                         },
                         members: vec![slot.name.to_string()],
                         periodic: true,
@@ -322,6 +328,7 @@ impl Container {
                         priority,
                         core: auto_core(core),
                         prefault_stack: self.config.prefault_stack,
+                        spin: Duration::ZERO,
                     },
                     members: vec![slot.name.to_string()],
                     periodic: false,
@@ -529,6 +536,7 @@ impl Container {
                 priority: 0,
                 core: None,
                 prefault_stack: 0,
+                spin: Duration::ZERO,
             },
             members,
         ))
@@ -644,6 +652,9 @@ impl Container {
                     cycles: s.cycles.load(Ordering::Relaxed),
                     late_cycles: s.late_cycles.load(Ordering::Relaxed),
                     skipped_releases: s.skipped_releases.load(Ordering::Relaxed),
+                    spin_us: s.config.spin.as_secs_f64() * 1e6,
+                    spin_total_us: s.spin_ns.load(Ordering::Relaxed) as f64 / 1e3,
+                    spin_share: spin_share(s),
                     host_stalls: s.host_stalls.load(Ordering::Relaxed),
                     host_stall_total_us: s.host_stall_total_ns.load(Ordering::Relaxed) as f64 / 1e3,
                     host_stall_max_us: s.host_stall_max_ns.load(Ordering::Relaxed) as f64 / 1e3,
@@ -837,4 +848,14 @@ fn unique_name(plans: &[ExecutorPlan], base: String) -> String {
         .map(|i| format!("{base}-{i}"))
         .find(|n| !plans.iter().any(|p| &p.config.name == n))
         .unwrap_or(base)
+}
+
+/// The share of an executor's periods (cycles run × period) that it spent spinning.
+fn spin_share(s: &crate::executor::ExecutorShared) -> f64 {
+    let spun = s.spin_ns.load(Ordering::Relaxed);
+    let wall = s.cycles.load(Ordering::Relaxed) as f64 * s.config.period.as_nanos() as f64;
+    if spun == 0 || wall <= 0.0 {
+        return 0.0;
+    }
+    (spun as f64 / wall).min(1.0)
 }

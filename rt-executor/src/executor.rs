@@ -55,6 +55,8 @@ pub struct ExecutorConfig {
     pub core: Option<usize>,
     /// Stack bytes to prefault.
     pub prefault_stack: usize,
+    /// Spin-before-release (zero: sleep to the release); see [`crate::PeriodicSpec::spin`].
+    pub spin: Duration,
 }
 
 /// A member of a periodic executor: a slot and its timing contract.
@@ -90,6 +92,8 @@ pub struct ExecutorShared {
     /// Changed (and its sleepers woken) by a stop request, so that a thread asleep until a
     /// distant release stops at once.
     wake: AtomicU32,
+    /// Time spent spinning before releases (ns): the CPU cost of spin-before-release.
+    pub(crate) spin_ns: AtomicU64,
     pub(crate) obtained: Mutex<Option<RtObtained>>,
     /// Cycles run.
     pub(crate) cycles: AtomicU64,
@@ -425,6 +429,7 @@ fn new_shared_with(
         alive: AtomicBool::new(true),
         moving: AtomicU32::new(0),
         wake: AtomicU32::new(0),
+        spin_ns: AtomicU64::new(0),
     });
     (shared, rec)
 }
@@ -507,6 +512,23 @@ impl PeriodicJob {
     }
 }
 
+/// Spins on the clock (vDSO, no system call) from now to `release`, and counts the time spun.
+#[inline]
+fn spin_to(shared: &ExecutorShared, release: MonoTime) {
+    let from = MonoTime::now();
+    if from >= release {
+        return;
+    }
+    let mut now = from;
+    while now < release && !shared.stop.load(Ordering::Relaxed) {
+        std::hint::spin_loop();
+        now = MonoTime::now();
+    }
+    shared
+        .spin_ns
+        .fetch_add(nanos(now.saturating_since(from)), Ordering::Relaxed);
+}
+
 /// Spawns a thread for a periodic executor.
 pub(crate) fn spawn_periodic(job: PeriodicJob) -> std::io::Result<ExecutorHandle> {
     let shared = job.shared.clone();
@@ -526,7 +548,7 @@ pub(crate) fn spawn_periodic(job: PeriodicJob) -> std::io::Result<ExecutorHandle
 /// created by a migration starts as an ordinary thread on the core it inherits and waits behind
 /// any realtime thread there — the demoted offender it replaces included — before it can raise
 /// its own priority. Failures are left to the thread's own setup, which reports them.
-fn apply_from_spawner(thread: &JoinHandle<()>, config: &ExecutorConfig) {
+pub(crate) fn apply_from_spawner(thread: &JoinHandle<()>, config: &ExecutorConfig) {
     use std::os::unix::thread::JoinHandleExt;
     let handle = thread.as_pthread_t();
     if let Some(core) = config.core {
@@ -534,73 +556,6 @@ fn apply_from_spawner(thread: &JoinHandle<()>, config: &ExecutorConfig) {
     }
     if config.policy != SchedPolicy::Other {
         let _ = crate::os::set_pthread_scheduler(handle, config.policy, config.priority);
-    }
-}
-
-/// A parked thread with a prefaulted stack, waiting to become an executor: a migration hands it
-/// its members instead of spawning a thread (whose stack, under `mlockall`, is faulted in by the
-/// spawning thread: milliseconds), so that moved members run again within microseconds.
-pub(crate) struct Standby {
-    job: Arc<Mutex<Option<PeriodicJob>>>,
-    thread: JoinHandle<()>,
-    /// Histograms for the executor it will become.
-    pub(crate) hist: Option<(Recorder<ExecutorHistograms>, Reader<ExecutorHistograms>)>,
-}
-
-impl Standby {
-    /// Spawns a standby thread that prefaults `prefault_stack` bytes of its stack and parks.
-    pub(crate) fn spawn(prefault_stack: usize, stop: Arc<AtomicBool>) -> std::io::Result<Standby> {
-        let job: Arc<Mutex<Option<PeriodicJob>>> = Arc::default();
-        let j = job.clone();
-        let thread = std::thread::Builder::new()
-            .name("standby".into())
-            .stack_size(EXECUTOR_STACK_SIZE)
-            .spawn(move || {
-                crate::os::prefault_stack(prefault_stack);
-                loop {
-                    let taken = match j.lock() {
-                        Ok(mut g) => g.take(),
-                        Err(p) => p.into_inner().take(),
-                    };
-                    if let Some(job) = taken {
-                        job.run();
-                        return;
-                    }
-                    if stop.load(Ordering::Acquire) {
-                        return;
-                    }
-                    std::thread::park_timeout(Duration::from_millis(100));
-                }
-            })?;
-        Ok(Standby {
-            job,
-            thread,
-            hist: Some(stats::channel()),
-        })
-    }
-
-    /// Hands the standby a job; it starts at once. Its policy, priority and core are applied
-    /// from here before it is woken: woken as an ordinary thread, it could wait behind the very
-    /// offender it replaces on the core it last ran on.
-    pub(crate) fn start(self, job: PeriodicJob) -> ExecutorHandle {
-        let shared = job.shared.clone();
-        // Through the handle, not the tid: a standby taken before it first ran has no tid yet.
-        apply_from_spawner(&self.thread, &shared.config);
-        match self.job.lock() {
-            Ok(mut g) => *g = Some(job),
-            Err(p) => *p.into_inner() = Some(job),
-        }
-        self.thread.thread().unpark();
-        ExecutorHandle {
-            shared,
-            thread: Some(self.thread),
-        }
-    }
-
-    /// Ends an unused standby.
-    pub(crate) fn dismiss(self) {
-        self.thread.thread().unpark();
-        let _ = self.thread.join();
     }
 }
 
@@ -783,7 +738,15 @@ fn periodic_main(
         if shared.stop.load(Ordering::Acquire) {
             break;
         }
-        crate::os::sleep_until_ns_or_woken(release.as_nanos(), &shared.wake, seen);
+        let spin_ns = nanos(shared.config.spin).min(period_ns / 2);
+        crate::os::sleep_until_ns_or_woken(
+            release.as_nanos().saturating_sub(spin_ns),
+            &shared.wake,
+            seen,
+        );
+        if spin_ns > 0 {
+            spin_to(&shared, release);
+        }
         while shared.moving.load(Ordering::SeqCst) != 0 && !shared.stop.load(Ordering::Acquire) {
             // Members are leaving: their successor takes the cycle over (see
             // `monitor::move_to_successor`).

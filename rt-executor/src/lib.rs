@@ -16,6 +16,7 @@ pub mod registry;
 pub mod report;
 pub mod slot;
 pub mod spec;
+mod standby;
 pub mod stats;
 pub mod time;
 

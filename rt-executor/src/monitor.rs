@@ -145,8 +145,8 @@ pub(crate) struct Registry {
     pub(crate) successors: AtomicU64,
     /// The cores executors may use.
     pub(crate) cores: Mutex<Vec<usize>>,
-    /// Parked threads ready to become executors (see [`executor::Standby`]).
-    pub(crate) standby: Mutex<Vec<executor::Standby>>,
+    /// Parked threads ready to become executors (see [`crate::standby::Standby`]).
+    pub(crate) standby: Mutex<Vec<crate::standby::Standby>>,
     /// How many standbys to keep.
     pub(crate) standby_target: AtomicU64,
     /// The thread that spawns standbys (off every realtime path).
@@ -192,7 +192,7 @@ impl Registry {
                         && !stop.load(Ordering::Acquire)
                     {
                         let prefault = reg.prefault_stack.load(Ordering::Acquire) as usize;
-                        match executor::Standby::spawn(prefault, stop.clone()) {
+                        match crate::standby::Standby::spawn(prefault, stop.clone()) {
                             Ok(s) => lock(&reg.standby).push(s),
                             Err(e) => {
                                 tracing::error!("cannot spawn a standby executor thread: {e}");
@@ -224,7 +224,7 @@ impl Registry {
             j.thread().unpark();
             let _ = j.join();
         }
-        let standbys: Vec<executor::Standby> = lock(&self.standby).drain(..).collect();
+        let standbys: Vec<crate::standby::Standby> = lock(&self.standby).drain(..).collect();
         for s in standbys {
             s.dismiss();
         }
@@ -717,6 +717,7 @@ pub(crate) fn move_to_successor(
         priority: e.config.priority,
         core,
         prefault_stack,
+        spin: e.config.spin,
     };
     // `e` starts no new cycle while members leave it (it waits at its next cycle start), so that
     // during the move it runs at most the cycle it is in and, if it began one just before this,

@@ -149,6 +149,15 @@ pub struct ExecutorReport {
     pub late_cycles: u64,
     /// Releases skipped after late cycles.
     pub skipped_releases: u64,
+    /// Spin-before-release configured (µs; 0: the thread sleeps to each release).
+    #[serde(default)]
+    pub spin_us: f64,
+    /// CPU time spent spinning before releases (µs): the cost of `spin_us`.
+    #[serde(default)]
+    pub spin_total_us: f64,
+    /// That cost as a share of the periods run (`spin_total_us` ÷ (`cycles` × period), 0..1).
+    #[serde(default)]
+    pub spin_share: f64,
     /// Host stalls: cycles whose deadline passed while the executor's thread did not get the CPU
     /// (see the deadline monitor). Never a migration, never blamed on a member.
     #[serde(default)]

@@ -117,6 +117,10 @@ pub struct PeriodicSpec {
     pub budget: Option<Duration>,
     /// Reaction to a deadline overrun.
     pub on_overrun: MigrationPolicy,
+    /// Spin-before-release: the executor sleeps until `release − spin` and spins on the clock
+    /// to the release, trading CPU time for the timer's wakeup latency. The executor takes the
+    /// longest of its members' spins, bounded by [`PeriodicSpec::max_spin`].
+    pub spin: Option<Duration>,
 }
 
 impl PeriodicSpec {
@@ -131,7 +135,16 @@ impl PeriodicSpec {
             deadline: None,
             budget: None,
             on_overrun: MigrationPolicy::Migrate,
+            spin: None,
         }
+    }
+
+    /// The longest spin an executor of `period` performs: half the period. Spinning is
+    /// realtime CPU time; with at most half of every period spent spinning, one executor's spin
+    /// cannot bring its core near the kernel's realtime throttling limit (95 % by default), and
+    /// the schedulability check counts the spin as part of the executor's demand.
+    pub fn max_spin(period: Duration) -> Duration {
+        period / 2
     }
 
     /// The effective relative deadline.

@@ -119,3 +119,50 @@ fn without_privileges_the_run_goes_on_and_says_what_was_denied() {
             .all(|c| c["cycles"].as_u64().unwrap() > 0)
     );
 }
+
+#[test]
+fn latency_spins_before_release_and_reports_the_cost_or_refuses_more_than_half() {
+    let out = Command::new(env!("CARGO_BIN_EXE_opros"))
+        .args([
+            "latency",
+            "--interval",
+            "1000",
+            "--spin-us",
+            "501",
+            "--for",
+            "1s",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--spin-us 501 exceeds half the interval"),
+        "{err}"
+    );
+
+    let out = Command::new(env!("CARGO_BIN_EXE_opros"))
+        .args([
+            "latency",
+            "--interval",
+            "1000",
+            "--spin-us",
+            "200",
+            "--for",
+            "1s",
+        ])
+        .args(["--priority", "80", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["spin_us"], 200);
+    for c in v["cores"].as_array().unwrap() {
+        let share = c["spin_cpu_share"].as_f64().unwrap();
+        assert!(share > 0.0 && share <= 0.5, "{c}");
+    }
+}

@@ -29,6 +29,7 @@ pub(super) fn placeholder_execution(loc: &Location) -> ExecutionSemantics {
         deadline: None,
         budget: None,
         overrun_policy: None,
+        spin: None,
         mode: ExecutionMode::Passive,
     }
 }
@@ -49,6 +50,7 @@ pub(super) fn read_execution(es: &Element, diags: &mut Diags) -> ExecutionSemant
     }
     read_deadline_and_budget(&mut f, kind, period, &mut exec, diags);
     exec.overrun_policy = read_overrun_policy(&mut f, kind, diags);
+    exec.spin = read_spin(&mut f, kind, period, diags);
     f.finish(diags);
 
     exec.mode = match kind {
@@ -63,6 +65,7 @@ pub(super) fn read_execution(es: &Element, diags: &mut Diags) -> ExecutionSemant
             deadline: exec.deadline,
             budget: exec.budget,
             on_overrun: exec.overrun_policy.unwrap_or(MigrationPolicy::Migrate),
+            spin: exec.spin,
         }),
         ExecutionType::Aperiodic => ExecutionMode::NonPeriodic {
             priority,
@@ -421,6 +424,54 @@ fn read_deadline_and_budget(
     }
     exec.deadline = deadline.as_ref().map(|(d, _)| *d);
     exec.budget = budget.as_ref().map(|(d, _)| *d);
+}
+
+/// Our `spin_us` (periodic components only): whole microseconds, more than 0, at most half the
+/// period (the bound the executor applies; see `rt_executor::PeriodicSpec::max_spin`).
+fn read_spin(
+    f: &mut Fields<'_>,
+    kind: ExecutionType,
+    period: Option<Duration>,
+    diags: &mut Diags,
+) -> Option<Duration> {
+    let v = f.value("spin_us", diags)?;
+    let us = v.parse(
+        diags,
+        |t| t.parse::<u64>().ok(),
+        |t| format!("spin_us '{t}' is not a whole number of microseconds"),
+    )?;
+    if us == 0 {
+        diags.error(
+            &v.loc,
+            &v.element,
+            "spin_us must be greater than 0 (leave it out to sleep to every release)".to_string(),
+        );
+        return None;
+    }
+    if !kind.is_periodic() {
+        diags.warn(
+            &v.loc,
+            &v.element,
+            "spin_us only applies to periodic components; ignored".to_string(),
+        );
+        return None;
+    }
+    let spin = Duration::from_micros(us);
+    if let Some(p) = period
+        && spin > rt_executor::PeriodicSpec::max_spin(p)
+    {
+        diags.error(
+            &v.loc,
+            &v.element,
+            format!(
+                "spin_us {us} exceeds half the period {}: spinning is realtime CPU time, and more \
+                 would bring the core near the kernel's realtime throttling limit",
+                fmt_duration(p)
+            ),
+        );
+        return None;
+    }
+    Some(spin)
 }
 
 /// Our `overrun_policy` (periodic components only).

@@ -179,3 +179,35 @@ fn reads_stop_at_the_size_limit_whatever_the_metadata_says() {
         "{err}"
     );
 }
+
+#[test]
+fn spin_us_is_whole_microseconds_up_to_half_the_period() {
+    let e = exec_error("<type>periodic</type><period>1</period><spin_us>501</spin_us>");
+    assert_eq!(e.element, "spin_us");
+    assert!(
+        e.message.contains("exceeds half the period") && e.message.contains("throttling"),
+        "{e}"
+    );
+    let e = exec_error("<type>periodic</type><period>1</period><spin_us>0</spin_us>");
+    assert!(e.message.contains("greater than 0"), "{e}");
+    let e = exec_error("<type>periodic</type><period>1</period><spin_us>2.5</spin_us>");
+    assert!(e.message.contains("whole number of microseconds"), "{e}");
+    // Half the period is accepted, and reaches the executor's spec.
+    let d = Dir::new();
+    let p = d.write(
+        "C.xml",
+        &component(
+            "C",
+            "<type>periodic</type><period>1</period><spin_us>500</spin_us>",
+            &[],
+        ),
+    );
+    let c = check_file(&p).expect("half the period");
+    let profiles::model::Profile::Component(c) = c.profile else {
+        panic!("a component profile");
+    };
+    let rt_executor::ExecutionMode::Periodic(spec) = c.execution.mode else {
+        panic!("{:?}", c.execution.mode);
+    };
+    assert_eq!(spec.spin, Some(std::time::Duration::from_micros(500)));
+}

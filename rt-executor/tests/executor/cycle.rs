@@ -169,8 +169,13 @@ fn steady_state_cycles_allocate_nothing() {
         )
         .unwrap();
     }
+    // The probe asks for spin-before-release, so the executor's spin path is measured too.
+    let mut probe_mode = periodic(100, 10);
+    if let ExecutionMode::Periodic(p) = &mut probe_mode {
+        p.spin = Some(Duration::from_micros(30));
+    }
     c.add(
-        ComponentSpec::new("probe", periodic(100, 10)),
+        ComponentSpec::new("probe", probe_mode),
         Box::new(Probe {
             work: 1,
             cycles_seen: 0,
@@ -195,7 +200,86 @@ fn steady_state_cycles_allocate_nothing() {
     let r = c.report();
     assert_eq!(r.executors.len(), 1);
     assert!(r.executors[0].cycles >= WARMUP + MEASURED);
+    assert_eq!(
+        r.executors[0].spin_us, 30.0,
+        "the longest spin of the members"
+    );
     assert_eq!(r.components.len(), 4);
+}
+
+#[test]
+fn spin_before_release_spins_to_the_release_bounded_and_reports_its_cost() {
+    let _serial = serial();
+    let trace: Trace = Arc::default();
+    let mut c = container();
+    let mut spun = periodic(1000, 10);
+    if let ExecutionMode::Periodic(p) = &mut spun {
+        p.spin = Some(Duration::from_micros(300));
+    }
+    // More than half the period is bounded to half of it.
+    let mut greedy = periodic(2000, 10);
+    if let ExecutionMode::Periodic(p) = &mut greedy {
+        p.spin = Some(Duration::from_millis(5));
+    }
+    for (name, mode) in [("spun", spun), ("greedy", greedy)] {
+        c.add(
+            ComponentSpec::new(name, mode),
+            Box::new(Tracer {
+                name,
+                trace: trace.clone(),
+            }),
+        )
+        .unwrap();
+    }
+    c.initialize().unwrap();
+    c.start().unwrap();
+    let executes = |n: &str| {
+        trace
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|x| x.0 == n && x.1 == Callback::Execute)
+            .count()
+    };
+    assert!(wait_until(Duration::from_secs(60), || executes("spun")
+        >= 500
+        && executes("greedy") >= 250));
+    c.stop().unwrap();
+    let r = c.report();
+    let e = |period_ms: f64| {
+        r.executors
+            .iter()
+            .find(|e| e.period_ms == period_ms)
+            .unwrap()
+            .clone()
+    };
+    let (a, b) = (e(1.0), e(2.0));
+    assert_eq!(a.spin_us, 300.0);
+    assert_eq!(b.spin_us, 1000.0, "bounded to half the period");
+    for x in [&a, &b] {
+        // It spun (a cycle whose thread woke before its release spins the rest of the way:
+        // among hundreds, even a busy machine wakes some early), and never more than the bound.
+        assert!(x.spin_total_us > 0.0, "{x:?}");
+        assert!(
+            x.spin_share > 0.0 && x.spin_share <= 0.5 + 1e-9,
+            "{}: share {}",
+            x.name,
+            x.spin_share
+        );
+        assert!(
+            x.spin_total_us <= x.cycles as f64 * x.spin_us + 1.0,
+            "{x:?}"
+        );
+    }
+    // Spinning changes when a cycle starts, not the cycle: no release is skipped for it, and
+    // every cycle index was run once, in order.
+    let t = trace.lock().unwrap();
+    let idx: Vec<u64> = t
+        .iter()
+        .filter(|x| x.0 == "spun" && x.1 == Callback::Execute)
+        .map(|x| x.2)
+        .collect();
+    assert!(idx.windows(2).all(|w| w[1] > w[0]), "cycles in order");
 }
 
 // ------------------------------------------------------------------------------------------
