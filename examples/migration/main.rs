@@ -2,9 +2,10 @@
 //! 2 s. At its first overrun the deadline monitor moves the other three to a fresh executor,
 //! where they keep their period; the offender stays, alone, and keeps overrunning.
 //!
-//! `cargo run --release --example migration` prints, at each overrun, the others' deadline misses
-//! before and after, the detection latency and the migration time, and at the end the moved
-//! members' deadline misses over the 10 s after the migration.
+//! `cargo run --release --example migration [--load]` prints one line per overrun (detection
+//! latency, what moved where, how soon the moved members ran again), and at the end each
+//! executor's wakeup latency and host stalls, and the moved members' deadline misses after the
+//! migration. `--load` runs a busy non-realtime neighbour process pinned to every core meanwhile.
 
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -50,7 +51,61 @@ fn misses(c: &Container) -> HashMap<String, u64> {
         .collect()
 }
 
+/// `--busy`: the neighbour process `--load` starts, one per core: a non-realtime spin pinned to
+/// its core until killed.
+fn busy(core: usize) -> ! {
+    let _ = rt_executor::os::pin_current_thread(core);
+    let mut x = 0u64;
+    loop {
+        x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+    }
+}
+
+/// Busy neighbour processes, killed when dropped.
+struct Load(Vec<std::process::Child>);
+
+impl Load {
+    fn start() -> anyhow::Result<Load> {
+        let exe = std::env::current_exe()?;
+        let mut children = Vec::new();
+        for core in rt_executor::os::allowed_cores() {
+            children.push(
+                std::process::Command::new(&exe)
+                    .args(["--busy", &core.to_string()])
+                    .spawn()?,
+            );
+        }
+        Ok(Load(children))
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
 fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if let [flag, core] = args.as_slice()
+        && flag == "--busy"
+    {
+        busy(core.parse()?);
+    }
+    let load = match args.as_slice() {
+        [] => None,
+        [flag] if flag == "--load" => Some(Load::start()?),
+        _ => anyhow::bail!("usage: migration [--load]"),
+    };
+    if let Some(l) = &load {
+        println!(
+            "--load: {} busy non-realtime neighbour processes, one pinned to each core",
+            l.0.len()
+        );
+    }
     let mut c = Container::new(ContainerConfig::default());
     let mode = ExecutionMode::Periodic(PeriodicSpec::new(Duration::from_millis(1), 80));
     c.add(
@@ -71,120 +126,109 @@ fn main() -> anyhow::Result<()> {
     let started = Instant::now();
     let others = ["odometry", "controller", "safety"];
     let mut seen = 0;
-    let mut before_first: Option<HashMap<String, u64>> = None;
-    let mut after_handoff: Option<(Instant, HashMap<String, u64>)> = None;
-    let mut last = misses(&c);
-    let run_for = Duration::from_millis(12_600);
-    while started.elapsed() < run_for {
+    // Misses of the moved members and host stalls, 2 periods after the first migration.
+    let mut after_first: Option<(Instant, HashMap<String, u64>)> = None;
+    while started.elapsed() < Duration::from_millis(12_600) {
         std::thread::sleep(Duration::from_millis(2));
         let events = c.overruns();
-        if events.len() == seen {
-            last = misses(&c);
-            continue;
-        }
         for ev in &events[seen..] {
-            let before = last.clone();
-            // Let the moved members run a few cycles on their new executor, then compare.
-            std::thread::sleep(Duration::from_millis(30));
-            let after = misses(&c);
-            let t = started.elapsed().as_secs_f64();
-            match &ev.action {
+            let t = ev.detected_at_ns.saturating_sub(events[0].detected_at_ns) as f64 / 1e9;
+            let what = match &ev.action {
                 OverrunAction::Migrated {
                     moved,
                     to_executor,
-                    from_core,
                     to_core,
                     demoted_offender,
+                    ..
                 } => {
-                    let report = c.report();
-                    let m = report
+                    if after_first.is_none() {
+                        std::thread::sleep(Duration::from_millis(2));
+                        after_first = Some((Instant::now(), misses(&c)));
+                    }
+                    let m = c
+                        .report()
                         .executors
                         .iter()
-                        .flat_map(|e| e.migrations.iter())
+                        .flat_map(|e| e.migrations.clone())
                         .find(|m| m.detected_at_ns == ev.detected_at_ns);
-                    println!(
-                        "[{t:6.3} s] overrun of '{}' in cycle {} on '{}' (core {:?}): detected {:.1} µs after its deadline",
-                        ev.offender, ev.cycle, ev.executor, from_core, ev.detection_latency_us
-                    );
-                    println!(
-                        "           migration: {} -> '{}' (core {:?}); offender demoted until its cycle ends: {}",
+                    format!(
+                        "moved {} to '{to_executor}' (core {}), first cycle {:.1} µs later, regular \
+                         releases {:.2} periods after the deadline{}",
                         moved.join(", "),
-                        to_executor,
-                        to_core,
-                        demoted_offender
-                    );
-                    if let Some(m) = m {
-                        println!(
-                            "           time to the new executor's first cycle: {:.1} µs; first regular cycle {} starts {:.2} periods after the deadline",
-                            m.time_to_first_cycle_us.unwrap_or(f64::NAN),
-                            m.resumed_cycle.map_or("-".into(), |k| k.to_string()),
-                            m.periods_to_resume.unwrap_or(f64::NAN)
-                        );
-                    }
-                    for n in others {
-                        println!(
-                            "           {n:<10} deadline misses: before {:>3}, after {:>3}",
-                            before.get(n).copied().unwrap_or(0),
-                            after.get(n).copied().unwrap_or(0)
-                        );
-                    }
-                    if before_first.is_none() {
-                        before_first = Some(before);
-                        after_handoff = Some((Instant::now(), after));
-                    }
-                }
-                other => {
-                    println!(
-                        "[{t:6.3} s] overrun of '{}' in cycle {} on '{}': detected {:.1} µs after its deadline; {}",
-                        ev.offender,
-                        ev.cycle,
-                        ev.executor,
-                        ev.detection_latency_us,
-                        match other {
-                            OverrunAction::Alone =>
-                                "it is alone on its executor: nothing to move".to_string(),
-                            a => format!("{a:?}"),
+                        to_core.map_or("-".into(), |c| c.to_string()),
+                        m.as_ref()
+                            .and_then(|m| m.time_to_first_cycle_us)
+                            .unwrap_or(f64::NAN),
+                        m.as_ref()
+                            .and_then(|m| m.periods_to_resume)
+                            .unwrap_or(f64::NAN),
+                        if *demoted_offender {
+                            "; offender demoted for its cycle"
+                        } else {
+                            ""
                         }
-                    );
-                    for n in others {
-                        println!(
-                            "           {n:<10} deadline misses: before {:>3}, after {:>3}",
-                            before.get(n).copied().unwrap_or(0),
-                            after.get(n).copied().unwrap_or(0)
-                        );
-                    }
+                    )
                 }
-            }
+                OverrunAction::Alone => "alone on its executor: nothing to move".into(),
+                a => format!("{a:?}"),
+            };
+            println!(
+                "[+{t:6.3} s] overrun of '{}' (cycle {}, '{}'): detected {:.1} µs after its deadline; {what}",
+                ev.offender, ev.cycle, ev.executor, ev.detection_latency_us
+            );
         }
         seen = events.len();
-        last = misses(&c);
     }
     let end = misses(&c);
     c.stop()?;
+    drop(load);
     let report = c.report();
     println!();
     for e in &report.executors {
         println!(
-            "executor {:<22} cycles {:>6}  wakeup p50 {:>6.1} µs p99 {:>6.1} µs max {:>7.1} µs  members: {}",
+            "executor {:<22} cycles {:>6}  wakeup p50 {:>6.1} p99 {:>6.1} max {:>7.1} µs  host stalls {} (longest {:.1} µs)  members: {}",
             e.name,
             e.cycles,
             e.wakeup.p50_us,
             e.wakeup.p99_us,
             e.wakeup.max_us,
+            e.host_stalls,
+            e.host_stall_max_us,
             e.members.join(", ")
         );
     }
-    if let Some((at, after)) = after_handoff {
+    let migrations = report
+        .overruns
+        .iter()
+        .filter(|e| matches!(e.action, OverrunAction::Migrated { .. }))
+        .count();
+    println!(
+        "{} overruns, {migrations} migration(s); host stalls {} in all",
+        report.overruns.len(),
+        report.executors.iter().map(|e| e.host_stalls).sum::<u64>()
+    );
+    if let Some((at, after)) = after_first {
         let window = at.elapsed().as_secs_f64();
+        let moved_stalls: u64 = report
+            .executors
+            .iter()
+            .filter(|e| e.members.iter().any(|m| others.contains(&m.as_str())))
+            .map(|e| e.host_stalls)
+            .sum();
+        let line: Vec<String> = others
+            .iter()
+            .map(|n| {
+                format!(
+                    "{n} {}",
+                    end.get(*n).copied().unwrap_or(0) - after.get(*n).copied().unwrap_or(0)
+                )
+            })
+            .collect();
         println!(
-            "moved members' deadline misses over the {window:.1} s after the migration (from 30 ms after it):"
+            "moved members' deadline misses over the {window:.1} s after the migration: {} \
+             (host stalls of their executor over the whole run: {moved_stalls})",
+            line.join(", ")
         );
-        for n in others {
-            println!(
-                "  {n:<10} {}",
-                end.get(n).copied().unwrap_or(0) - after.get(n).copied().unwrap_or(0)
-            );
-        }
     } else {
         println!("no migration happened");
     }
