@@ -1,5 +1,6 @@
 //! Port layer (shm-ports over iceoryx2) beside raw iceoryx2 doing the same, in the same run and
 //! the same setup: one process, two nodes (the writer's and the reader's), busy polling.
+//! Raw iceoryx2 uses the port layer's own service type (`shm_ports::iox::PooledIpc`).
 //!
 //! * `u64`: loan, write, send, receive, read, release one `u64`.
 //! * `4MiB`: loan a 4 MiB slice, write its first and last word, send, receive, read both words,
@@ -20,6 +21,7 @@ use rt_executor::port::{
     InputPolicy, PayloadType, PortDecl, PortDirection, PortKind, PortPayload, PortProvider,
     ServiceDecl, ServiceMethod, Wake, WakeTarget,
 };
+use shm_ports::iox::PooledIpc;
 use shm_ports::{Connection, ShmPorts, remove_namespace};
 
 const BIG: usize = 4 << 20;
@@ -59,11 +61,11 @@ fn raw_config(tag: &str) -> iceoryx2::config::Config {
     c
 }
 
-fn raw_node(c: &iceoryx2::config::Config) -> Node<ipc::Service> {
+fn raw_node(c: &iceoryx2::config::Config) -> Node<PooledIpc> {
     NodeBuilder::new()
         .config(c)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
+        .create::<PooledIpc>()
         .expect("node")
 }
 
@@ -100,8 +102,8 @@ fn pubsub(
     c: &mut Criterion,
     tw: &ShmPorts,
     tr: &ShmPorts,
-    nw: &Node<ipc::Service>,
-    nr: &Node<ipc::Service>,
+    nw: &Node<PooledIpc>,
+    nr: &Node<PooledIpc>,
 ) {
     let u64t = <u64 as PortPayload>::payload_type();
     let bytes = <[u8] as PortPayload>::payload_type();
@@ -119,7 +121,7 @@ fn pubsub(
         .unwrap();
 
     // Raw iceoryx2, sized the same way (1 publisher, 1 subscriber, queue 1).
-    let svc = |n: &Node<ipc::Service>, name: &str| {
+    let svc = |n: &Node<PooledIpc>, name: &str| {
         n.service_builder(&name.try_into().unwrap())
             .publish_subscribe::<[Line]>()
             .max_publishers(1)
@@ -221,8 +223,8 @@ fn call(
     c: &mut Criterion,
     tw: &ShmPorts,
     tr: &ShmPorts,
-    nw: &Node<ipc::Service>,
-    nr: &Node<ipc::Service>,
+    nw: &Node<PooledIpc>,
+    nr: &Node<PooledIpc>,
 ) {
     let mut i = 0u64;
     let calc = |dir| {

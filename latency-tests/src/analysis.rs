@@ -92,11 +92,15 @@ pub fn parse_log(text: &str) -> anyhow::Result<Log> {
     Ok(log)
 }
 
-/// Latency figures of one series.
+/// Latency figures of one series. Every attempted sample counts: a lost one (a message never
+/// received, a call never answered) is a sample at +∞, so a percentile whose rank falls among the
+/// lost samples is `f64::INFINITY` (censored), and so is the maximum of a series with a loss.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
-    /// Samples.
+    /// Attempted samples (received ones plus `lost`).
     pub samples: u64,
+    /// Of those, lost (+∞).
+    pub lost: u64,
     /// Minimum (ms).
     pub min_ms: f64,
     /// Median (ms).
@@ -107,8 +111,6 @@ pub struct Summary {
     pub p999_ms: f64,
     /// Maximum (ms).
     pub max_ms: f64,
-    /// Mean (ms).
-    pub mean_ms: f64,
 }
 
 /// A histogram of nanoseconds (1 ns .. 1000 s, 3 significant digits).
@@ -116,40 +118,95 @@ pub fn histogram() -> Histogram<u64> {
     Histogram::<u64>::new_with_bounds(1, 1_000_000_000_000, 3).expect("valid histogram bounds")
 }
 
-/// The summary of a histogram of nanoseconds.
-pub fn summarize(h: &Histogram<u64>) -> Summary {
-    if h.is_empty() {
+/// The summary of a histogram of received samples (ns) and `lost` samples at +∞.
+pub fn summarize(h: &Histogram<u64>, lost: u64) -> Summary {
+    let n = h.len();
+    let total = n + lost;
+    if total == 0 {
         return Summary::default();
     }
     let ms = |ns: u64| ns as f64 / 1e6;
+    // The value of rank ceil(q × total) (1-based) among all samples, lost ones last.
+    let at = |q: f64| {
+        let rank = ((q * total as f64).ceil() as u64).clamp(1, total);
+        if rank > n {
+            f64::INFINITY
+        } else {
+            ms(h.value_at_quantile(rank as f64 / n as f64))
+        }
+    };
     Summary {
-        samples: h.len(),
-        min_ms: ms(h.min()),
-        p50_ms: ms(h.value_at_quantile(0.5)),
-        p99_ms: ms(h.value_at_quantile(0.99)),
-        p999_ms: ms(h.value_at_quantile(0.999)),
-        max_ms: ms(h.max()),
-        mean_ms: h.mean() / 1e6,
+        samples: total,
+        lost,
+        min_ms: if n > 0 { ms(h.min()) } else { f64::INFINITY },
+        p50_ms: at(0.5),
+        p99_ms: at(0.99),
+        p999_ms: at(0.999),
+        max_ms: if lost > 0 || n == 0 {
+            f64::INFINITY
+        } else {
+            ms(h.max())
+        },
+    }
+}
+
+/// Received samples (ns) and the lost ones of one series.
+#[derive(Debug, Clone)]
+pub struct Series {
+    /// The received samples (ns).
+    pub hist: Histogram<u64>,
+    /// Samples lost (+∞).
+    pub lost: u64,
+}
+
+impl Default for Series {
+    fn default() -> Self {
+        Series {
+            hist: histogram(),
+            lost: 0,
+        }
+    }
+}
+
+impl Series {
+    fn record(&mut self, ns: Option<u64>) {
+        match ns {
+            Some(v) => {
+                let _ = self.hist.record(v.max(1));
+            }
+            None => self.lost += 1,
+        }
+    }
+
+    /// Adds another series (the same cell of another repeat).
+    pub fn add(&mut self, other: &Series) {
+        let _ = self.hist.add(&other.hist);
+        self.lost += other.lost;
+    }
+
+    /// The summary, lost samples at +∞.
+    pub fn summary(&self) -> Summary {
+        summarize(&self.hist, self.lost)
     }
 }
 
 /// What the rounds of one run gave.
 #[derive(Debug, Clone, Default)]
 pub struct RoundStats {
-    /// Elapsed time until the receivers held the messages (ns).
-    pub one_way: Option<Histogram<u64>>,
-    /// Elapsed time until the callers held the responses (services; ns).
-    pub round_trip: Option<Histogram<u64>>,
+    /// Per message: each sender's send → each receiver holds that message (ns).
+    pub message: Series,
+    /// Per round: the earliest send of the round → the last receiver holds the last message.
+    pub round: Series,
+    /// Services, per call: the call → its caller holds the response.
+    pub call_trip: Series,
+    /// Services, per round: the earliest call → the last caller holds its response.
+    pub round_trip: Series,
     /// Rounds every sender sent (before warm-up is discarded).
     pub rounds_sent: u64,
     /// Of those, rounds sent before every receiver was up.
     pub before_ready: u64,
     /// Rounds discarded as warm-up.
     pub warmup: u64,
-    /// Rounds in which a receiver did not get a message.
-    pub lost: u64,
-    /// Rounds in which a caller got no response (services).
-    pub lost_responses: u64,
 }
 
 /// Computes the rounds of a run: `senders` logs (S and, for services, D records) and
@@ -218,46 +275,39 @@ pub fn rounds(senders: &[Log], receivers: &[Log], warmup: usize, services: bool)
         .collect();
     out.before_ready = out.rounds_sent - complete.len() as u64;
     out.warmup = complete.len().min(warmup) as u64;
-    let mut one_way = histogram();
-    let mut round_trip = histogram();
     for &r in complete.iter().skip(warmup) {
-        let first = sends.iter().filter_map(|m| m.get(&r)).copied().min();
-        let Some(first) = first else { continue };
+        let Some(first) = first_send(&r) else {
+            continue;
+        };
+        // Every pair: a message, lost (+∞) if its receiver never held it.
         let mut last = Some(first);
-        'receivers: for rv in &recv {
-            for (i, _) in senders.iter().enumerate() {
+        for rv in &recv {
+            for (i, m) in sends.iter().enumerate() {
+                let sent = m.get(&r).copied().unwrap_or(first);
                 let key = latency_tests::probes::key(i as u32, u64::from(r));
-                match rv.get(&key) {
-                    Some(&t) => last = last.map(|l| l.max(t)),
-                    None => {
-                        last = None;
-                        break 'receivers;
-                    }
-                }
+                let got = rv.get(&key).copied();
+                out.message.record(got.map(|t| t.saturating_sub(sent)));
+                last = match (last, got) {
+                    (Some(l), Some(t)) => Some(l.max(t)),
+                    _ => None,
+                };
             }
         }
-        match last {
-            Some(l) => {
-                let _ = one_way.record(l.saturating_sub(first).max(1));
-            }
-            None => out.lost += 1,
-        }
+        out.round.record(last.map(|l| l.saturating_sub(first)));
         if services {
-            let done: Option<u64> = dones
-                .iter()
-                .map(|d| d.get(&r).copied())
-                .try_fold(first, |acc, t| t.map(|t| acc.max(t)));
-            match done {
-                Some(d) => {
-                    let _ = round_trip.record(d.saturating_sub(first).max(1));
-                }
-                None => out.lost_responses += 1,
+            let mut last_done = Some(first);
+            for (m, d) in sends.iter().zip(&dones) {
+                let sent = m.get(&r).copied().unwrap_or(first);
+                let done = d.get(&r).copied();
+                out.call_trip.record(done.map(|t| t.saturating_sub(sent)));
+                last_done = match (last_done, done) {
+                    (Some(l), Some(t)) => Some(l.max(t)),
+                    _ => None,
+                };
             }
+            out.round_trip
+                .record(last_done.map(|l| l.saturating_sub(first)));
         }
-    }
-    out.one_way = Some(one_way);
-    if services {
-        out.round_trip = Some(round_trip);
     }
     out
 }
@@ -310,10 +360,17 @@ mod tests {
         assert_eq!(st.rounds_sent, 3);
         assert_eq!(st.before_ready, 0);
         assert_eq!(st.warmup, 1);
-        assert_eq!(st.lost, 1); // round 2 never reached r2
-        let h = st.one_way.unwrap();
-        assert_eq!(h.len(), 1);
-        assert_eq!(h.max(), 70);
+        assert_eq!(st.round.lost, 1); // round 2 never reached r2
+        assert_eq!(st.round.hist.len(), 1);
+        assert_eq!(st.round.hist.max(), 70);
+        // Per message: r1 and r2 for rounds 2 and 3, r2's round 2 lost.
+        assert_eq!((st.message.hist.len(), st.message.lost), (3, 1));
+        // Lost rounds are +∞: one of two, so the median is the received one and the max is ∞.
+        let s = st.round.summary();
+        assert_eq!(s.samples, 2);
+        assert_eq!(s.lost, 1);
+        assert!(s.p50_ms.is_finite());
+        assert!(s.p99_ms.is_infinite() && s.max_ms.is_infinite());
     }
 
     #[test]
@@ -335,8 +392,8 @@ mod tests {
         ]);
         let st = rounds(&[s], &[r1, r2], 0, false);
         assert_eq!(st.before_ready, 1);
-        assert_eq!(st.lost, 0);
-        assert_eq!(st.one_way.unwrap().len(), 2);
+        assert_eq!(st.round.lost, 0);
+        assert_eq!(st.round.hist.len(), 2);
     }
 
     #[test]
@@ -350,8 +407,12 @@ mod tests {
         ]);
         let st = rounds(&[s0, s1], &[r], 0, false);
         assert_eq!(st.rounds_sent, 1);
-        assert_eq!(st.lost, 0);
-        assert_eq!(st.one_way.unwrap().max(), 60);
+        assert_eq!(st.round.lost, 0);
+        assert_eq!(st.round.hist.max(), 60);
+        // Per message: 130 - 100 and 160 - 120.
+        assert_eq!(st.message.hist.len(), 2);
+        assert_eq!(st.message.hist.max(), 40);
+        assert_eq!(st.message.hist.min(), 30);
     }
 
     #[test]
@@ -363,8 +424,30 @@ mod tests {
             (Tag::Receive, key(1, 1), 140),
         ]);
         let st = rounds(&[s0, s1], &[r], 0, true);
-        assert_eq!(st.one_way.unwrap().max(), 40);
-        assert_eq!(st.round_trip.unwrap().max(), 90);
-        assert_eq!(st.lost_responses, 0);
+        assert_eq!(st.round.hist.max(), 40);
+        assert_eq!(st.round_trip.hist.max(), 90);
+        assert_eq!(st.round_trip.lost, 0);
+        assert_eq!(st.call_trip.hist.max(), 80);
+        assert_eq!(st.call_trip.hist.min(), 50);
+    }
+
+    #[test]
+    fn censored_percentiles_count_lost_samples_as_infinite() {
+        let mut h = histogram();
+        for v in 1..=98u64 {
+            h.record(v * 1_000).unwrap();
+        }
+        // 98 received, 2 lost: p50 received, p99 = rank 99 of 100 is lost.
+        let s = summarize(&h, 2);
+        assert_eq!(s.samples, 100);
+        assert!((s.p50_ms - 0.050).abs() < 0.001, "{}", s.p50_ms);
+        assert!(s.p99_ms.is_infinite());
+        assert!(s.max_ms.is_infinite());
+        // Nothing lost: the ordinary percentiles.
+        let s = summarize(&h, 0);
+        assert!(s.p99_ms.is_finite() && s.max_ms.is_finite());
+        // More than half lost: the median itself is +∞.
+        assert!(summarize(&h, 99).p50_ms.is_infinite());
+        assert!(summarize(&histogram(), 3).p50_ms.is_infinite());
     }
 }

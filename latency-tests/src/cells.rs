@@ -321,9 +321,8 @@ impl RunSpec {
         s
     }
 
-    /// The sender period. Local: 1 ms for one int; for a million ints 2 ms with one sender
-    /// and 10 ms with ten (a round of ten copy-in senders copies 40 MB, and longer periods keep
-    /// the input queues that cover a stalled receiver small). Remote (TCP, where a round of a
+    /// The sender period. Local: 1 ms for one int; for a million ints (filled and read in full)
+    /// 2 ms for 1:1, 20 ms for 1:M and N:1 (40 MB read per round), 200 ms for N:M (400 MB). Remote (TCP, where a round of a
     /// million ints moves 4 to 40 MB through the network stack): one int 1 ms (a call 5 ms with
     /// one caller and 20 ms with ten: its answer must be in within 4/5 of the cycle, and the ten
     /// calls of a round are served one after the other); a million 50 ms with one sender and
@@ -335,8 +334,13 @@ impl RunSpec {
         let one = self.topology.senders() == 1;
         match (self.placement, self.payload, one) {
             (Placement::Local, Payload::Int, _) => Duration::from_millis(1),
-            (Placement::Local, Payload::Million, true) => Duration::from_millis(2),
-            (Placement::Local, Payload::Million, false) => Duration::from_millis(10),
+            // Every receiver reads all 4 MB of every message: a round of 1:M or N:1 reads 40 MB
+            // on one core, N:M 400 MB.
+            (Placement::Local, Payload::Million, _) => match self.topology {
+                Topology::OneToOne => Duration::from_millis(2),
+                Topology::OneToMany | Topology::ManyToOne => Duration::from_millis(20),
+                Topology::ManyToMany => Duration::from_millis(200),
+            },
             (Placement::Remote, Payload::Int, true) if self.kind == Kind::Service => {
                 Duration::from_millis(5)
             }

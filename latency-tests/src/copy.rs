@@ -12,12 +12,12 @@ use rt_executor::MonoTime;
 use rt_executor::realtime::{ThreadRtRequest, apply_to_current_thread};
 use rt_executor::spec::SchedPolicy;
 
-use crate::analysis::{self, Summary};
+use crate::analysis::{self, Series};
 use crate::profile::{SENDER_CORE, SENDER_PRIORITY};
 
 /// Measures `samples` copies, one per `period`, after `warmup` discarded ones. Returns the
-/// summary and what the thread obtained.
-pub fn run(warmup: usize, samples: usize, period: Duration) -> (Summary, String) {
+/// copies and what the thread obtained.
+pub fn run(warmup: usize, samples: usize, period: Duration) -> (Series, String) {
     let handle = std::thread::Builder::new()
         .name("copy-bench".into())
         .spawn(move || {
@@ -49,10 +49,10 @@ pub fn run(warmup: usize, samples: usize, period: Duration) -> (Summary, String)
                 o.priority,
                 o.core.map_or("none".to_string(), |c| c.to_string())
             );
-            (analysis::summarize(&h), obtained)
+            (Series { hist: h, lost: 0 }, obtained)
         });
     match handle.map(|h| h.join()) {
         Ok(Ok(r)) => r,
-        _ => (Summary::default(), "copy benchmark thread failed".into()),
+        _ => (Series::default(), "copy benchmark thread failed".into()),
     }
 }

@@ -13,9 +13,11 @@
 //! measures raw iceoryx2 between two processes and the copy benchmark row. See `README.md` for
 //! the method.
 
+mod aggregate;
 mod analysis;
 mod cells;
 mod copy;
+mod hostload;
 mod netns;
 mod output;
 mod profile;
@@ -58,9 +60,16 @@ struct Cli {
     /// reported as skipped.
     #[arg(long)]
     only: Option<String>,
-    /// Seconds measured per run (after the warm-up); default 8 (full) or 0.2 (--quick).
+    /// Seconds measured per run (after the warm-up); default 3 (full) or 0.2 (--quick).
     #[arg(long)]
     measure_s: Option<f64>,
+    /// Runs of every cell, interleaved (all cells, then all again): a cell's p50 is the median
+    /// of its runs' p50s, with their min–max spread. Default 3 (full) or 1 (--quick).
+    #[arg(long)]
+    repeat: Option<u32>,
+    /// Exit with status 1 when a target listed in table1.md is missed (also with --render).
+    #[arg(long)]
+    check: bool,
     /// No progress bar.
     #[arg(long)]
     no_progress: bool,
@@ -98,8 +107,9 @@ fn main() -> ExitCode {
         };
     }
     if let Some(file) = &cli.render {
-        return match render(file, cli.out.as_deref()) {
-            Ok(()) => ExitCode::SUCCESS,
+        return match render(file, cli.out.as_deref(), cli.check) {
+            Ok(true) => ExitCode::SUCCESS,
+            Ok(false) => ExitCode::FAILURE,
             Err(e) => {
                 eprintln!("error: {e:#}");
                 ExitCode::FAILURE
@@ -123,7 +133,11 @@ fn registry() -> rt_executor::registry::Registry {
     r
 }
 
-fn render(file: &std::path::Path, out: Option<&std::path::Path>) -> anyhow::Result<()> {
+fn render(
+    file: &std::path::Path,
+    out: Option<&std::path::Path>,
+    check: bool,
+) -> anyhow::Result<bool> {
     use anyhow::Context as _;
     let bytes = std::fs::read(file).with_context(|| format!("cannot read {}", file.display()))?;
     let results: Results = serde_json::from_slice(&bytes)
@@ -138,13 +152,30 @@ fn render(file: &std::path::Path, out: Option<&std::path::Path>) -> anyhow::Resu
     print!("{}", output::text(&results));
     output::write_all(&results, &dir)?;
     println!("\nresults written to {}", dir.display());
-    Ok(())
+    Ok(!check || check_targets(&results))
+}
+
+/// `--check`: whether every target holds; prints those that do not.
+fn check_targets(results: &Results) -> bool {
+    let missed: Vec<_> = results.targets.iter().filter(|t| !t.met).collect();
+    for t in &missed {
+        eprintln!("target missed: {} — {}", t.target, t.subject);
+    }
+    if !missed.is_empty() {
+        eprintln!(
+            "--check: {} of {} targets missed",
+            missed.len(),
+            results.targets.len()
+        );
+    }
+    missed.is_empty()
 }
 
 fn bench(cli: &Cli) -> anyhow::Result<bool> {
     let started = Instant::now();
     let exe = std::env::current_exe()?;
     let timing = timing(cli);
+    let repeats = cli.repeat.unwrap_or(if cli.quick { 1 } else { 3 }).max(1);
     let partial = cli.quick || cli.only.is_some();
     let temp = std::env::temp_dir().join(format!("latency-tests-{}", std::process::id()));
     let work = cli.work.clone().unwrap_or_else(|| temp.join("work"));
@@ -160,7 +191,8 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
     // states.
     let cpu_latency = rt_executor::container::default_cpu_latency()
         .and_then(|max| rt_executor::realtime::hold_cpu_latency(max).ok());
-    let load_before = results::load_average();
+    let load_before = hostload::load_average();
+    let cpu_before = hostload::cpu_times();
 
     let selected = |id: &str| cli.only.as_deref().is_none_or(|f| id.contains(f));
     let mut runs: Vec<cells::RunSpec> = cells::all_runs()
@@ -173,38 +205,57 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
         .filter(|c| selected(&c.id()))
         .collect();
 
-    let pb = progress_bar((runs.len() + raws.len() + 1) as u64, cli.no_progress);
-    let (outcomes, raw_outcomes) = measure(&exe, &runs, &raws, &work, &timing, net.as_ref(), &pb);
-    pb.set_message("copy benchmark");
+    let pb = progress_bar(
+        (runs.len() + raws.len() + 1) as u64 * u64::from(repeats),
+        cli.no_progress,
+    );
+    let mut outcomes = Vec::new();
+    let mut raw_outcomes = Vec::new();
+    let mut copies = Vec::new();
+    let mut copy_obtained = String::new();
     let copy_period = Duration::from_millis(2);
-    let copy_samples = ((timing.measure.as_nanos() / copy_period.as_nanos()) as usize).max(20);
-    let copy_warmup = (timing.warmup.as_nanos() / copy_period.as_nanos()) as usize;
-    let (copy, copy_obtained) = copy::run(copy_warmup.max(5), copy_samples, copy_period);
-    pb.inc(1);
+    for rep in 0..repeats {
+        let w = work.join(format!("repeat-{}", rep + 1));
+        let (o, r) = measure(&exe, &runs, &raws, &w, &timing, net.as_ref(), &pb);
+        outcomes.push(o);
+        raw_outcomes.push(r);
+        pb.set_message("copy benchmark");
+        let copy_samples = ((timing.measure.as_nanos() / copy_period.as_nanos()) as usize).max(20);
+        let copy_warmup = (timing.warmup.as_nanos() / copy_period.as_nanos()) as usize;
+        let (copy, got) = copy::run(copy_warmup.max(5), copy_samples, copy_period);
+        copies.push(copy);
+        copy_obtained = got;
+        pb.inc(1);
+    }
     pb.finish_and_clear();
     drop(net);
 
+    let copy_p50: Vec<f64> = copies.iter().map(|c| c.summary().p50_ms).collect();
     let all_cells = results::build_cells(
         &outcomes,
+        &raw_outcomes,
+        &copy_p50,
         &|s: &cells::RunSpec| selected(&s.id()),
         remote_off.as_deref(),
     );
-    let copy_row = CopyRow {
-        paper_ms: cells::PAPER_COPY_MS,
-        p50_ms: copy.p50_ms,
-        p99_ms: copy.p99_ms,
-        max_ms: copy.max_ms,
-        samples: copy.samples,
-        ratio: (copy.p50_ms > 0.0).then(|| cells::PAPER_COPY_MS / copy.p50_ms),
-    };
+    let copy_row = copy_row(&copies);
     let raw_rows = results::raw_rows(&raw_outcomes, &all_cells);
-    let targets = results::targets(&all_cells, &copy_row, &raw_rows);
-    let mut host = results::host_of(&outcomes);
+    let targets = results::targets(&all_cells, &copy_row);
+    let flat: Vec<run::RunOutcome> = outcomes.into_iter().flatten().collect();
+    let mut host = results::host_of(&flat);
     host.load_before = load_before;
-    host.load_after = results::load_average();
+    host.load_after = hostload::load_average();
+    let loads = aggregate::repeated(flat.iter().filter_map(|o| o.load));
+    host.load_range = loads.spread;
+    host.steal_pct = hostload::steal_pct(cpu_before, hostload::cpu_times());
+    host.steal_max_run_pct = flat
+        .iter()
+        .filter_map(|o| o.steal_pct)
+        .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
     host.raw_obtained = {
         let mut v: Vec<String> = raw_outcomes
             .iter()
+            .flatten()
             .flat_map(|o| o.obtained.iter().cloned())
             .collect();
         v.sort();
@@ -232,6 +283,8 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
             .map(|d| d.as_secs())
             .unwrap_or(0),
         wall_s: started.elapsed().as_secs_f64(),
+        repeats,
+        commit: env!("LATENCY_TESTS_COMMIT").to_string(),
         host,
         cells: all_cells,
         copy_benchmark: copy_row,
@@ -239,6 +292,28 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
         targets,
     };
     report(cli, &results, &out_dir, &work)
+}
+
+/// The copy row over the repeats: the median of their medians, the pooled percentiles.
+fn copy_row(copies: &[analysis::Series]) -> CopyRow {
+    let mut all = analysis::Series::default();
+    for c in copies {
+        all.add(c);
+    }
+    let s = all.summary();
+    let p50s: Vec<f64> = copies.iter().map(|c| c.summary().p50_ms).collect();
+    let p50 = aggregate::repeated(p50s.iter().copied());
+    let m = p50.median.unwrap_or(0.0);
+    CopyRow {
+        paper_ms: cells::PAPER_COPY_MS,
+        p50_ms: m,
+        p50_spread_ms: p50.spread,
+        p99_ms: s.p99_ms,
+        max_ms: s.max_ms,
+        samples: s.samples,
+        ratio: (m > 0.0).then(|| cells::PAPER_COPY_MS / m),
+        repeat_p50_ms: p50s,
+    }
 }
 
 /// Warm-up and measuring time of every run.
@@ -252,7 +327,7 @@ fn timing(cli: &Cli) -> run::Timing {
     } else {
         run::Timing {
             warmup: Duration::from_millis(500),
-            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(8.0)),
+            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(3.0)),
             min_rounds: 20,
         }
     }
@@ -366,5 +441,6 @@ fn report(
     if failed > 0 {
         eprintln!("{failed} cell(s) failed; see the notes above");
     }
-    Ok(failed == 0)
+    let held = !cli.check || check_targets(results);
+    Ok(failed == 0 && held)
 }

@@ -12,6 +12,9 @@ use crate::results::{Cell, Results, Status};
 
 /// A millisecond figure with three significant digits.
 pub fn ms(v: f64) -> String {
+    if v.is_infinite() && v > 0.0 {
+        return "∞".into();
+    }
     if v <= 0.0 || !v.is_finite() {
         return "0".into();
     }
@@ -23,8 +26,33 @@ fn opt_ms(v: Option<f64>) -> String {
     v.map_or("-".into(), ms)
 }
 
+fn spread(v: Option<[f64; 2]>) -> String {
+    v.map_or("-".into(), |[a, b]| format!("{}–{}", ms(a), ms(b)))
+}
+
+fn ratio_spread(v: Option<f64>, sp: Option<[f64; 2]>) -> String {
+    match (v, sp) {
+        (Some(_), Some([a, b])) if a != b => {
+            format!("{} [{}–{}]", ratio(v), ratio(Some(a)), ratio(Some(b)))
+        }
+        _ => ratio(v),
+    }
+}
+
+fn flags(c: &Cell) -> String {
+    let mut f = Vec::new();
+    if c.lossy {
+        f.push("LOSSY".to_string());
+    }
+    if c.high_steal {
+        f.push(format!("steal {:.1} %", c.steal_pct.unwrap_or(0.0)));
+    }
+    f.join(", ")
+}
+
 fn ratio(v: Option<f64>) -> String {
     match v {
+        Some(r) if r.is_infinite() => "∞".into(),
         Some(r) if r >= 100.0 => format!("{r:.0}×"),
         Some(r) if r >= 10.0 => format!("{r:.1}×"),
         Some(r) => format!("{r:.2}×"),
@@ -63,15 +91,29 @@ fn header_lines(r: &Results) -> Vec<String> {
             h.copy_obtained
         ),
         format!(
-            "mode: {} (warm-up {:.2} s + {:.2} s measured per run); load average before {} / after {}; wall time {:.0} s",
+            "mode: {} (warm-up {:.2} s + {:.2} s measured per run, {} repeat(s) interleaved); built from {}; wall time {:.0} s",
             r.mode,
             r.warmup_s,
             r.measure_s,
-            h.load_before.map_or("?".into(), |l| format!("{l:.2}")),
-            h.load_after.map_or("?".into(), |l| format!("{l:.2}")),
+            r.repeats,
+            if r.commit.is_empty() { "?" } else { &r.commit },
             r.wall_s
         ),
+        format!(
+            "load: 1-min load average before {} / after {} / range over the runs {}; CPU steal {} over the run, at most {} in one run (cells above {} % are marked)",
+            h.load_before.map_or("?".into(), |l| format!("{l:.2}")),
+            h.load_after.map_or("?".into(), |l| format!("{l:.2}")),
+            h.load_range
+                .map_or("?".into(), |[a, b]| format!("{a:.2}–{b:.2}")),
+            h.steal_pct.map_or("?".into(), |p| format!("{p:.2} %")),
+            h.steal_max_run_pct
+                .map_or("?".into(), |p| format!("{p:.2} %")),
+            crate::hostload::HIGH_STEAL_PCT
+        ),
     ];
+    for p in &h.processes {
+        v.push(format!("process {p}"));
+    }
     if !h.denied.is_empty() {
         v.push(format!("DENIED: {}", h.denied.join(" | ")));
     }
@@ -104,7 +146,7 @@ pub fn text(r: &Results) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "{:<8} {:<4} {:<7} {:<4} {:<11} {:>9} | {:>10} {:>10} {:>10} {:>8} {:>6} | {:>9}",
+        "{:<8} {:<4} {:<7} {:<4} {:<11} {:>9} | {:>9} {:>17} {:>9} {:>9} {:>7} {:>5} | {:>9} | {:>9} {:>7} {:>7} flags",
         "kind",
         "topo",
         "place",
@@ -112,13 +154,17 @@ pub fn text(r: &Results) -> String {
         "variant",
         "paper ms",
         "p50 ms",
+        "p50 spread",
         "p99 ms",
         "max ms",
         "samples",
         "lost",
-        "paper/p50"
+        "round p50",
+        "paper/p50",
+        "vs raw",
+        "hw-norm",
     );
-    let _ = writeln!(s, "{}", "-".repeat(112));
+    let _ = writeln!(s, "{}", "-".repeat(150));
     let mut last_group = None;
     for c in &r.cells {
         let group = (c.placement, c.payload);
@@ -139,13 +185,18 @@ pub fn text(r: &Results) -> String {
             Status::Measured => {
                 let _ = writeln!(
                     s,
-                    "{lead} {:>10} {:>10} {:>10} {:>8} {:>6} | {:>9}",
+                    "{lead} {:>9} {:>17} {:>9} {:>9} {:>7} {:>5} | {:>9} | {:>9} {:>7} {:>7} {}",
                     opt_ms(c.p50_ms),
+                    spread(c.p50_spread_ms),
                     opt_ms(c.p99_ms),
                     opt_ms(c.max_ms),
                     c.samples,
                     c.lost,
-                    ratio(c.ratio)
+                    opt_ms(c.round_p50_ms),
+                    ratio(c.ratio),
+                    ratio(c.vs_baseline),
+                    ratio(c.hw_normalised),
+                    flags(c)
                 );
             }
             Status::NotApplicable => {
@@ -165,35 +216,37 @@ pub fn text(r: &Results) -> String {
     let cp = &r.copy_benchmark;
     let _ = writeln!(
         s,
-        "{:<36} {:>9} | {:>10} {:>10} {:>10} {:>8} {:>6} | {:>9}",
+        "{:<36} {:>9} | {:>9} {:>17} {:>9} {:>9} {:>7} {:>5} | {:>9} | {:>9}",
         "copy 1M ints into another Vec",
         ms(cp.paper_ms),
         ms(cp.p50_ms),
+        spread(cp.p50_spread_ms),
         ms(cp.p99_ms),
         ms(cp.max_ms),
         cp.samples,
+        "",
         "",
         ratio(cp.ratio)
     );
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "raw iceoryx2 0.10, 1:1, two processes, same scheduling and wait strategy (ms):"
+        "raw iceoryx2 0.10 baselines (the port layer's service type, two processes, same scheduling, period, payload and wait strategy; run right after their platform run in every repeat), ms:"
     );
     for w in &r.raw_iceoryx2 {
         match w.status {
             Status::Measured => {
                 let _ = writeln!(
                     s,
-                    "  {:<16} p50 {:>9} p99 {:>9} max {:>9} ({} samples) | platform [{}] p50 {} → port-layer overhead {}{}",
+                    "  {:<44} p50 {:>9} [{}] p99 {:>9} max {:>9} ({} samples, {} lost) | baseline of {}{}",
                     w.case,
                     opt_ms(w.p50_ms),
+                    spread(w.p50_spread_ms),
                     opt_ms(w.p99_ms),
                     opt_ms(w.max_ms),
                     w.samples,
-                    w.platform_cell,
-                    opt_ms(w.platform_p50_ms),
-                    ratio(w.overhead_ratio),
+                    w.lost,
+                    join_or(&w.compared_with, "-"),
                     w.note.as_ref().map_or(String::new(), |n| format!(" ({n})"))
                 );
             }
@@ -283,34 +336,37 @@ pub fn markdown(r: &Results) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "| kind | topology | placement | payload | variant | receiver | paper ms | p50 ms | p99 ms | max ms | samples | lost | paper ÷ p50 |"
+        "p50 = median over the repeats of each run's median (per message: in fan-in/fan-out cells every sender→receiver pair is a sample), with the repeats' min–max; p99/max over all samples of all repeats; lost samples count as +∞ (∞ where a percentile falls among them); round p50 = first send → last receive of a round (fan cells); vs raw = platform p50 ÷ raw iceoryx2 p50 of the same repeat (median over repeats); hw-norm = (paper ÷ p50) ÷ (paper copy row ÷ our copy row), per repeat, the median.\n"
     );
     let _ = writeln!(
         s,
-        "|---|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|"
+        "| kind | topology | placement | payload | variant | receiver | paper ms | p50 ms | p50 spread | p99 ms | max ms | samples | lost | round p50 ms | paper ÷ p50 | vs raw | hw-norm | flags |"
+    );
+    let _ = writeln!(
+        s,
+        "|---|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"
     );
     for c in &r.cells {
-        let (p50, p99, max, samples, lost, rat) = match c.status {
-            Status::Measured => (
+        let row = match c.status {
+            Status::Measured => format!(
+                "{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}",
                 opt_ms(c.p50_ms),
+                spread(c.p50_spread_ms),
                 opt_ms(c.p99_ms),
                 opt_ms(c.max_ms),
-                c.samples.to_string(),
-                c.lost.to_string(),
+                c.samples,
+                c.lost,
+                opt_ms(c.round_p50_ms),
                 ratio(c.ratio),
+                ratio_spread(c.vs_baseline, c.vs_baseline_spread),
+                ratio_spread(c.hw_normalised, c.hw_normalised_spread),
+                flags(c)
             ),
-            _ => (
-                status_text(c),
-                String::new(),
-                String::new(),
-                String::new(),
-                String::new(),
-                String::new(),
-            ),
+            _ => format!("{} | | | | | | | | | | ", status_text(c)),
         };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {p50} | {p99} | {max} | {samples} | {lost} | {rat} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {row} |",
             c.kind.as_str(),
             c.topology.as_str(),
             c.placement.as_str(),
@@ -323,9 +379,10 @@ pub fn markdown(r: &Results) -> String {
     let cp = &r.copy_benchmark;
     let _ = writeln!(
         s,
-        "| copy 1M ints into another Vec | | | | | | {} | {} | {} | {} | {} | | {} |",
+        "| copy 1M ints into another Vec | | | | | | {} | {} | {} | {} | {} | {} | | | {} | | | |",
         ms(PAPER_COPY_MS),
         ms(cp.p50_ms),
+        spread(cp.p50_spread_ms),
         ms(cp.p99_ms),
         ms(cp.max_ms),
         cp.samples,
@@ -333,24 +390,32 @@ pub fn markdown(r: &Results) -> String {
     );
     let _ = writeln!(s, "\nNA — service 1:M and N:M: {SERVICE_NA}.\n");
     let _ = writeln!(s, "remote — {REMOTE_METHOD}.\n");
-    let _ = writeln!(s, "## Raw iceoryx2 beside the port layer (1:1, data)\n");
     let _ = writeln!(
         s,
-        "| case | raw p50 ms | raw p99 ms | raw max ms | samples | platform cell | platform p50 ms | platform ÷ raw |"
+        "## Raw iceoryx2 baselines (1:1, same run, interleaved)\n"
     );
-    let _ = writeln!(s, "|---|---:|---:|---:|---:|---|---:|---:|");
+    let _ = writeln!(
+        s,
+        "| case | p50 ms | p50 spread | p99 ms | max ms | samples | lost | baseline of | method |"
+    );
+    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---|---|");
     for w in &r.raw_iceoryx2 {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             w.case,
-            opt_ms(w.p50_ms),
+            if w.status == Status::Measured {
+                opt_ms(w.p50_ms)
+            } else {
+                "FAILED".into()
+            },
+            spread(w.p50_spread_ms),
             opt_ms(w.p99_ms),
             opt_ms(w.max_ms),
             w.samples,
-            w.platform_cell,
-            opt_ms(w.platform_p50_ms),
-            ratio(w.overhead_ratio)
+            w.lost,
+            join_or(&w.compared_with, "-"),
+            w.method
         );
     }
     let notes: Vec<&Cell> = r
@@ -386,27 +451,32 @@ pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
         .iter()
         .filter(|c| c.status == Status::Measured && c.paper_ms.is_some() && c.p50_ms.is_some())
         .collect();
-    let mut points: Vec<(String, f64, f64, f64)> = cells
+    // (label, paper, p50, p99, spread of the repeats' p50s)
+    let mut points: Vec<(String, f64, f64, f64, [f64; 2])> = cells
         .iter()
         .map(|c| {
+            let p50 = c.p50_ms.unwrap_or(0.0);
             (
-                c.key().label().replace(" local", ""),
+                c.key().label(),
                 c.paper_ms.unwrap_or(0.0),
-                c.p50_ms.unwrap_or(0.0),
+                p50,
                 c.p99_ms.unwrap_or(0.0),
+                c.p50_spread_ms.unwrap_or([p50, p50]),
             )
         })
         .collect();
+    let cp = &r.copy_benchmark;
     points.push((
         "copy 1M ints".into(),
-        r.copy_benchmark.paper_ms,
-        r.copy_benchmark.p50_ms,
-        r.copy_benchmark.p99_ms,
+        cp.paper_ms,
+        cp.p50_ms,
+        cp.p99_ms,
+        cp.p50_spread_ms.unwrap_or([cp.p50_ms, cp.p50_ms]),
     ));
     let values = points
         .iter()
-        .flat_map(|p| [p.1, p.2, p.3])
-        .filter(|v| *v > 0.0);
+        .flat_map(|p| [p.1, p.2, p.3, p.4[0], p.4[1]])
+        .filter(|v| *v > 0.0 && v.is_finite());
     let (lo, hi) = values.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
     let (lo, hi) = if lo <= hi {
         (
@@ -419,11 +489,13 @@ pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
     let n = points.len();
     let width = (n as u32 * 24 + 200).max(1500);
     let root = SVGBackend::new(path, (width, 680)).into_drawing_area();
+    // +∞ (censored) figures are drawn at the top of the chart.
+    let clip = |v: f64| if v.is_finite() { v } else { hi };
     let draw = || -> Result<(), Box<dyn std::error::Error + '_>> {
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(
-                "OPRoS Table 1: paper (2010) vs this machine — elapsed ms, log scale (local cells, then remote)",
+                "OPRoS Table 1: paper (2010) vs this machine — ms, log scale; ours: p50 (median of repeats) with the repeats' min–max as error bar, thin line to p99",
                 ("sans-serif", 22),
             )
             .margin(12)
@@ -451,17 +523,35 @@ pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
         chart
             .draw_series(points.iter().enumerate().map(|(i, p)| {
                 PathElement::new(
-                    vec![(i as u32, p.2), (i as u32, p.3.max(p.2))],
-                    BLUE.stroke_width(2),
+                    vec![(i as u32, clip(p.2)), (i as u32, clip(p.3.max(p.2)))],
+                    BLUE.mix(0.35).stroke_width(1),
                 )
             }))?
             .label("ours p50 … p99")
-            .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLUE.stroke_width(2)));
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x - 8, y), (x + 8, y)], BLUE.mix(0.35).stroke_width(1))
+            });
+        chart
+            .draw_series(points.iter().enumerate().map(|(i, p)| {
+                PathElement::new(
+                    vec![(i as u32, clip(p.4[0])), (i as u32, clip(p.4[1]))],
+                    BLACK.stroke_width(2),
+                )
+            }))?
+            .label("ours: min–max of the repeats' p50")
+            .legend(|(x, y)| PathElement::new(vec![(x, y - 6), (x, y + 6)], BLACK.stroke_width(2)));
+        // The error bars' caps.
+        for end in [0, 1] {
+            chart.draw_series(points.iter().enumerate().map(|(i, p)| {
+                EmptyElement::at((i as u32, clip(p.4[end])))
+                    + PathElement::new(vec![(-5, 0), (5, 0)], BLACK.stroke_width(2))
+            }))?;
+        }
         chart.draw_series(
             points
                 .iter()
                 .enumerate()
-                .map(|(i, p)| Cross::new((i as u32, p.2), 6, BLUE.stroke_width(2))),
+                .map(|(i, p)| Cross::new((i as u32, clip(p.2)), 6, BLUE.stroke_width(2))),
         )?;
         let style = TextStyle::from(
             ("sans-serif", 12)

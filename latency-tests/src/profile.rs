@@ -44,13 +44,13 @@ pub fn queue_size(spec: &RunSpec) -> usize {
     match spec.payload {
         Payload::Int => 128,
         Payload::Million if spec.topology.receivers() > 1 => 1,
-        Payload::Million => match spec.receiver {
-            Receiver::Spin => {
-                let period = spec.period().as_micros().max(1);
-                (60_000u128.div_ceil(period) as usize).max(2)
-            }
-            Receiver::Woken => 2,
-        },
+        // One receiver: 60 ms worth (a receiver reads all 4 MB of each message, so a stall
+        // of the receiving thread, an RT-throttling pause of a spinner or a late wake-up of a
+        // woken one, must not overflow the queue).
+        Payload::Million => {
+            let period = spec.period().as_micros().max(1);
+            (60_000u128.div_ceil(period) as usize).max(2)
+        }
     }
 }
 

@@ -14,7 +14,6 @@
 //! the platform's.
 
 use std::io::{BufRead, BufReader, Read as _};
-use std::mem::MaybeUninit;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::Arc;
@@ -23,76 +22,154 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
 use iceoryx2::prelude::*;
-use latency_tests::probes::{MILLION, ProbeLog, Tag, key};
+use latency_tests::probes::{
+    MILLION, ProbeLog, Tag, checksum, expected_checksum, fill_million, fill_million_init, key,
+};
 use rt_executor::MonoTime;
 use rt_executor::realtime::{ThreadRtRequest, apply_to_current_thread, setup_process};
 use rt_executor::spec::SchedPolicy;
+use shm_ports::iox::PooledIpc;
 
 use crate::analysis::{self, RoundStats};
-use crate::cells::{Fill, Kind, Payload, Receiver, RunSpec, Topology};
+use crate::cells::{CellKey, Fill, Kind, Payload, Placement, Receiver, RunSpec, Topology};
 use crate::profile::{SENDER_CORE, SENDER_PRIORITY, SPIN_CORE, SPIN_PRIORITY, queue_size};
 use crate::run::Timing;
 
-/// One raw case.
+/// One raw case: the platform run it mirrors (period, queue, scheduling, payload, fill and wait
+/// strategy of its 1:1 cell) with iceoryx2 used directly.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RawCase {
-    /// Payload.
-    pub payload: Payload,
-    /// Wait strategy of the receiver.
-    pub receiver: Receiver,
-    /// How a million ints are sent.
-    pub fill: Option<Fill>,
+    /// The platform run it is compared with.
+    pub spec: RunSpec,
 }
 
 impl RawCase {
     /// Every raw case.
     pub fn all() -> Vec<RawCase> {
+        let one = |kind, payload, receiver, fill| RawCase {
+            spec: RunSpec {
+                kind,
+                topology: Topology::OneToOne,
+                payload,
+                receiver,
+                fill,
+                placement: Placement::Local,
+            },
+        };
         vec![
-            RawCase {
-                payload: Payload::Int,
-                receiver: Receiver::Spin,
-                fill: None,
-            },
-            RawCase {
-                payload: Payload::Int,
-                receiver: Receiver::Woken,
-                fill: None,
-            },
-            RawCase {
-                payload: Payload::Million,
-                receiver: Receiver::Spin,
-                fill: Some(Fill::ZeroCopy),
-            },
-            RawCase {
-                payload: Payload::Million,
-                receiver: Receiver::Spin,
-                fill: Some(Fill::CopyIn),
-            },
+            one(Kind::Data, Payload::Int, Receiver::Spin, None),
+            one(Kind::Data, Payload::Int, Receiver::Woken, None),
+            one(
+                Kind::Data,
+                Payload::Million,
+                Receiver::Spin,
+                Some(Fill::ZeroCopy),
+            ),
+            one(
+                Kind::Data,
+                Payload::Million,
+                Receiver::Spin,
+                Some(Fill::CopyIn),
+            ),
+            one(
+                Kind::Event,
+                Payload::Million,
+                Receiver::Woken,
+                Some(Fill::ZeroCopy),
+            ),
+            one(
+                Kind::Event,
+                Payload::Million,
+                Receiver::Woken,
+                Some(Fill::CopyIn),
+            ),
         ]
     }
 
-    /// The platform run it is compared with (data, 1:1).
+    /// The platform run it is compared with (run right before it, in every repeat).
     pub fn platform_run(&self) -> RunSpec {
-        RunSpec {
-            kind: Kind::Data,
-            topology: Topology::OneToOne,
-            payload: self.payload,
-            receiver: self.receiver,
-            fill: self.fill,
-            placement: crate::cells::Placement::Local,
+        self.spec
+    }
+
+    /// The raw case a platform cell is compared with: its 1:1 local cells of data and events
+    /// (an event cell of one int with the woken one-int case: an event port is a data port
+    /// whose receiver is woken).
+    pub fn baseline_of(key: &CellKey) -> Option<RawCase> {
+        if key.topology != Topology::OneToOne || key.placement != Placement::Local {
+            return None;
         }
+        let (receiver, fill) = match (key.kind, key.payload, key.variant.as_deref()) {
+            (Kind::Data, Payload::Int, Some("spin")) => (Receiver::Spin, None),
+            (Kind::Data, Payload::Int, Some("woken")) | (Kind::Event, Payload::Int, _) => {
+                (Receiver::Woken, None)
+            }
+            (Kind::Data, Payload::Million, Some("zero-copy")) => {
+                (Receiver::Spin, Some(Fill::ZeroCopy))
+            }
+            (Kind::Data, Payload::Million, Some("copy-in")) => (Receiver::Spin, Some(Fill::CopyIn)),
+            (Kind::Event, Payload::Million, Some("zero-copy")) => {
+                (Receiver::Woken, Some(Fill::ZeroCopy))
+            }
+            (Kind::Event, Payload::Million, Some("copy-in")) => {
+                (Receiver::Woken, Some(Fill::CopyIn))
+            }
+            _ => return None,
+        };
+        RawCase::all().into_iter().find(|c| {
+            c.spec.payload == key.payload && c.spec.receiver == receiver && c.spec.fill == fill
+        })
     }
 
     /// A name.
     pub fn id(&self) -> String {
-        format!("raw-{}", self.platform_run().id())
+        format!("raw-{}", self.spec.id())
     }
 
-    /// `int spin`, `1M zero-copy`, ...
+    /// `publish-subscribe int spin`, `publish-subscribe+event 1M zero-copy woken`, ...
     pub fn label(&self) -> String {
-        match self.fill {
-            Some(f) => format!("{} {}", self.payload.as_str(), f.as_str()),
-            None => format!("{} {}", self.payload.as_str(), self.receiver.as_str()),
+        let s = &self.spec;
+        let api = match s.receiver {
+            Receiver::Spin => "publish-subscribe",
+            Receiver::Woken => "publish-subscribe+event",
+        };
+        match s.fill {
+            Some(f) => format!(
+                "{api} {} {} {}",
+                s.payload.as_str(),
+                f.as_str(),
+                s.receiver.as_str()
+            ),
+            None => format!("{api} {} {}", s.payload.as_str(), s.receiver.as_str()),
+        }
+    }
+
+    /// What the two processes do, in iceoryx2 calls.
+    pub fn method(&self) -> &'static str {
+        match (self.spec.receiver, self.spec.fill) {
+            (Receiver::Spin, None) => {
+                "publisher.loan_uninit → write_payload(key) → send; the subscriber polls receive() \
+                 on a SCHED_FIFO thread"
+            }
+            (Receiver::Woken, None) => {
+                "publisher.loan_uninit → write_payload(key) → send, then notifier.notify(); the \
+                 receiver waits in a WaitSet attached to the listener, then try_wait + receive()"
+            }
+            (Receiver::Spin, Some(Fill::ZeroCopy)) => {
+                "publisher.loan_slice_uninit(1M) → all 4 MB written in place → send; the \
+                 subscriber polls receive() and sums all 1M ints"
+            }
+            (Receiver::Spin, Some(Fill::CopyIn)) => {
+                "publisher.loan_slice_uninit(1M) → write_from_slice(own Vec) → send; the \
+                 subscriber polls receive() and sums all 1M ints"
+            }
+            (Receiver::Woken, Some(Fill::ZeroCopy)) => {
+                "as the spinning zero-copy case, then notifier.notify(); the receiver waits in a \
+                 WaitSet on the listener"
+            }
+            (Receiver::Woken, Some(Fill::CopyIn)) => {
+                "as the spinning copy-in case, then notifier.notify(); the receiver waits in a \
+                 WaitSet on the listener"
+            }
         }
     }
 }
@@ -149,6 +226,10 @@ pub struct RawOutcome {
 
 const SERVICE: &str = "latency/raw";
 
+/// The port layer's own iceoryx2 service type (pooled port and sample state, no allocation
+/// per loan): the raw cases use it too, so that the comparison is like for like.
+type Svc = PooledIpc;
+
 fn config(prefix: &str) -> anyhow::Result<iceoryx2::config::Config> {
     let mut c = iceoryx2::config::Config::default();
     c.global.prefix = FileName::new(prefix.as_bytes())
@@ -156,11 +237,11 @@ fn config(prefix: &str) -> anyhow::Result<iceoryx2::config::Config> {
     Ok(c)
 }
 
-fn node(prefix: &str) -> anyhow::Result<Node<ipc::Service>> {
+fn node(prefix: &str) -> anyhow::Result<Node<Svc>> {
     NodeBuilder::new()
         .config(&config(prefix)?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
+        .create::<Svc>()
         .map_err(|e| anyhow::anyhow!("cannot create an iceoryx2 node: {e:?}"))
 }
 
@@ -182,10 +263,10 @@ fn ioe<T: std::fmt::Debug>(what: &'static str) -> impl FnOnce(T) -> E {
 /// What both roles of a raw peer share.
 struct Peer<'a> {
     args: &'a PeerArgs,
-    node: Node<ipc::Service>,
+    node: Node<Svc>,
     name: ServiceName,
     /// The event service a woken receiver waits on (and the sender notifies).
-    events: Option<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>>,
+    events: Option<iceoryx2::service::port_factory::event::PortFactory<Svc>>,
     memory_locked: bool,
 }
 
@@ -194,7 +275,7 @@ impl Peer<'_> {
     fn big_service(
         &self,
     ) -> anyhow::Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [i32], ()>,
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [i32], ()>,
     > {
         self.node
             .service_builder(&self.name)
@@ -211,9 +292,8 @@ impl Peer<'_> {
     /// The publish-subscribe service of the case, carrying one `i32`.
     fn int_service(
         &self,
-    ) -> anyhow::Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, i32, ()>,
-    > {
+    ) -> anyhow::Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, i32, ()>>
+    {
         self.node
             .service_builder(&self.name)
             .publish_subscribe::<i32>()
@@ -321,11 +401,11 @@ fn receiver(p: &Peer<'_>, big: bool, woken: bool) -> anyhow::Result<()> {
         p.ready(&got);
         let mut drain = |log: &mut ProbeLog| {
             while let Ok(Some(s)) = sub.receive() {
-                let t = MonoTime::now();
                 let p = s.payload();
-                let (f, l) = (p[0], p[p.len() - 1]);
+                let (f, sum, len) = (p.first().copied().unwrap_or(0), checksum(p), p.len());
+                let t = MonoTime::now();
                 drop(s);
-                if f != l {
+                if len != MILLION || sum != expected_checksum(f, MILLION) {
                     log.counters.mismatches += 1;
                 }
                 log.record(Tag::Receive, f, t);
@@ -427,7 +507,8 @@ fn send_big(
         .max_loaned_samples(2)
         .create()
         .map_err(ioe("publisher"))?;
-    let mut data: Vec<i32> = (0..MILLION as i32).collect();
+    let mut data: Vec<i32> = vec![0; MILLION];
+    fill_million_init(&mut data, 0);
     for k in 0..p.args.rounds {
         let round = first + k;
         rt_executor::os::sleep_until_ns(round * period);
@@ -435,7 +516,6 @@ fn send_big(
         let t = MonoTime::now();
         let sent = if copy_in {
             data[0] = key;
-            data[MILLION - 1] = key;
             publisher
                 .loan_slice_uninit(MILLION)
                 .map_err(ioe("loan"))
@@ -445,14 +525,9 @@ fn send_big(
                 .loan_slice_uninit(MILLION)
                 .map_err(ioe("loan"))
                 .and_then(|mut s| {
-                    let p = s.payload_mut();
-                    p[0] = MaybeUninit::new(key);
-                    p[MILLION - 1] = MaybeUninit::new(key);
-                    // SAFETY: the chunk lives in a shared-memory segment the kernel zero-filled
-                    // and that only ever holds `i32`s of earlier samples: every element is an
-                    // initialised `i32` (all bit patterns are valid); the two this sender
-                    // produces are written above. This is the in-place write of the platform's
-                    // zero-copy sender.
+                    fill_million(s.payload_mut(), key);
+                    // SAFETY: `fill_million` wrote every one of the MILLION elements of the
+                    // loan just above.
                     let s = unsafe { s.assume_init() };
                     s.send().map_err(ioe("send"))
                 })
@@ -468,7 +543,7 @@ fn send_big(
 
 fn receive_loop(
     stop: &AtomicBool,
-    listener: Option<&iceoryx2::port::listener::Listener<ipc::Service>>,
+    listener: Option<&iceoryx2::port::listener::Listener<Svc>>,
     log: &mut ProbeLog,
     drain: &mut dyn FnMut(&mut ProbeLog),
 ) -> anyhow::Result<()> {
@@ -487,7 +562,7 @@ fn receive_loop(
         Some(l) => {
             let ws = WaitSetBuilder::new()
                 .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>()
+                .create::<Svc>()
                 .map_err(ioe("waitset"))?;
             let guard = ws.attach_notification(l).map_err(ioe("attach"))?;
             while !stop.load(Ordering::Acquire) {
@@ -556,11 +631,11 @@ fn run_inner(
             .arg("--role")
             .arg(role)
             .arg("--payload")
-            .arg(case.payload.as_str())
+            .arg(case.spec.payload.as_str())
             .arg("--receiver")
-            .arg(case.receiver.as_str())
+            .arg(case.spec.receiver.as_str())
             .arg("--fill")
-            .arg(case.fill.unwrap_or(Fill::ZeroCopy).as_str())
+            .arg(case.spec.fill.unwrap_or(Fill::ZeroCopy).as_str())
             .arg("--prefix")
             .arg(prefix)
             .arg("--log")

@@ -5,11 +5,13 @@ use std::collections::BTreeSet;
 
 use serde::{Deserialize, Serialize};
 
-use crate::analysis::{Summary, summarize};
+use crate::aggregate::{de_inf, de_inf_pair, repeated, ser_inf, ser_inf_pair};
+use crate::analysis::Series;
 use crate::cells::{
     self, CellKey, Fill, Kind, Payload, Placement, Receiver, RunSpec, SERVICE_NA, Topology,
 };
-use crate::raw::RawOutcome;
+use crate::hostload::HIGH_STEAL_PCT;
+use crate::raw::{RawCase, RawOutcome};
 use crate::run::RunOutcome;
 
 /// The state of a cell.
@@ -41,49 +43,88 @@ impl Status {
     }
 }
 
-/// One cell of the table.
+/// One cell of the table. Figures may be +∞ (written `"inf"`): a lost sample counts as +∞.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Cell {
     /// `data`, `event` or `service`.
     pub kind: Kind,
     /// `1:1`, `1:M`, `N:1` or `N:M`.
     pub topology: Topology,
-    /// `local` or `remote`.
+    /// `local` or `remote` (a dimension of its own: more placements may be added).
     pub placement: Placement,
     /// `int` or `1M`.
     pub payload: Payload,
     /// Where a cell has several: `spin`/`woken` (data, one int), `zero-copy`/`copy-in` (a
     /// million ints), `request`/`round-trip` (services).
     pub variant: Option<String>,
-    /// `measured`, `NA`, `pending` (or `failed`, `skipped`).
+    /// `measured`, `NA`, `failed` or `skipped`.
     pub status: Status,
     /// The paper's figure (ms), `null` where the paper has NA.
     pub paper_ms: Option<f64>,
-    /// Our median (ms).
+    /// Median (ms): the median over the repeats of each run's median. Per message: for
+    /// fan-in/fan-out cells every sender→receiver pair is a sample.
+    #[serde(serialize_with = "ser_inf", deserialize_with = "de_inf")]
     pub p50_ms: Option<f64>,
-    /// Our 99th percentile (ms).
+    /// 99th percentile (ms) of the samples of all repeats together.
+    #[serde(serialize_with = "ser_inf", deserialize_with = "de_inf")]
     pub p99_ms: Option<f64>,
-    /// Our maximum (ms).
+    /// Maximum (ms) of all repeats (+∞ if a sample was lost).
+    #[serde(serialize_with = "ser_inf", deserialize_with = "de_inf")]
     pub max_ms: Option<f64>,
-    /// Rounds measured (after warm-up).
+    /// Attempted samples of all repeats (received and lost).
     pub samples: u64,
+    /// Of those, lost (never received, or the call never answered): +∞ in the percentiles.
+    pub lost: u64,
+    /// `[min, max]` of the repeats' medians (ms).
+    #[serde(serialize_with = "ser_inf_pair", deserialize_with = "de_inf_pair")]
+    pub p50_spread_ms: Option<[f64; 2]>,
+    /// Fan-in/fan-out cells: median (over repeats) of the round latency, the earliest send of
+    /// a round → the last receiver holds the last message (ms).
+    #[serde(serialize_with = "ser_inf", deserialize_with = "de_inf")]
+    pub round_p50_ms: Option<f64>,
+    /// `[min, max]` of the repeats' round medians (ms).
+    #[serde(serialize_with = "ser_inf_pair", deserialize_with = "de_inf_pair")]
+    pub round_p50_spread_ms: Option<[f64; 2]>,
+    /// The round latency's 99th percentile over all repeats (ms).
+    #[serde(serialize_with = "ser_inf", deserialize_with = "de_inf")]
+    pub round_p99_ms: Option<f64>,
+    /// The raw iceoryx2 case this cell is compared with (`raw_iceoryx2[].case`).
+    pub baseline: Option<String>,
+    /// Platform ÷ raw, medians of the same repeat; the median over repeats.
+    #[serde(serialize_with = "ser_inf", deserialize_with = "de_inf")]
+    pub vs_baseline: Option<f64>,
+    /// `[min, max]` of that ratio over the repeats.
+    #[serde(serialize_with = "ser_inf_pair", deserialize_with = "de_inf_pair")]
+    pub vs_baseline_spread: Option<[f64; 2]>,
+    /// (paper ÷ ours) ÷ (paper's copy row ÷ our copy row), per repeat; the median.
+    pub hw_normalised: Option<f64>,
+    /// `[min, max]` of that ratio over the repeats.
+    pub hw_normalised_spread: Option<[f64; 2]>,
     /// Paper ÷ our median.
     pub ratio: Option<f64>,
-    /// Our 99.9th percentile (ms).
+    /// More than 1 % of the samples lost: the cell misses every target.
+    pub lossy: bool,
+    /// Highest CPU steal (percent) during one of the cell's runs.
+    pub steal_pct: Option<f64>,
+    /// Whether that steal exceeded 2 %.
+    pub high_steal: bool,
+    /// Runs (repeats) that measured it.
+    pub repeats: u32,
+    /// Our 99.9th percentile (ms), all repeats.
+    #[serde(serialize_with = "ser_inf", deserialize_with = "de_inf")]
     pub p999_ms: Option<f64>,
-    /// Our minimum (ms).
+    /// Our minimum (ms), all repeats.
+    #[serde(serialize_with = "ser_inf", deserialize_with = "de_inf")]
     pub min_ms: Option<f64>,
-    /// How the receivers waited.
+    /// How the receivers waited (the wait strategy).
     pub receiver: Option<Receiver>,
     /// How a million ints were sent.
     pub fill: Option<Fill>,
     /// Sender period (ms).
     pub period_ms: Option<f64>,
-    /// Rounds discarded as warm-up.
+    /// Rounds discarded as warm-up (all repeats).
     pub warmup: u64,
-    /// Rounds in which some receiver missed some message (or a caller its response).
-    pub lost: u64,
-    /// Why NA / pending / failed, and anything unusual in the run.
+    /// Why NA / failed / skipped, and anything unusual in the runs.
     pub note: Option<String>,
 }
 
@@ -112,32 +153,101 @@ impl Cell {
             p99_ms: None,
             max_ms: None,
             samples: 0,
+            lost: 0,
+            p50_spread_ms: None,
+            round_p50_ms: None,
+            round_p50_spread_ms: None,
+            round_p99_ms: None,
+            baseline: None,
+            vs_baseline: None,
+            vs_baseline_spread: None,
+            hw_normalised: None,
+            hw_normalised_spread: None,
             ratio: None,
+            lossy: false,
+            steal_pct: None,
+            high_steal: false,
+            repeats: 0,
             p999_ms: None,
             min_ms: None,
             receiver: None,
             fill: None,
             period_ms: None,
             warmup: 0,
-            lost: 0,
             note,
         }
     }
 
-    fn fill_from(&mut self, s: &Summary) {
+    /// Fills the figures from the runs of every repeat that measured this cell: `series`
+    /// gives a run's per-message and per-round series; `raw_p50` the same repeat's baseline
+    /// median; `copy_p50` the same repeat's copy row.
+    fn fill_from(
+        &mut self,
+        runs: &[RepeatRun<'_>],
+        series: &dyn Fn(&RunOutcome) -> (Series, Series),
+    ) {
+        let mut msg = Series::default();
+        let mut round = Series::default();
+        let (mut p50s, mut rp50s, mut vs, mut hw) = (vec![], vec![], vec![], vec![]);
+        for r in runs {
+            let (m, rd) = series(r.outcome);
+            let p50 = m.summary().p50_ms;
+            p50s.push(p50);
+            rp50s.push(rd.summary().p50_ms);
+            if let Some(b) = r.raw_p50.filter(|b| *b > 0.0) {
+                vs.push(p50 / b);
+            }
+            if let (Some(paper), Some(copy)) = (self.paper_ms, r.copy_p50.filter(|c| *c > 0.0)) {
+                hw.push(paper * copy / (p50 * cells::PAPER_COPY_MS));
+            }
+            self.warmup += r.outcome.stats.warmup;
+            msg.add(&m);
+            round.add(&rd);
+            self.steal_pct = match (self.steal_pct, r.outcome.steal_pct) {
+                (Some(a), Some(b)) => Some(a.max(b)),
+                (a, b) => a.or(b),
+            };
+        }
+        self.repeats = runs.len() as u32;
+        let s = msg.summary();
         self.samples = s.samples;
+        self.lost = s.lost;
+        self.lossy = s.lost as f64 > 0.01 * s.samples as f64;
         if s.samples > 0 {
-            self.p50_ms = Some(s.p50_ms);
+            let p50 = repeated(p50s);
+            self.p50_ms = p50.median;
+            self.p50_spread_ms = p50.spread;
             self.p99_ms = Some(s.p99_ms);
             self.max_ms = Some(s.max_ms);
             self.p999_ms = Some(s.p999_ms);
             self.min_ms = Some(s.min_ms);
             self.ratio = self
                 .paper_ms
-                .filter(|_| s.p50_ms > 0.0)
-                .map(|p| p / s.p50_ms);
+                .zip(self.p50_ms)
+                .filter(|(_, p)| *p > 0.0)
+                .map(|(a, p)| a / p);
+            if self.topology != Topology::OneToOne {
+                let r = repeated(rp50s);
+                self.round_p50_ms = r.median;
+                self.round_p50_spread_ms = r.spread;
+                self.round_p99_ms = Some(round.summary().p99_ms);
+            }
+            let v = repeated(vs);
+            self.vs_baseline = v.median;
+            self.vs_baseline_spread = v.spread;
+            let h = repeated(hw);
+            self.hw_normalised = h.median;
+            self.hw_normalised_spread = h.spread;
         }
+        self.high_steal = self.steal_pct.is_some_and(|p| p > HIGH_STEAL_PCT);
     }
+}
+
+/// One repeat's run of a cell, with that repeat's baseline and copy row.
+struct RepeatRun<'a> {
+    outcome: &'a RunOutcome,
+    raw_p50: Option<f64>,
+    copy_p50: Option<f64>,
 }
 
 /// Host facts and what the threads obtained.
@@ -162,12 +272,25 @@ pub struct Host {
     pub load_before: Option<f64>,
     /// 1-minute load average after the run.
     pub load_after: Option<f64>,
+    /// Lowest and highest 1-minute load average seen at the end of a run.
+    #[serde(default)]
+    pub load_range: Option<[f64; 2]>,
+    /// CPU steal over the whole benchmark (percent of all CPU time, `/proc/stat`).
+    #[serde(default)]
+    pub steal_pct: Option<f64>,
+    /// Highest steal during one run (percent).
+    #[serde(default)]
+    pub steal_max_run_pct: Option<f64>,
     /// Senders' executors: policy, priority, core obtained (from the engines' reports).
     pub senders_obtained: Vec<String>,
     /// Spinning receivers' threads: obtained (from the engines' reports).
     pub spinning_receivers_obtained: Vec<String>,
     /// Woken receivers (passive, `on_event`, `on_request`): the thread they run on.
     pub woken_receivers: String,
+    /// Every distinct engine process as its report states it: node, each executor's obtained
+    /// policy, priority and core, `mlockall`, the CPU latency request and the preemption model.
+    #[serde(default)]
+    pub processes: Vec<String>,
     /// The raw iceoryx2 processes: obtained.
     pub raw_obtained: Vec<String>,
     /// The copy benchmark thread: obtained.
@@ -184,39 +307,49 @@ pub struct Host {
 pub struct CopyRow {
     /// The paper's figure (ms).
     pub paper_ms: f64,
-    /// Median (ms).
+    /// Median over the repeats of each repeat's median (ms).
     pub p50_ms: f64,
-    /// 99th percentile (ms).
+    /// `[min, max]` of the repeats' medians (ms).
+    pub p50_spread_ms: Option<[f64; 2]>,
+    /// 99th percentile (ms), all repeats.
     pub p99_ms: f64,
-    /// Maximum (ms).
+    /// Maximum (ms), all repeats.
     pub max_ms: f64,
     /// Copies measured.
     pub samples: u64,
     /// Paper ÷ our median.
     pub ratio: Option<f64>,
+    /// Each repeat's median (ms), in run order: the hardware normalisation of that repeat.
+    pub repeat_p50_ms: Vec<f64>,
 }
 
-/// One raw iceoryx2 row beside the platform's figure.
+/// One raw iceoryx2 case (the baseline of the platform cells that name it).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawRow {
-    /// `int spin`, `int woken`, `1M zero-copy`, `1M copy-in` (1:1, data).
+    /// `data 1:1 int spin`, ... (the name cells give as `baseline`).
     pub case: String,
     /// `measured` or `failed`.
     pub status: Status,
-    /// Median (ms).
+    /// Median over repeats of each repeat's median (ms).
+    #[serde(serialize_with = "ser_inf", deserialize_with = "de_inf")]
     pub p50_ms: Option<f64>,
-    /// 99th percentile (ms).
+    /// `[min, max]` of the repeats' medians (ms).
+    #[serde(serialize_with = "ser_inf_pair", deserialize_with = "de_inf_pair")]
+    pub p50_spread_ms: Option<[f64; 2]>,
+    /// 99th percentile (ms), all repeats.
+    #[serde(serialize_with = "ser_inf", deserialize_with = "de_inf")]
     pub p99_ms: Option<f64>,
-    /// Maximum (ms).
+    /// Maximum (ms), all repeats.
+    #[serde(serialize_with = "ser_inf", deserialize_with = "de_inf")]
     pub max_ms: Option<f64>,
-    /// Rounds measured.
+    /// Attempted samples, all repeats.
     pub samples: u64,
-    /// The platform cell it is compared with.
-    pub platform_cell: String,
-    /// Its median (ms).
-    pub platform_p50_ms: Option<f64>,
-    /// Platform ÷ raw, medians.
-    pub overhead_ratio: Option<f64>,
+    /// Of those, lost (+∞).
+    pub lost: u64,
+    /// The platform cells compared with it.
+    pub compared_with: Vec<String>,
+    /// What the case does (the iceoryx2 calls on each side).
+    pub method: String,
     /// Why it failed, or anything unusual.
     pub note: Option<String>,
 }
@@ -253,36 +386,61 @@ pub struct Results {
     pub finished_unix_s: u64,
     /// Wall time of the whole run (s).
     pub wall_s: f64,
+    /// Repeats of every run (`--repeat`), interleaved.
+    #[serde(default)]
+    pub repeats: u32,
+    /// The commit the binary was built from (`git describe`; `-dirty` with local changes).
+    #[serde(default)]
+    pub commit: String,
     /// Host and scheduling.
     pub host: Host,
     /// Every cell of the paper's Table 1.
     pub cells: Vec<Cell>,
     /// Copying a million ints into another vector.
     pub copy_benchmark: CopyRow,
-    /// Raw iceoryx2, 1:1.
+    /// Raw iceoryx2 cases, the baselines.
     pub raw_iceoryx2: Vec<RawRow>,
     /// The issue's targets.
     pub targets: Vec<TargetCheck>,
 }
 
-fn note_of(o: &RunOutcome) -> Option<String> {
+fn note_of(runs: &[&RunOutcome]) -> Option<String> {
     let mut notes = Vec::new();
-    if let Some(e) = &o.error {
-        notes.push(format!("{e} (run directory {})", o.dir.display()));
-    }
-    if !o.totals.is_clean() {
-        notes.push(format!("log counters: {:?}", o.totals));
-    }
-    if o.deadline_misses > 0 {
-        notes.push(format!("{} sender deadline misses", o.deadline_misses));
+    for (i, o) in runs.iter().enumerate() {
+        let rep = if runs.len() > 1 {
+            format!("repeat {}: ", i + 1)
+        } else {
+            String::new()
+        };
+        if let Some(e) = &o.error {
+            notes.push(format!("{rep}{e} (run directory {})", o.dir.display()));
+        }
+        if !o.totals.is_clean() {
+            notes.push(format!("{rep}log counters: {:?}", o.totals));
+        }
+        if o.deadline_misses > 0 {
+            notes.push(format!("{rep}{} sender deadline misses", o.deadline_misses));
+        }
     }
     (!notes.is_empty()).then(|| notes.join("; "))
 }
 
-/// Every cell, in table order: measured ones from `runs`, NA ones by rule. Where `remote_off`
-/// gives a reason (no network namespaces here), the remote cells are skipped with it.
+/// The median of a raw case's run in one repeat, if it measured.
+fn raw_p50(raws: &[RawOutcome], case: &RawCase) -> Option<f64> {
+    raws.iter()
+        .find(|r| r.case == *case && r.error.is_none())
+        .map(|r| r.stats.message.summary().p50_ms)
+        .filter(|p| p.is_finite())
+}
+
+/// Every cell, in table order: measured ones from `runs` (one list per repeat, with that
+/// repeat's raw cases `raws` and copy row median `copy_p50`), NA ones by rule. Where
+/// `remote_off` gives a reason (no network namespaces here), the remote cells are skipped
+/// with it.
 pub fn build_cells(
-    runs: &[RunOutcome],
+    runs: &[Vec<RunOutcome>],
+    raws: &[Vec<RawOutcome>],
+    copy_p50: &[f64],
     selected: &dyn Fn(&RunSpec) -> bool,
     remote_off: Option<&str>,
 ) -> Vec<Cell> {
@@ -313,48 +471,10 @@ pub fn build_cells(
                             && r.payload == payload
                             && r.placement == placement
                     }) {
-                        let outcome = runs.iter().find(|o| o.spec == *spec);
                         for (i, key) in spec.cells().iter().enumerate() {
-                            let mut c = Cell::blank(key, Status::Skipped, None);
-                            c.receiver = Some(spec.receiver);
-                            c.fill = spec.fill;
-                            c.period_ms = Some(spec.period().as_secs_f64() * 1e3);
-                            match outcome {
-                                None if placement == Placement::Remote && remote_off.is_some() => {
-                                    c.note = remote_off.map(str::to_string);
-                                }
-                                None => {
-                                    if selected(spec) {
-                                        c.status = Status::Failed;
-                                        c.note = Some("not run".into());
-                                    }
-                                }
-                                Some(o) => {
-                                    let hist = if i == 0 {
-                                        o.stats.one_way.as_ref()
-                                    } else {
-                                        o.stats.round_trip.as_ref()
-                                    };
-                                    let s = hist.map(summarize).unwrap_or_default();
-                                    c.fill_from(&s);
-                                    c.warmup = o.stats.warmup;
-                                    c.lost = if i == 0 {
-                                        o.stats.lost
-                                    } else {
-                                        o.stats.lost_responses
-                                    };
-                                    c.note = note_of(o);
-                                    c.status = if o.error.is_none() && s.samples > 0 {
-                                        Status::Measured
-                                    } else {
-                                        Status::Failed
-                                    };
-                                    if c.status == Status::Failed && c.note.is_none() {
-                                        c.note = Some("no complete round was measured".into());
-                                    }
-                                }
-                            }
-                            out.push(c);
+                            out.push(cell_of(
+                                spec, i, key, runs, raws, copy_p50, selected, remote_off,
+                            ));
                         }
                     }
                 }
@@ -364,12 +484,85 @@ pub fn build_cells(
     out
 }
 
+#[allow(clippy::too_many_arguments)] // the inputs of one cell; a struct would only rename them
+fn cell_of(
+    spec: &RunSpec,
+    i: usize,
+    key: &CellKey,
+    runs: &[Vec<RunOutcome>],
+    raws: &[Vec<RawOutcome>],
+    copy_p50: &[f64],
+    selected: &dyn Fn(&RunSpec) -> bool,
+    remote_off: Option<&str>,
+) -> Cell {
+    let mut c = Cell::blank(key, Status::Skipped, None);
+    c.receiver = Some(spec.receiver);
+    c.fill = spec.fill;
+    c.period_ms = Some(spec.period().as_secs_f64() * 1e3);
+    let baseline = RawCase::baseline_of(key);
+    c.baseline = baseline.map(|b| b.label());
+    let outcomes: Vec<(usize, &RunOutcome)> = runs
+        .iter()
+        .enumerate()
+        .filter_map(|(rep, v)| v.iter().find(|o| o.spec == *spec).map(|o| (rep, o)))
+        .collect();
+    if outcomes.is_empty() {
+        if placement_off(key.placement, remote_off) {
+            c.note = remote_off.map(str::to_string);
+        } else if selected(spec) {
+            c.status = Status::Failed;
+            c.note = Some("not run".into());
+        }
+        return c;
+    }
+    let good: Vec<RepeatRun<'_>> = outcomes
+        .iter()
+        .filter(|(_, o)| o.error.is_none())
+        .map(|&(rep, o)| RepeatRun {
+            outcome: o,
+            raw_p50: baseline.and_then(|b| raws.get(rep).and_then(|r| raw_p50(r, &b))),
+            copy_p50: copy_p50.get(rep).copied(),
+        })
+        .collect();
+    let series = |o: &RunOutcome| {
+        if i == 0 {
+            (o.stats.message.clone(), o.stats.round.clone())
+        } else {
+            (o.stats.call_trip.clone(), o.stats.round_trip.clone())
+        }
+    };
+    c.fill_from(&good, &series);
+    let all: Vec<&RunOutcome> = outcomes.iter().map(|(_, o)| *o).collect();
+    c.note = note_of(&all);
+    c.status = if !good.is_empty() && c.samples > 0 {
+        Status::Measured
+    } else {
+        Status::Failed
+    };
+    if c.status == Status::Failed && c.note.is_none() {
+        c.note = Some("no complete round was measured".into());
+    }
+    if c.lossy {
+        let n = format!(
+            "lossy: {} of {} samples lost (> 1 %), counted as +∞; misses its targets",
+            c.lost, c.samples
+        );
+        c.note = Some(c.note.map_or(n.clone(), |o| format!("{n}; {o}")));
+    }
+    c
+}
+
+fn placement_off(p: Placement, remote_off: Option<&str>) -> bool {
+    p == Placement::Remote && remote_off.is_some()
+}
+
 /// The host and scheduling facts from the engines' reports.
 pub fn host_of(runs: &[RunOutcome]) -> Host {
     let mut h = Host::default();
     let mut senders = BTreeSet::new();
     let mut spin = BTreeSet::new();
     let mut denied = BTreeSet::new();
+    let mut procs = BTreeSet::new();
     let mut locked = true;
     let mut any = false;
     for o in runs {
@@ -385,6 +578,37 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
                 any = true;
             }
             locked &= c.host.memory_locked;
+            let execs: Vec<String> = c
+                .executors
+                .iter()
+                .map(|e| match &e.obtained {
+                    Some(ob) => format!(
+                        "{} {} core {}",
+                        ob.policy,
+                        ob.priority,
+                        ob.core.map_or("none".to_string(), |c| c.to_string())
+                    ),
+                    None => "not started".to_string(),
+                })
+                .collect::<BTreeSet<_>>()
+                .into_iter()
+                .collect();
+            procs.insert(format!(
+                "{} engine: executors {} | mlockall {} | CPU latency request {} | preemption {}",
+                n.node,
+                if execs.is_empty() {
+                    "none (passive components only: they run on the port service thread, which \
+                     the report does not list)"
+                        .to_string()
+                } else {
+                    execs.join(", ")
+                },
+                if c.host.memory_locked { "yes" } else { "no" },
+                c.host
+                    .cpu_latency_us
+                    .map_or("none".to_string(), |us| format!("{us} µs")),
+                c.host.preemption.as_deref().unwrap_or("unknown")
+            ));
             for w in &c.host.warnings {
                 denied.insert(w.clone());
             }
@@ -411,6 +635,7 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
     h.senders_obtained = senders.into_iter().collect();
     h.spinning_receivers_obtained = spin.into_iter().collect();
     h.denied = denied.into_iter().collect();
+    h.processes = procs.into_iter().collect();
     h.woken_receivers = "passive components, on_event and on_request run on the engine's port \
                          service thread, which the engine schedules at the highest realtime \
                          priority of the node's executors, not pinned; the receivers node of a \
@@ -420,42 +645,61 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
     h
 }
 
-/// The raw rows beside their platform cells.
-pub fn raw_rows(raw: &[RawOutcome], cells: &[Cell]) -> Vec<RawRow> {
-    raw.iter()
-        .map(|r| {
-            let s = r.stats.one_way.as_ref().map(summarize).unwrap_or_default();
-            let key = r.case.platform_run().cells().remove(0);
-            let platform = cells.iter().find(|c| c.key() == key);
-            let pp50 = platform.and_then(|c| c.p50_ms);
-            let ok = r.error.is_none() && s.samples > 0;
-            let mut notes = Vec::new();
+/// The raw rows (one per case, over every repeat), with the cells compared with each.
+pub fn raw_rows(raws: &[Vec<RawOutcome>], cells: &[Cell]) -> Vec<RawRow> {
+    let mut out = Vec::new();
+    for case in RawCase::all() {
+        let runs: Vec<&RawOutcome> = raws
+            .iter()
+            .flat_map(|v| v.iter().filter(|r| r.case == case))
+            .collect();
+        if runs.is_empty() {
+            continue;
+        }
+        let good: Vec<&&RawOutcome> = runs.iter().filter(|r| r.error.is_none()).collect();
+        let mut all = Series::default();
+        for r in &good {
+            all.add(&r.stats.message);
+        }
+        let s = all.summary();
+        let p50 = repeated(good.iter().map(|r| r.stats.message.summary().p50_ms));
+        let ok = !good.is_empty() && s.samples > 0;
+        let mut notes = Vec::new();
+        for (i, r) in runs.iter().enumerate() {
             if let Some(e) = &r.error {
-                notes.push(e.clone());
+                notes.push(format!("repeat {}: {e}", i + 1));
             }
             if r.mismatches > 0 {
-                notes.push(format!("{} mismatched messages", r.mismatches));
+                notes.push(format!(
+                    "repeat {}: {} mismatched messages",
+                    i + 1,
+                    r.mismatches
+                ));
             }
-            if r.stats.lost > 0 {
-                notes.push(format!("{} lost rounds", r.stats.lost));
-            }
-            RawRow {
-                case: r.case.label(),
-                status: if ok { Status::Measured } else { Status::Failed },
-                p50_ms: ok.then_some(s.p50_ms),
-                p99_ms: ok.then_some(s.p99_ms),
-                max_ms: ok.then_some(s.max_ms),
-                samples: s.samples,
-                platform_cell: key.label(),
-                platform_p50_ms: pp50,
-                overhead_ratio: match (pp50, ok) {
-                    (Some(p), true) if s.p50_ms > 0.0 => Some(p / s.p50_ms),
-                    _ => None,
-                },
-                note: (!notes.is_empty()).then(|| notes.join("; ")),
-            }
-        })
-        .collect()
+        }
+        if s.lost > 0 {
+            notes.push(format!("{} lost samples (+∞)", s.lost));
+        }
+        let label = case.label();
+        out.push(RawRow {
+            case: label.clone(),
+            status: if ok { Status::Measured } else { Status::Failed },
+            p50_ms: ok.then_some(p50.median).flatten(),
+            p50_spread_ms: ok.then_some(p50.spread).flatten(),
+            p99_ms: ok.then_some(s.p99_ms),
+            max_ms: ok.then_some(s.max_ms),
+            samples: s.samples,
+            lost: s.lost,
+            compared_with: cells
+                .iter()
+                .filter(|c| c.baseline.as_deref() == Some(label.as_str()))
+                .map(|c| c.key().label())
+                .collect(),
+            method: case.method().to_string(),
+            note: (!notes.is_empty()).then(|| notes.join("; ")),
+        });
+    }
+    out
 }
 
 fn find<'a>(cells: &'a [Cell], key: &CellKey) -> Option<&'a Cell> {
@@ -475,7 +719,7 @@ fn local(kind: Kind, topology: Topology, payload: Payload, variant: Option<&str>
 }
 
 /// Checks the issue's targets against the figures.
-pub fn targets(cells: &[Cell], copy: &CopyRow, raw: &[RawRow]) -> Vec<TargetCheck> {
+pub fn targets(cells: &[Cell], copy: &CopyRow) -> Vec<TargetCheck> {
     let mut t = Vec::new();
     // 1. Every cell at least 10x faster than the paper (medians).
     for c in cells
@@ -560,28 +804,37 @@ pub fn targets(cells: &[Cell], copy: &CopyRow, raw: &[RawRow]) -> Vec<TargetChec
             met: r.is_some_and(|v| v <= 1.3),
         });
     }
-    // 5. Port-layer overhead <= 1.3x raw iceoryx2.
-    for r in raw {
+    // 5. Port-layer overhead <= 1.3x raw iceoryx2 (the cells that have a baseline).
+    for c in cells
+        .iter()
+        .filter(|c| c.status == Status::Measured && c.baseline.is_some())
+    {
         t.push(TargetCheck {
-            target: "port-layer overhead ≤ 1.3× raw iceoryx2 (p50 ÷ p50)".into(),
-            subject: format!("{} vs raw {}", r.platform_cell, r.case),
-            value: r.overhead_ratio,
+            target: "port-layer overhead ≤ 1.3× raw iceoryx2 (platform p50 ÷ raw p50, same repeat)"
+                .into(),
+            subject: format!(
+                "{} vs raw {}",
+                c.key().label(),
+                c.baseline.as_deref().unwrap_or("")
+            ),
+            value: c.vs_baseline,
             limit: 1.3,
             unit: "×".into(),
-            met: r.overhead_ratio.is_some_and(|v| v <= 1.3),
+            met: c.vs_baseline.is_some_and(|v| v <= 1.3),
         });
     }
+    // A lossy cell misses every target it is part of.
+    for check in &mut t {
+        let lossy = cells.iter().filter(|c| c.lossy).any(|c| {
+            check.subject.split(" vs ").next() == Some(c.key().label().as_str())
+                || check.subject.split(" vs ").nth(1) == Some(c.key().label().as_str())
+        });
+        if lossy {
+            check.met = false;
+            check.subject.push_str(" (lossy)");
+        }
+    }
     t
-}
-
-/// The 1-minute load average.
-pub fn load_average() -> Option<f64> {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()?
-        .split_whitespace()
-        .next()?
-        .parse()
-        .ok()
 }
 
 #[cfg(test)]
@@ -590,7 +843,7 @@ mod tests {
 
     #[test]
     fn without_runs_every_cell_is_listed_with_its_rule() {
-        let cells = build_cells(&[], &|_| false, None);
+        let cells = build_cells(&[], &[], &[], &|_| false, None);
         // local: 36 measured-or-skipped + 4 NA; remote: 24 measured-or-skipped + 4 NA.
         let count = |s: Status| cells.iter().filter(|c| c.status == s).count();
         assert_eq!(count(Status::Skipped), 36 + 24);
@@ -605,7 +858,7 @@ mod tests {
         );
         assert!(cells.iter().all(|c| c.p50_ms.is_none()));
         // Selected but not run: failed, except remote cells where namespaces are unavailable.
-        let off = build_cells(&[], &|_| true, Some("no namespaces"));
+        let off = build_cells(&[], &[], &[], &|_| true, Some("no namespaces"));
         for c in &off {
             match (c.status, c.placement) {
                 (Status::NotApplicable, _) => {}
@@ -629,6 +882,12 @@ mod tests {
             "p99_ms",
             "max_ms",
             "samples",
+            "lost",
+            "p50_spread_ms",
+            "round_p50_ms",
+            "baseline",
+            "vs_baseline",
+            "hw_normalised",
         ] {
             assert!(json.get(f).is_some(), "field {f}");
         }

@@ -12,6 +12,7 @@ use opros::engine::report::RunReport;
 
 use crate::analysis::{self, Log, RoundStats};
 use crate::cells::{Placement, RunSpec};
+use crate::hostload;
 use crate::netns::{NetPair, RECEIVER_HOST, SENDER_HOST};
 use crate::profile;
 
@@ -103,6 +104,10 @@ pub struct RunOutcome {
     pub wall: Duration,
     /// The run's directory (profiles, logs, supervisor output).
     pub dir: PathBuf,
+    /// CPU steal during the run (percent of all CPU time, from `/proc/stat`).
+    pub steal_pct: Option<f64>,
+    /// The 1-minute load average when the run ended.
+    pub load: Option<f64>,
 }
 
 /// Runs `spec` with `exe` as the host binary, in `work/<id>/`; a remote run in the namespaces of
@@ -126,10 +131,15 @@ pub fn run(
         deadline_misses: 0,
         wall: Duration::ZERO,
         dir: dir.clone(),
+        steal_pct: None,
+        load: None,
     };
+    let cpu0 = hostload::cpu_times();
     if let Err(e) = run_inner(exe, spec, &dir, timing, net, &mut out) {
         out.error = Some(format!("{e:#}"));
     }
+    out.steal_pct = hostload::steal_pct(cpu0, hostload::cpu_times());
+    out.load = hostload::load_average();
     out.wall = t0.elapsed();
     out
 }

@@ -53,8 +53,10 @@ fn remote_off(cells: &[&Value]) -> bool {
 #[test]
 fn a_quick_run_fills_every_cell_of_table_1() {
     let out = tempfile::tempdir().expect("temporary directory");
+    // One repeat (the median and spread over repeats are unit-tested in `aggregate`); the
+    // spread of one repeat is its own median.
     let run = Command::new(env!("CARGO_BIN_EXE_latency-tests"))
-        .args(["--quick", "--no-progress", "--out"])
+        .args(["--quick", "--repeat", "1", "--no-progress", "--out"])
         .arg(out.path())
         .output()
         .expect("the latency-tests binary runs");
@@ -95,10 +97,7 @@ fn a_quick_run_fills_every_cell_of_table_1() {
                     assert!(!here.is_empty(), "cell {name} is missing");
                     seen += here.len();
                     for c in &here {
-                        for field in [
-                            "variant", "status", "paper_ms", "p50_ms", "p99_ms", "max_ms",
-                            "samples",
-                        ] {
+                        for field in CELL_FIELDS {
                             assert!(c.get(field).is_some(), "cell {name} lacks '{field}'");
                         }
                     }
@@ -129,16 +128,7 @@ fn a_quick_run_fills_every_cell_of_table_1() {
                         );
                         for c in &here {
                             let label = format!("{name} {:?}", c["variant"]);
-                            assert_eq!(c["status"], "measured", "{label}: {:?}", c["note"]);
-                            assert!(c["paper_ms"].as_f64().is_some(), "{label}");
-                            assert!(c["samples"].as_u64().unwrap_or(0) > 0, "{label}");
-                            for f in ["p50_ms", "p99_ms", "max_ms"] {
-                                assert!(
-                                    c[f].as_f64().is_some_and(|v| v > 0.0),
-                                    "{label}: {f} = {}",
-                                    c[f]
-                                );
-                            }
+                            check_measured(c, &label, topology, placement);
                         }
                     }
                 }
@@ -152,22 +142,173 @@ fn a_quick_run_fills_every_cell_of_table_1() {
     let copy = &json["copy_benchmark"];
     assert_eq!(copy["paper_ms"], 7.61);
     assert!(copy["samples"].as_u64().unwrap_or(0) > 0);
+    assert_eq!(json["repeats"], 1);
+    assert_eq!(copy["repeat_p50_ms"].as_array().map(Vec::len), Some(1));
     let raw = json["raw_iceoryx2"].as_array().expect("raw rows");
-    assert_eq!(raw.len(), 4);
+    assert_eq!(raw.len(), 6);
     for r in raw {
         assert_eq!(r["status"], "measured", "{r}");
         assert!(r["samples"].as_u64().unwrap_or(0) > 0, "{r}");
-        assert!(r["overhead_ratio"].as_f64().is_some(), "{r}");
+        let of = r["compared_with"].as_array().expect("compared_with");
+        assert!(!of.is_empty(), "{r}: a baseline of no cell");
     }
-    assert!(!json["targets"].as_array().expect("targets").is_empty());
+    // Every cell naming a baseline names a raw case and has its ratio to it.
+    let names: BTreeSet<&str> = raw.iter().filter_map(|r| r["case"].as_str()).collect();
+    let with_baseline: Vec<&Value> = cells.iter().filter(|c| !c["baseline"].is_null()).collect();
+    assert!(with_baseline.len() >= 7, "{}", with_baseline.len());
+    for c in with_baseline {
+        let b = c["baseline"].as_str().unwrap_or("");
+        assert!(names.contains(b), "{c}");
+        // A ratio wherever both medians are finite (a busy machine may censor either).
+        let raw_p50 = raw
+            .iter()
+            .find(|r| r["case"] == b)
+            .map(|r| figure(&r["p50_ms"]));
+        let finite = |v: Option<f64>| v.is_some_and(f64::is_finite);
+        if finite(figure(&c["p50_ms"])) && raw_p50.is_some_and(finite) {
+            assert!(finite(figure(&c["vs_baseline"])), "{c}");
+        }
+    }
+    let targets = json["targets"].as_array().expect("targets");
+    assert!(!targets.is_empty());
+    // A lossy cell misses its targets.
+    for t in targets {
+        if t["subject"].as_str().unwrap_or("").ends_with("(lossy)") {
+            assert_eq!(t["met"], false, "{t}");
+        }
+    }
     let host = &json["host"];
     assert!(host["cores"].as_u64().unwrap_or(0) > 0);
     assert!(!host["senders_obtained"].as_array().unwrap().is_empty());
+    assert!(!host["processes"].as_array().unwrap().is_empty());
+    assert!(host["steal_pct"].as_f64().is_some(), "{host}");
+    assert!(!json["commit"].as_str().unwrap_or("").is_empty());
 
     let md = std::fs::read_to_string(out.path().join("table1.md")).expect("table1.md");
     assert!(md.contains("| kind | topology |"));
     let svg = std::fs::read_to_string(out.path().join("table1.svg")).expect("table1.svg");
     assert!(svg.contains("<svg") && svg.contains("paper"));
+
+    check_exit_code_logic(&json);
+}
+
+/// Fields every cell carries in table1.json.
+const CELL_FIELDS: [&str; 18] = [
+    "variant",
+    "status",
+    "paper_ms",
+    "p50_ms",
+    "p99_ms",
+    "max_ms",
+    "samples",
+    "lost",
+    "p50_spread_ms",
+    "round_p50_ms",
+    "baseline",
+    "vs_baseline",
+    "hw_normalised",
+    "lossy",
+    "steal_pct",
+    "high_steal",
+    "receiver",
+    "repeats",
+];
+
+/// A figure in table1.json: a number, or "inf" when censored by lost samples.
+fn figure(v: &Value) -> Option<f64> {
+    match v {
+        Value::String(s) if s == "inf" => Some(f64::INFINITY),
+        v => v.as_f64(),
+    }
+}
+
+/// A measured cell: its figures, the censoring of lost samples and the repeats' spread.
+fn check_measured(c: &Value, label: &str, topology: &str, placement: &str) {
+    assert_eq!(c["status"], "measured", "{label}: {:?}", c["note"]);
+    assert!(c["paper_ms"].as_f64().is_some(), "{label}");
+    let samples = c["samples"].as_u64().unwrap_or(0);
+    let lost = c["lost"].as_u64().expect("lost");
+    assert!(
+        samples > 0 && lost <= samples,
+        "{label}: {samples} / {lost}"
+    );
+    let p50 = figure(&c["p50_ms"]).expect("p50");
+    let p99 = figure(&c["p99_ms"]).expect("p99");
+    let max = figure(&c["max_ms"]).expect("max");
+    assert!(
+        p50 > 0.0 && p99 > 0.0 && p99 <= max,
+        "{label}: {p50} {p99} {max}"
+    );
+    // Every attempted sample counts: a loss makes the maximum +∞, and over 1 % is lossy.
+    assert_eq!(
+        lost > 0,
+        max.is_infinite(),
+        "{label}: lost {lost}, max {max}"
+    );
+    assert_eq!(
+        c["lossy"].as_bool(),
+        Some(lost * 100 > samples),
+        "{label}: {lost} of {samples}"
+    );
+    // Fan cells have their round figure; 1:1 cells do not need one.
+    if topology != "1:1" {
+        let r = figure(&c["round_p50_ms"]).expect("round p50 of a fan cell");
+        assert!(r > 0.0, "{label}");
+    }
+    // The spread of the repeats holds the median.
+    assert_eq!(c["repeats"], 1, "{label}");
+    let sp = c["p50_spread_ms"].as_array().expect("spread");
+    let (lo, hi) = (figure(&sp[0]).unwrap(), figure(&sp[1]).unwrap());
+    assert!(lo <= p50 && p50 <= hi, "{label}: {lo} {p50} {hi}");
+    if p50.is_finite() {
+        assert!(
+            figure(&c["hw_normalised"]).is_some_and(|v| v > 0.0),
+            "{label} ({placement})"
+        );
+    }
+}
+
+/// `--check` exits 1 exactly when a target is missed (checked on a rendered table1.json: the
+/// logic, not the timings of this machine).
+fn check_exit_code_logic(json: &Value) {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let run = |j: &Value| {
+        let file = dir.path().join("table1.json");
+        std::fs::write(&file, serde_json::to_vec(j).unwrap()).unwrap();
+        Command::new(env!("CARGO_BIN_EXE_latency-tests"))
+            .arg("--render")
+            .arg(&file)
+            .arg("--check")
+            .output()
+            .expect("the latency-tests binary runs")
+    };
+    let mut all_met = json.clone();
+    for t in all_met["targets"].as_array_mut().unwrap() {
+        t["met"] = Value::Bool(true);
+    }
+    let o = run(&all_met);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut one_missed = all_met.clone();
+    one_missed["targets"][0]["met"] = Value::Bool(false);
+    let o = run(&one_missed);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("target missed"));
+    // Without --check the same results exit 0.
+    let file = dir.path().join("table1.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_latency-tests"))
+        .arg("--render")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    // The measured run's own verdict: exit status 1 iff a target it lists is missed.
+    let o = run(json);
+    let missed = json["targets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|t| t["met"] == false);
+    assert_eq!(o.status.code(), Some(if missed { 1 } else { 0 }));
 }
 
 // ------------------------------------------------------------------------------------------

@@ -145,6 +145,52 @@ impl Fill {
     }
 }
 
+/// Writes the million-int message of `key` into `dst`: element 0 is the key, element `i` is `i`
+/// for every other `i` — every element of the 4 MB is written.
+#[inline]
+pub fn fill_million(dst: &mut [std::mem::MaybeUninit<i32>], key: i32) {
+    for (i, d) in dst.iter_mut().enumerate() {
+        d.write(i as i32);
+    }
+    if let Some(first) = dst.first_mut() {
+        first.write(key);
+    }
+}
+
+/// As [`fill_million`], into initialised memory (the sender's own vector).
+#[inline]
+pub fn fill_million_init(dst: &mut [i32], key: i32) {
+    for (i, d) in dst.iter_mut().enumerate() {
+        *d = i as i32;
+    }
+    if let Some(first) = dst.first_mut() {
+        *first = key;
+    }
+}
+
+/// The wrapping sum of a message's elements (the receiver reads every element).
+#[inline]
+pub fn checksum(s: &[i32]) -> i32 {
+    s.iter().fold(0i32, |a, &v| a.wrapping_add(v))
+}
+
+/// The wrapping sum of the native-endian `i32`s of `bytes` (a message received as bytes).
+#[inline]
+pub fn checksum_bytes(bytes: &[u8]) -> i32 {
+    bytes.chunks_exact(4).fold(0i32, |a, b| {
+        a.wrapping_add(i32::from_ne_bytes([b[0], b[1], b[2], b[3]]))
+    })
+}
+
+/// The checksum of the message [`fill_million`] writes for `key` (`len` = [`MILLION`]).
+#[inline]
+pub fn expected_checksum(key: i32, len: usize) -> i32 {
+    // key + (1 + 2 + ... + len-1), wrapping as the receiver's sum does.
+    let n = len as u64;
+    let tail = (n.saturating_sub(1) * n / 2) as u32 as i32;
+    key.wrapping_add(tail)
+}
+
 /// Elements of one message of `payload`.
 pub(crate) fn max_len(payload: Payload) -> usize {
     match payload {
@@ -171,5 +217,23 @@ mod tests {
         }
         assert_ne!(key(1, 7), key(2, 7));
         assert_ne!(key(1, 7), key(1, 8));
+    }
+
+    #[test]
+    fn a_filled_message_checks_out_and_a_changed_one_does_not() {
+        let mut s = vec![-1i32; MILLION];
+        fill_million_init(&mut s, key(3, 77));
+        assert_eq!(s[0], key(3, 77));
+        assert_eq!(s[MILLION - 1], MILLION as i32 - 1);
+        assert_eq!(checksum(&s), expected_checksum(key(3, 77), MILLION));
+        let bytes: Vec<u8> = s.iter().flat_map(|x| x.to_ne_bytes()).collect();
+        assert_eq!(
+            checksum_bytes(&bytes),
+            expected_checksum(key(3, 77), MILLION)
+        );
+        s[500_000] += 1;
+        assert_ne!(checksum(&s), expected_checksum(key(3, 77), MILLION));
+        let mut u = vec![std::mem::MaybeUninit::new(0i32); 4];
+        fill_million(&mut u, 9);
     }
 }

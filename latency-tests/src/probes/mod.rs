@@ -6,7 +6,9 @@
 //!   takes a `CLOCK_MONOTONIC` timestamp and sends one message — over a data output, an event
 //!   output, or as a non-blocking call of a required service port, whose answer it then
 //!   awaits in `on_update` and logs: busy-polling for `call_spin_us`, then polling every
-//!   20 µs while sleeping in between, bounded by `call_timeout_us`. (A realtime caller that
+//!   `call_step_ns` (20 µs; the round trip is quantised by it: a 1 µs step starved the
+//!   provider's `SCHED_OTHER` thread when the kernel woke it on the caller's core) while
+//!   sleeping in between, bounded by `call_timeout_us`. (A realtime caller that
 //!   only spun could starve the provider's thread when the kernel woke it on the caller's core;
 //!   the transport's own blocking wait spins, then sleeps, for the same reason.)
 //! * [`ProbeReceiver`] (registered as `ProbeReceiver`): receives on a data input (in
@@ -17,20 +19,23 @@
 //! # Messages
 //!
 //! The payload is exactly what the paper sends: one `int` (`i32`) or a million of them
-//! (`[i32]`). The first (and, for a million, also the last) element is the message's *key*
+//! (`[i32]`). The first element is the message's *key*
 //! ([`key`]): the sender's index and the round, the release time of the sender's cycle divided
 //! by its period. Release times are absolute `CLOCK_MONOTONIC` multiples of the period, so
 //! senders of one application agree on the round. Timestamps never travel in the message: each
 //! side logs `(key, time)` and the logs are joined afterwards, which is valid because
 //! `CLOCK_MONOTONIC` is shared by every process of a host.
 //!
-//! A million ints are sent in one of two ways (property `fill`):
-//! * `zero-copy`: loaned from the port and written in place; the sender writes only what it
-//!   produces, the key at both ends (the other elements are left as the loaned buffer holds
-//!   them, as for a producer that generates its data directly in the loan);
-//! * `copy-in`: the sender keeps its million ints in its own `Vec` and the port copies them
-//!   into the loan (`OutputPort::send_copy`); the timestamp is taken before the copy. Service
-//!   requests are always copied in (a required port copies the request).
+//! A million ints are the key followed by 1, 2, ..., 999,999 ([`fill_million`]); every receiver
+//! reads all of them, sums them and counts a mismatch when the sum is not the one the key
+//! implies ([`expected_checksum`]); it takes its timestamp after that read. They are sent in
+//! one of two ways (property `fill`):
+//! * `zero-copy`: loaned from the port and all 4 MB written in place (as a producer that
+//!   generates its data directly in the loan); the timestamp is taken before the fill;
+//! * `copy-in`: the sender keeps its million ints in its own `Vec` (only the key changes per
+//!   round) and the port copies them into the loan (`OutputPort::send_copy`); the timestamp is
+//!   taken before the copy. Service requests are always copied in (a required port copies the
+//!   request).
 //!
 //! # Steady state
 //!
@@ -53,6 +58,7 @@
 //! | `spin_yield` (receiver) | `true`: `sched_yield` after an empty poll, so that several spinning receivers can share a core | `false` |
 //! | `call_timeout_us` (sender, service) | how long after the cycle's release `on_update` waits for the answer | 100000 |
 //! | `call_spin_us` (sender, service) | how long `on_update` busy-polls before it sleeps between polls | 20 |
+//! | `call_step_ns` (sender, service) | the sleep between two polls after that | 20000 |
 //!
 //! Ports: data/event senders output `out`, receivers input `in`; service senders require and
 //! receivers provide `probe`, of service type `LatencyProbe` (`void probe(int)`, non-blocking)
@@ -66,8 +72,9 @@ mod sender;
 
 pub use log::{LogCounters, ProbeLog, Record, Tag};
 pub use message::{
-    Fill, Kind, MAX_SENDER_INDEX, MILLION, Payload, Probe, ProbeBig, key, probe_big_service,
-    probe_service, split_key,
+    Fill, Kind, MAX_SENDER_INDEX, MILLION, Payload, Probe, ProbeBig, checksum, checksum_bytes,
+    expected_checksum, fill_million, fill_million_init, key, probe_big_service, probe_service,
+    split_key,
 };
 pub use receiver::ProbeReceiver;
 pub use sender::ProbeSender;

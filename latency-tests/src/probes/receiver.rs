@@ -6,15 +6,19 @@ use rt_executor::{ComponentResult, Context, MonoTime, ServiceRequest};
 use super::common::{Common, save};
 use super::log::{ProbeLog, Tag};
 use super::message::{
-    Kind, MILLION, Payload, Probe, ProbeBig, max_len, probe_big_service, probe_service,
+    Kind, MILLION, Payload, Probe, ProbeBig, checksum, checksum_bytes, expected_checksum, max_len,
+    probe_big_service, probe_service,
 };
 
-/// Logs a held million-int message from its first and last element and its length.
+/// Logs a held million-int message: its key (element 0), its length, and whether the sum of all
+/// its elements (`sum`, read by the caller) is the one the key implies. The time is taken after
+/// the whole message was read.
 #[inline]
-fn hold_big(log: &mut ProbeLog, first: Option<i32>, last: Option<i32>, len: usize, t: MonoTime) {
-    match (first, last) {
-        (Some(f), Some(l)) if len == MILLION => {
-            if f != l {
+fn hold_big(log: &mut ProbeLog, first: Option<i32>, sum: i32, len: usize) {
+    let t = MonoTime::now();
+    match first {
+        Some(f) if len == MILLION => {
+            if sum != expected_checksum(f, len) {
                 log.counters.mismatches += 1;
             }
             log.record(Tag::Receive, f, t);
@@ -116,10 +120,9 @@ impl rt_executor::Component for ProbeReceiver {
                 },
                 Some(RecvPort::Big(input)) => match input.receive() {
                     Ok(Some(s)) => {
-                        let t = MonoTime::now();
-                        let (first, last, len) = (s.first().copied(), s.last().copied(), s.len());
+                        let (first, sum, len) = (s.first().copied(), checksum(&s), s.len());
+                        hold_big(&mut self.log, first, sum, len);
                         drop(s);
-                        hold_big(&mut self.log, first, last, len, t);
                         got = true;
                     }
                     Ok(None) => break,
@@ -143,7 +146,7 @@ impl rt_executor::Component for ProbeReceiver {
             self.log.counters.receive_errors += 1;
             return Ok(());
         }
-        // The payload is read from its bytes: only the key, at both ends of a million ints.
+        // The payload is read from its bytes: the key, and every element of a million ints.
         let b = event.bytes();
         match self.common.as_ref().map(|c| c.payload) {
             Some(Payload::Int) if event.payload_type().name == "i32" => match int_at(b, 0) {
@@ -151,14 +154,7 @@ impl rt_executor::Component for ProbeReceiver {
                 None => self.log.counters.receive_errors += 1,
             },
             Some(Payload::Million) if event.payload_type().name == "[i32]" => {
-                let len = b.len() / 4;
-                hold_big(
-                    &mut self.log,
-                    int_at(b, 0),
-                    int_at(b, len.wrapping_sub(1)),
-                    len,
-                    t,
-                );
+                hold_big(&mut self.log, int_at(b, 0), checksum_bytes(b), b.len() / 4);
             }
             _ => self.log.counters.receive_errors += 1,
         }
@@ -185,13 +181,7 @@ impl rt_executor::Component for ProbeReceiver {
             },
             Some(Payload::Million) => match request.decode::<ProbeBig>() {
                 Ok(Some(s)) => {
-                    hold_big(
-                        &mut self.log,
-                        s.first().copied(),
-                        s.last().copied(),
-                        s.len(),
-                        t,
-                    );
+                    hold_big(&mut self.log, s.first().copied(), checksum(s), s.len());
                     request.respond::<ProbeBig>(&())?;
                 }
                 _ => self.log.counters.receive_errors += 1,

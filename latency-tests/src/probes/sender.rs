@@ -8,8 +8,8 @@ use rt_executor::{ComponentError, ComponentResult, Context, MonoTime};
 use super::common::{Common, bad, save};
 use super::log::{ProbeLog, Tag};
 use super::message::{
-    Fill, Kind, MAX_SENDER_INDEX, MILLION, Payload, Probe, ProbeBig, key, max_len,
-    probe_big_service, probe_service,
+    Fill, Kind, MAX_SENDER_INDEX, MILLION, Payload, Probe, ProbeBig, fill_million,
+    fill_million_init, key, max_len, probe_big_service, probe_service,
 };
 
 enum SendPort {
@@ -32,6 +32,7 @@ pub struct ProbeSender {
     index: u32,
     call_timeout: Duration,
     call_spin: Duration,
+    call_step: Duration,
     port: Option<SendPort>,
     /// The sender's own million ints (copy-in and service requests).
     data: Vec<i32>,
@@ -50,6 +51,7 @@ impl Default for ProbeSender {
             index: 0,
             call_timeout: Duration::from_millis(100),
             call_spin: Duration::from_micros(20),
+            call_step: Duration::from_micros(20),
             port: None,
             data: Vec::new(),
             pending: Pending::None,
@@ -97,6 +99,7 @@ impl rt_executor::Component for ProbeSender {
         }
         self.call_timeout = Duration::from_micros(p.parse_or::<u64>("call_timeout_us", 100_000)?);
         self.call_spin = Duration::from_micros(p.parse_or::<u64>("call_spin_us", 20)?);
+        self.call_step = Duration::from_nanos(p.parse_or::<u64>("call_step_ns", 20_000)?);
         let n = max_len(common.payload);
         self.port = Some(match (common.kind, common.payload) {
             (Kind::Data, Payload::Int) => {
@@ -126,7 +129,8 @@ impl rt_executor::Component for ProbeSender {
             && (self.fill == Fill::CopyIn || common.kind == Kind::Service);
         if needs_vec {
             // The user's data, written once: every element is touched now, not in a cycle.
-            self.data = (0..MILLION as i32).collect();
+            self.data = vec![0; MILLION];
+            fill_million_init(&mut self.data, 0);
         }
         let records = if common.kind == Kind::Service {
             common.capacity.saturating_mul(2)
@@ -158,16 +162,15 @@ impl rt_executor::Component for ProbeSender {
                 let sent = match fill {
                     Fill::ZeroCopy => match out.loan_slice_uninit(MILLION) {
                         Ok(mut loan) => {
-                            let s = loan.as_uninit_mut();
-                            s[0].write(key);
-                            s[MILLION - 1].write(key);
+                            // The producer writes the whole message in the loan.
+                            fill_million(loan.as_uninit_mut(), key);
                             loan.send()
                         }
                         Err(e) => Err(e),
                     },
                     Fill::CopyIn => {
+                        // The user's vector holds the message; only its key changes.
                         self.data[0] = key;
-                        self.data[MILLION - 1] = key;
                         out.send_copy(&self.data)
                     }
                 };
@@ -196,7 +199,6 @@ impl rt_executor::Component for ProbeSender {
                 }
                 let t = MonoTime::now();
                 self.data[0] = key;
-                self.data[MILLION - 1] = key;
                 match port.call_nonblocking(*m, &self.data[..]) {
                     Ok(p) => {
                         self.pending = Pending::Big(p);
@@ -256,8 +258,10 @@ impl rt_executor::Component for ProbeSender {
                     if now < spin_until {
                         std::hint::spin_loop();
                     } else {
-                        // Give the core away: the provider's thread may be waiting for it.
-                        std::thread::sleep(Duration::from_micros(20));
+                        // Give the core away: the provider's thread may be waiting for it. (A
+                        // 1 µs step starved a SCHED_OTHER provider woken on this core: half the
+                        // calls timed out. The round trip is therefore quantised by this step.)
+                        std::thread::sleep(self.call_step);
                     }
                 }
                 Err(_) => {

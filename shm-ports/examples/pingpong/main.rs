@@ -1,6 +1,7 @@
 //! Round-trip latency between two pinned `SCHED_FIFO` processes, through the port layer and
 //! through raw iceoryx2 with the same wait strategy, in the same run; prints p50/p99/max and the
-//! ratios.
+//! ratios. Raw iceoryx2 uses the port layer's own service type (`shm_ports::iox::PooledIpc`), so
+//! that neither side allocates per loan.
 //!
 //! ```text
 //! cargo run --release -p opros-shm-ports --example pingpong -- [round_trips] [case filter]
@@ -29,6 +30,7 @@ use rt_executor::port::{
     RawPublisher, RawSubscriber, ServiceDecl, ServiceMethod,
 };
 use rt_executor::realtime::{ThreadRtRequest, apply_to_current_thread};
+use shm_ports::iox::PooledIpc;
 use shm_ports::{CallWait, Connection, ServiceThreadConfig, ShmPorts, remove_namespace};
 
 const BIG: usize = 4 << 20;
@@ -106,18 +108,18 @@ fn raw_config(ns: &str) -> iceoryx2::config::Config {
     c
 }
 
-fn raw_node(ns: &str) -> Node<ipc::Service> {
+fn raw_node(ns: &str) -> Node<PooledIpc> {
     NodeBuilder::new()
         .config(&raw_config(ns))
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
+        .create::<PooledIpc>()
         .expect("node")
 }
 
 type RawPubSub =
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [Line], ()>;
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<PooledIpc, [Line], ()>;
 
-fn raw_service(node: &Node<ipc::Service>, name: &str) -> RawPubSub {
+fn raw_service(node: &Node<PooledIpc>, name: &str) -> RawPubSub {
     node.service_builder(&name.try_into().expect("name"))
         .publish_subscribe::<[Line]>()
         .max_publishers(1)

@@ -12,6 +12,7 @@ use rt_executor::port::{
     PortDirection, PortKind, PortProvider, RawPublisher, RawSubscriber, Wake, WakeTarget,
 };
 use shm_ports::ServiceThreadConfig;
+use shm_ports::iox::PooledIpc;
 
 use crate::{PRIO, calc, decl, lines, port_recv, port_send, ports, raw_node, raw_service, rt};
 
@@ -170,7 +171,7 @@ fn raw_event(ns: &str) {
         .unwrap();
     let ws = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
+        .create::<PooledIpc>()
         .unwrap();
     let g = ws.attach_notification(&listener).unwrap();
     eprintln!("pong: {rt}");
