@@ -101,6 +101,10 @@ loom() {
 }
 step "loom" loom
 
+# Every fuzz target for a bounded time from its committed seeds (nightly toolchain, cargo-fuzz;
+# a crash is a failure and leaves its input in <crate>/fuzz/artifacts/).
+step "fuzz (20 s per target)" scripts/fuzz.sh --seconds 20
+
 if [ ${#failed[@]} -gt 0 ]; then
     echo "scripts/test.sh: FAILED: ${failed[*]}" >&2
     echo "scripts/test.sh: (cargo's own summary of each failed step, 'failures:', is above it)" >&2
