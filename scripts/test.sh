@@ -105,6 +105,11 @@ step "loom" loom
 # a crash is a failure and leaves its input in <crate>/fuzz/artifacts/).
 step "fuzz (20 s per target)" scripts/fuzz.sh --seconds 20
 
+# The soak under kill -9, short: 20 engines at 1 kHz, a random one SIGKILLed every 30 s; fails
+# unless every kill was followed by a restart and every node reported (the timing goals are in
+# its report, not asserted here).
+step "soak (2 minutes)" scripts/soak.sh --minutes 2
+
 if [ ${#failed[@]} -gt 0 ]; then
     echo "scripts/test.sh: FAILED: ${failed[*]}" >&2
     echo "scripts/test.sh: (cargo's own summary of each failed step, 'failures:', is above it)" >&2

@@ -4,6 +4,7 @@
 
 pub mod hello;
 pub mod robot;
+pub mod soak;
 pub mod vision;
 
 use rt_executor::registry::Registry;
@@ -26,4 +27,5 @@ pub fn register(r: &mut Registry) {
     )
     .ports(hello::printer_ports());
     robot::register(r);
+    soak::register(r);
 }
