@@ -47,6 +47,7 @@ ROOT = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)),
 PERIOD_MS = 1
 # Room for a host stall of this many periods before the reader's queue overflows.
 FIFO = 500
+EVENT_EVERY = 10   # components/src/soak.rs: an event every 10 cycles
 UP_TIMEOUT_S = 300        # generous: a busy machine may take long to start 20 engines
 RESTART_TIMEOUT_S = 25    # a killed node not started again within this is a failure
 STOP_TIMEOUT_S = 120
@@ -91,6 +92,8 @@ def component_profile(stats_dir):
 			<name>EventIn</name>
 			<data_type>SoakSample</data_type>
 			<usage>input</usage>
+			<policy>FIFO</policy>
+			<policy_param name="size">{FIFO // EVENT_EVERY}</policy_param>
 		</event_port>
 		<service_port>
 			<name>EchoOut</name>
