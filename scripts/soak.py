@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The soak test: N engine processes under `opros run`, one random engine SIGKILLed every K s.
 
-    scripts/soak.sh [--minutes M] [--nodes N] [--kill-every K] [--seed S] [--out FILE]
+    scripts/soak.sh [--minutes M] [--nodes N] [--kill-every K] [--seed S] [--out FILE] [--keep]
 
 It writes an application profile of N nodes (default 20) into a temporary directory: one
 `SoakNode` component per node (components/src/soak.rs), periodic at 1 kHz (SCHED_FIFO), in a
@@ -11,7 +11,8 @@ Once every node runs, it kills one node chosen at random (seeded, the seed is pr
 SIGKILL every K s (default 30), finding its engine among the supervisor's children by the
 `--node` argument the supervisor gives it, and waits until the supervisor reports it started
 again. After M minutes (default 10) it stops the run with SIGINT and reports, on stdout and as
-JSON (`--out`, default soak-report.json in the temporary directory):
+JSON (`--out`, default target/soak-report.json; the temporary directory is removed unless
+`--keep` or the run was incomplete):
 
 - per kill: the restart time, from the supervisor's detection of the death ("crashed") to the
   engine's "started" (every component Active again), in the supervisor's own clock; and the
@@ -36,6 +37,7 @@ import json
 import os
 import random
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -240,7 +242,9 @@ def main():
     ap.add_argument('--nodes', type=int, default=20)
     ap.add_argument('--kill-every', type=float, default=30.0)
     ap.add_argument('--seed', type=int, default=None)
-    ap.add_argument('--out', default=None)
+    ap.add_argument('--out', default=os.path.join(ROOT, 'target', 'soak-report.json'))
+    ap.add_argument('--keep', action='store_true',
+                    help='keep the profiles, logs and stats files (kept anyway when incomplete)')
     ap.add_argument('--opros', default=None, help='the opros binary (default: cargo build -p opros)')
     a = ap.parse_args()
     seed = a.seed if a.seed is not None else int.from_bytes(os.urandom(4), 'little')
@@ -259,7 +263,7 @@ def main():
                     ('SoakEcho.xml', ECHO), ('soak.xml', application(a.nodes))):
         with open(os.path.join(work, f), 'w') as fh:
             fh.write(text)
-    out = a.out or os.path.join(work, 'soak-report.json')
+    out = a.out
     run_report = os.path.join(work, 'run-report.json')
     print(f'soak: {a.nodes} engines, {a.minutes} min, a SIGKILL every {a.kill_every} s, '
           f'seed {seed}, files in {work}', flush=True)
@@ -316,9 +320,14 @@ def main():
         problems.append(f'opros run exited with status {code} (see supervisor.log)')
 
     report = analyse(a, seed, work, stats_dir, run_report, kills, problems)
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     with open(out, 'w') as fh:
         json.dump(report, fh, indent=1)
     print_summary(report, out)
+    if report['problems'] or a.keep:
+        print(f'soak: profiles, supervisor.log and stats kept in {work}')
+    else:
+        shutil.rmtree(work, ignore_errors=True)
     return 1 if report['problems'] else 0
 
 
