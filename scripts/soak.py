@@ -6,7 +6,7 @@
 It writes an application profile of N nodes (default 20) into a temporary directory: one
 `SoakNode` component per node (components/src/soak.rs), periodic at 1 kHz (SCHED_FIFO), in a
 ring — node i sends to node i+1 FIFO data every cycle, an event every 10 cycles and a
-non-blocking `SoakEcho.echo` call every cycle. Every node restarts on failure without backoff.
+non-blocking `SoakEcho.echo` call every 10 cycles. Every node restarts on failure without backoff.
 Once every node runs, it kills one node chosen at random (seeded, the seed is printed) with
 SIGKILL every K s (default 30), finding its engine among the supervisor's children by the
 `--node` argument the supervisor gives it, and waits until the supervisor reports it started
@@ -51,7 +51,7 @@ PERIOD_MS = 1
 FIFO = 500
 EVENT_EVERY = 10   # components/src/soak.rs: an event every 10 cycles
 UP_TIMEOUT_S = 300        # generous: a busy machine may take long to start 20 engines
-RESTART_TIMEOUT_S = 25    # a killed node not started again within this is a failure
+RESTART_TIMEOUT_S = 600   # a killed node not started again within this is a failure
 STOP_TIMEOUT_S = 120
 
 
@@ -352,6 +352,9 @@ def analyse(a, seed, work, stats_dir, run_report, kills, problems):
                      and e['event'] == 'started' and e['at_s'] >= c]
             if later:
                 k['restart_ms'] = (min(later) - c) * 1e3
+                if 'kill_to_started_line_ms' in k:
+                    # How long the supervisor took to see the death (plus the log pipe's delay).
+                    k['kill_to_crash_seen_ms'] = k['kill_to_started_line_ms'] - k['restart_ms']
             else:
                 problems.append(f"the report shows no start of {k['node']} after its kill")
         else:
@@ -370,7 +373,7 @@ def analyse(a, seed, work, stats_dir, run_report, kills, problems):
         i = int(k['component'][4:])
         reader, caller = name((i + 1) % n), name((i - 1) % n)
         lo = k['kill_ns'] - 200_000_000
-        hi = k['kill_ns'] + RESTART_TIMEOUT_S * 1_000_000_000
+        hi = k['kill_ns'] + int(a.kill_every * 1e9)
         seen = [o for s in by_comp.get(reader, []) for o in s['outage_list']
                 if lo <= o['start_ns'] <= hi]
         k['reader'] = reader

@@ -1,7 +1,8 @@
 //! `SoakNode`: the component of the soak test (`scripts/soak.sh`), one per engine process, in a
 //! ring: node *i* sends to node *i+1* a [`SoakSample`] every cycle on its FIFO data output, one
 //! every [`EVENT_EVERY`] cycles on its event output, and calls the `SoakEcho.echo` service of
-//! node *i+1* every cycle (non-blocking, its answer collected the next cycle).
+//! node *i+1* every [`CALL_EVERY`] cycles (non-blocking, its answer collected
+//! [`CALL_EVERY`] cycles later).
 //!
 //! Every sample carries its writer's incarnation (the process id: a restarted engine is a new
 //! incarnation) and a sequence number counted from 0 per incarnation, so that the reader counts
@@ -38,6 +39,9 @@ pub const OUTAGE_CYCLES: u64 = 20;
 pub const MAX_OUTAGES: usize = 64;
 /// An event every this many cycles.
 pub const EVENT_EVERY: u64 = 10;
+/// A `SoakEcho.echo` call every this many cycles (each call wakes the provider's port thread:
+/// at every cycle, 20 nodes' calls alone kept a 2-core host's realtime budget near its limit).
+pub const CALL_EVERY: u64 = 10;
 /// How often the stats file is rewritten.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(100);
 
@@ -354,7 +358,7 @@ impl SoakNode {
                 Ok(Some(v)) if v == arg => st.c(ix::CALLS_ANSWERED).incr(),
                 Ok(Some(_)) => st.c(ix::CALLS_WRONG).incr(),
                 Ok(None) => {
-                    // Unanswered a period later: counted as failed and forgotten.
+                    // Unanswered by the next call: counted as failed and forgotten.
                     st.c(ix::CALLS_FAILED).incr();
                     port.cancel(p);
                 }
@@ -443,7 +447,9 @@ impl Component for SoakNode {
             }
             self.event_seq += 1;
         }
-        self.call();
+        if self.seq.is_multiple_of(CALL_EVERY) {
+            self.call();
+        }
         Ok(())
     }
 
