@@ -414,7 +414,7 @@ def analyse(a, seed, work, stats_dir, run_report, kills, problems):
         'cycles': total('cycles'),
         'deadline_misses': total('deadline_misses'),
         'overruns': total('overruns'),
-        'budget_overruns': total('budget_overruns'),
+        'over_budget': total('over_budget'),
         'late_starts': total('late_starts'),
         'host_stalls_in_final_engine_reports': host_stalls,
         'host_stall_max_us': host_stall_max_us,
@@ -446,7 +446,7 @@ def print_summary(r, out):
                 'data_before_reconnect_after_writer_restart', 'writer_restarts_seen',
                 'events_received', 'events_lost_between_live_pairs', 'calls_answered',
                 'calls_failed', 'calls_wrong', 'cycles', 'deadline_misses', 'overruns',
-                'budget_overruns', 'late_starts', 'host_stalls_in_final_engine_reports',
+                'over_budget', 'late_starts', 'host_stalls_in_final_engine_reports',
                 'host_stall_max_us', 'incarnations'):
         print(f'soak: {key} = {r[key]}')
     print(f"soak: stale flag: {r['stale_flag']}")

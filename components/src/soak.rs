@@ -104,7 +104,7 @@ const NAMES: [&str; 20] = [
     "calls_wrong",
     "deadline_misses",
     "overruns",
-    "budget_overruns",
+    "over_budget",
     "late_starts",
 ];
 
@@ -128,7 +128,7 @@ mod ix {
     pub const CALLS_WRONG: usize = 15;
     pub const DEADLINE_MISSES: usize = 16;
     pub const OVERRUNS: usize = 17;
-    pub const BUDGET_OVERRUNS: usize = 18;
+    pub const OVER_BUDGET: usize = 18;
     pub const LATE_STARTS: usize = 19;
 }
 
@@ -432,8 +432,8 @@ impl Component for SoakNode {
         st.c(ix::DEADLINE_MISSES)
             .set(own.deadline_misses.load(Ordering::Relaxed));
         st.c(ix::OVERRUNS).set(own.overruns.load(Ordering::Relaxed));
-        st.c(ix::BUDGET_OVERRUNS)
-            .set(own.budget_overruns.load(Ordering::Relaxed));
+        st.c(ix::OVER_BUDGET)
+            .set(own.over_budget.load(Ordering::Relaxed));
         self.receive_data(now)?;
         let s = self.sample(self.seq, now);
         if let Some(d) = &mut self.data_out {
