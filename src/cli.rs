@@ -5,7 +5,7 @@
 use clap::{Parser, Subcommand};
 use rt_executor::registry::Registry;
 
-use crate::{check, cris_cmd, engine, new, wakeup};
+use crate::{certs, check, cris_cmd, engine, new, wakeup};
 
 /// The OPRoS robot component platform.
 #[derive(Debug, Parser)]
@@ -29,6 +29,8 @@ enum Command {
     Clean,
     /// Create a crate with a component skeleton, its profiles and a host binary.
     New(new::NewArgs),
+    /// Make a CA and a certificate per host for TLS between hosts (`opros run --certs DIR`).
+    Certs(certs::CertsArgs),
     /// Bring up robot bases through the common robot interface set (CRIS).
     #[command(subcommand)]
     Cris(cris_cmd::CrisCommand),
@@ -67,6 +69,7 @@ pub fn main(registry: Registry) -> std::process::ExitCode {
         }
         Command::Clean => Ok(engine::rundir::clean_command()),
         Command::New(a) => new::run(a, &registry.component_names()).map_err(Into::into),
+        Command::Certs(a) => certs::run(a).map(|()| true).map_err(Into::into),
         Command::Cris(c) => cris_cmd::run(c).map(|()| true).map_err(Into::into),
         Command::Latency(a) => wakeup::run(a).map(|()| true).map_err(Into::into),
         Command::Engine(a) => engine::node::run(a, &registry).map_err(Into::into),

@@ -128,6 +128,10 @@ pub fn run(args: EngineArgs, registry: &Registry) -> Result<bool, EngineError> {
         path: args.socket.clone(),
         source,
     })?;
+    if let Some(token) = std::env::var_os(::rundir::access::TOKEN_ENV) {
+        let line = protocol::auth_line(&token.to_string_lossy());
+        protocol::send_line(&mut sock, &line).map_err(EngineError::Socket)?;
+    }
     let hello = EngineMsg::Hello {
         node: args.node.clone(),
         pid: std::process::id(),
@@ -412,7 +416,7 @@ impl Control {
 
 fn write_report(path: &Path, report: &EngineReport) -> Result<(), EngineError> {
     let json = serde_json::to_vec_pretty(report).map_err(EngineError::SerializeReport)?;
-    std::fs::write(path, json).map_err(|source| EngineError::WriteReport {
+    ::rundir::write_private(path, &json).map_err(|source| EngineError::WriteReport {
         path: path.to_path_buf(),
         source,
     })

@@ -58,6 +58,20 @@ pub struct RunReport {
     pub remote_nodes: Vec<RemoteNode>,
     /// Supervision events, in order.
     pub supervision: Vec<SupervisionEvent>,
+    /// How the run was protected (see `SECURITY.md`).
+    #[serde(default)]
+    pub security: SecurityReport,
+}
+
+/// How a run was protected.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct SecurityReport {
+    /// Connections between hosts were TLS with mutual authentication and access control.
+    pub tls: bool,
+    /// Run with `--insecure`: hosts not on loopback exchanged over plain TCP, unauthenticated.
+    pub insecure: bool,
+    /// Connections to the control socket refused (another user, a missing or wrong token).
+    pub control_refused: u64,
 }
 
 /// One node.

@@ -23,7 +23,8 @@ use rt_executor::registry::Registry;
 use super::error_chain;
 use super::protocol::{self, EngineMsg, SupervisorCmd};
 use super::report::{
-    EngineReport, NodeReport, RemoteNode, RunReport, SupervisionEvent, print_summary,
+    EngineReport, NodeReport, RemoteNode, RunReport, SecurityReport, SupervisionEvent,
+    print_summary,
 };
 use super::rundir;
 
@@ -127,6 +128,10 @@ struct Supervisor {
     socket: PathBuf,
     dir: PathBuf,
     namespace: String,
+    /// This run's control token (engines get it in their environment).
+    token: Arc<::rundir::access::Token>,
+    /// Control-socket connections refused (another user, a wrong token).
+    refused: Arc<AtomicUsize>,
     nodes: Vec<NodeState>,
     tx: Sender<Event>,
     rx: Receiver<Event>,
@@ -188,6 +193,7 @@ impl Supervisor {
             .arg(&report)
             .arg("--core-offset")
             .arg(self.nodes[idx].core_offset.to_string())
+            .env(::rundir::access::TOKEN_ENV, self.token.to_hex())
             .args(
                 self.zenoh_port
                     .map(|p| vec!["--zenoh-port".to_string(), p.to_string()])
@@ -489,16 +495,39 @@ fn forward(stream: Box<dyn Read + Send>, prefix: &str, to_err: bool, warnings: &
     }
 }
 
-fn accept_loop(listener: UnixListener, tx: Sender<Event>) {
+/// Accepts the engines' connections: only from this user (`SO_PEERCRED`) and with this run's
+/// token (`rundir::access`); anything else is closed, said on stderr and counted in `refused`.
+fn accept_loop(
+    listener: UnixListener,
+    tx: Sender<Event>,
+    token: Arc<::rundir::access::Token>,
+    refused: Arc<AtomicUsize>,
+) {
     for stream in listener.incoming() {
         let Ok(stream) = stream else { continue };
         let tx = tx.clone();
+        let token = token.clone();
+        let refused = refused.clone();
         std::thread::spawn(move || {
+            let refuse = |why: &dyn std::fmt::Display| {
+                refused.fetch_add(1, Ordering::AcqRel);
+                eprintln!("opros: control socket: {why}");
+            };
+            if let Err(e) = ::rundir::access::check_peer_user(&stream) {
+                return refuse(&e);
+            }
             let Ok(writer) = stream.try_clone() else {
                 return;
             };
             let mut reader = BufReader::new(stream);
             let mut first = String::new();
+            if reader.read_line(&mut first).is_err() {
+                return;
+            }
+            if let Err(e) = token.check(protocol::parse_auth(&first).unwrap_or("")) {
+                return refuse(&e);
+            }
+            first.clear();
             if reader.read_line(&mut first).is_err() {
                 return;
             }
@@ -536,6 +565,9 @@ pub enum RunError {
         /// Its kind.
         kind: String,
     },
+    /// The control token could not be made (`getrandom`).
+    #[error("cannot make the control token")]
+    Token(#[source] std::io::Error),
     /// A file or socket of the run could not be made.
     #[error("cannot {what} {}", path.display())]
     File {
@@ -655,6 +687,8 @@ pub struct Decision {
     pub local: Vec<profiles::NodePlan>,
     /// The nodes other hosts' supervisors run.
     pub remote: Vec<RemoteNode>,
+    /// How the links between hosts are protected.
+    pub security: SecurityReport,
 }
 
 /// Validates the profile as `opros check` does ([`crate::validate::validate`], the same
@@ -692,6 +726,7 @@ pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, R
             .into_iter()
             .map(|(node, host)| RemoteNode { node, host })
             .collect(),
+        security: SecurityReport::default(),
     }))
 }
 
@@ -704,7 +739,7 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
     let ns = rundir::new_namespace();
     let dir = rundir::create(&ns).map_err(|source| RunError::File {
         what: "create",
-        path: rundir::run_dir(&ns),
+        path: rundir::run_dir(&ns).unwrap_or_else(|_| PathBuf::from(&ns)),
         source,
     })?;
     let plan_path = dir.join("plan.json");
@@ -712,7 +747,7 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
         what: "plan",
         source,
     })?;
-    std::fs::write(&plan_path, json).map_err(|source| RunError::File {
+    ::rundir::write_private(&plan_path, &json).map_err(|source| RunError::File {
         what: "write",
         path: plan_path.clone(),
         source,
@@ -724,9 +759,11 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
         source,
     })?;
     let (tx, rx) = mpsc::channel();
+    let token = Arc::new(::rundir::access::Token::generate().map_err(RunError::Token)?);
+    let refused = Arc::new(AtomicUsize::new(0));
     {
-        let tx = tx.clone();
-        std::thread::spawn(move || accept_loop(listener, tx));
+        let (tx, token, refused) = (tx.clone(), token.clone(), refused.clone());
+        std::thread::spawn(move || accept_loop(listener, tx, token, refused));
     }
     let signals = Arc::new(AtomicUsize::new(0));
     {
@@ -750,6 +787,8 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
         socket,
         dir,
         namespace: ns.clone(),
+        token,
+        refused,
         nodes: node_states(&d.local),
         tx,
         rx,
@@ -913,6 +952,10 @@ fn report(
         nodes,
         remote_nodes: d.remote.clone(),
         supervision: std::mem::take(&mut sup.events),
+        security: SecurityReport {
+            control_refused: sup.refused.load(Ordering::Acquire) as u64,
+            ..d.security.clone()
+        },
     };
     print_summary(&report);
     let repeated: u32 = sup
