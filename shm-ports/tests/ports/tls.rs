@@ -291,7 +291,7 @@ fn only_certified_hosts_connect_and_each_may_only_do_what_its_connections_need()
         .timeout(Duration::from_millis(200))
         .wait();
     wait_until("the target counted the attempts", || {
-        acl_denials().0 - d0 >= PUTS + 1
+        acl_denials().0 - d0 > PUTS
     });
     // The legitimate traffic after the attack still arrives: the attack's messages, sent
     // before, had their chance to arrive too.
