@@ -52,11 +52,24 @@ fn log_filter() -> tracing_subscriber::EnvFilter {
 /// Parses the command line and runs it with `registry`; the process exit code.
 pub fn main(registry: Registry) -> std::process::ExitCode {
     use std::io::IsTerminal as _;
-    tracing_subscriber::fmt()
-        .with_env_filter(log_filter())
+    use tracing_subscriber::Layer as _;
+    use tracing_subscriber::layer::SubscriberExt as _;
+    use tracing_subscriber::util::SubscriberInitExt as _;
+    let log = tracing_subscriber::fmt::layer()
         .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr)
-        .init();
+        .with_filter(log_filter());
+    let subscriber = tracing_subscriber::registry().with(log);
+    // Zenoh's access control says what it refuses only at `trace`: a second layer counts it,
+    // whatever the log filter (see `shm_ports::AclDenialLayer`).
+    #[cfg(feature = "remote")]
+    let subscriber = subscriber.with(
+        shm_ports::AclDenialLayer.with_filter(
+            tracing_subscriber::filter::Targets::new()
+                .with_target(shm_ports::security::ACL_TARGET, tracing::Level::TRACE),
+        ),
+    );
+    subscriber.init();
     let cli = Cli::parse();
     let result: anyhow::Result<bool> = match cli.command {
         Command::Run(a) => engine::supervisor::run(a, &registry).map_err(Into::into),

@@ -57,6 +57,15 @@ pub struct RunArgs {
     /// use the same.
     #[arg(long, value_name = "BASE")]
     pub zenoh_port: Option<u16>,
+    /// TLS with mutual authentication between hosts, and access control by host, with the
+    /// certificates in DIR: `ca.pem`, and `<host>.pem`, `<host>.key` of this host's nodes (as
+    /// `opros certs --out DIR HOST...` writes them; see SECURITY.md).
+    #[arg(long, value_name = "DIR")]
+    pub certs: Option<PathBuf>,
+    /// Run an application whose hosts are not on loopback without TLS: plain TCP, no
+    /// authentication, no access control. Said in the run report.
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 enum Event {
@@ -124,6 +133,7 @@ struct NodeState {
 struct Supervisor {
     exe: PathBuf,
     zenoh_port: Option<u16>,
+    certs: Option<PathBuf>,
     plan_path: PathBuf,
     socket: PathBuf,
     dir: PathBuf,
@@ -198,6 +208,11 @@ impl Supervisor {
                 self.zenoh_port
                     .map(|p| vec!["--zenoh-port".to_string(), p.to_string()])
                     .unwrap_or_default(),
+            )
+            .args(
+                self.certs
+                    .iter()
+                    .flat_map(|c| [std::ffi::OsStr::new("--certs"), c.as_os_str()]),
             )
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -565,6 +580,17 @@ pub enum RunError {
         /// Its kind.
         kind: String,
     },
+    /// Hosts not on loopback and no TLS.
+    #[error(
+        "the application's hosts {} are not on loopback and no TLS is configured: give --certs \
+         DIR (certificates from `opros certs`, see SECURITY.md), or --insecure to run over plain \
+         TCP without authentication",
+        .0.join(", ")
+    )]
+    Insecure(Vec<String>),
+    /// A certificate file of `--certs` is missing.
+    #[error("--certs: {} is missing (`opros certs --out DIR HOST...` writes it)", .0.display())]
+    Certificates(PathBuf),
     /// The control token could not be made (`getrandom`).
     #[error("cannot make the control token")]
     Token(#[source] std::io::Error),
@@ -718,6 +744,13 @@ pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, R
             kind: validated.outcome.kind.to_string(),
         });
     };
+    let local_hosts: Vec<String> = placement
+        .local
+        .iter()
+        .filter_map(|n| n.spec.host.clone())
+        .filter(|h| !on_loopback(Some(h)))
+        .collect();
+    let security = security(args, &plan, &local_hosts)?;
     Ok(Some(Decision {
         plan,
         local: placement.local,
@@ -726,8 +759,66 @@ pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, R
             .into_iter()
             .map(|(node, host)| RemoteNode { node, host })
             .collect(),
-        security: SecurityReport::default(),
+        security,
     }))
+}
+
+/// Whether a host is this machine's loopback (no network between the nodes).
+fn on_loopback(host: Option<&str>) -> bool {
+    matches!(host, None | Some("" | "localhost" | "127.0.0.1" | "::1"))
+}
+
+/// How this run's links between hosts are protected: TLS with `--certs` (its files must
+/// exist), else plain TCP, which is refused for hosts not on loopback unless `--insecure`.
+fn security(
+    args: &RunArgs,
+    plan: &profiles::Plan,
+    local_hosts: &[String],
+) -> Result<SecurityReport, RunError> {
+    let host_of = |component: &str| {
+        plan.component(component)
+            .and_then(|c| plan.node(&c.node))
+            .and_then(|n| n.spec.host.clone())
+    };
+    let mut exposed: Vec<String> = plan
+        .connections
+        .iter()
+        .filter(|c| c.route == profiles::Route::Zenoh)
+        .flat_map(|c| [host_of(&c.source.component), host_of(&c.target.component)])
+        .flatten()
+        .filter(|h| !on_loopback(Some(h)))
+        .collect();
+    exposed.sort();
+    exposed.dedup();
+    if let Some(dir) = &args.certs {
+        let mut needed = vec![dir.join("ca.pem")];
+        for h in local_hosts {
+            needed.push(dir.join(format!("{h}.pem")));
+            needed.push(dir.join(format!("{h}.key")));
+        }
+        if let Some(missing) = needed.into_iter().find(|p| !p.is_file()) {
+            return Err(RunError::Certificates(missing));
+        }
+        return Ok(SecurityReport {
+            tls: true,
+            ..SecurityReport::default()
+        });
+    }
+    if exposed.is_empty() {
+        return Ok(SecurityReport::default());
+    }
+    if !args.insecure {
+        return Err(RunError::Insecure(exposed));
+    }
+    eprintln!(
+        "opros: --insecure: the links to {} are plain TCP, unauthenticated and without access \
+         control",
+        exposed.join(", ")
+    );
+    Ok(SecurityReport {
+        insecure: true,
+        ..SecurityReport::default()
+    })
 }
 
 /// Writes the plan, opens the control socket and starts one engine per node of this host.
@@ -783,6 +874,7 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
     let mut sup = Supervisor {
         exe: std::env::current_exe().map_err(RunError::HostBinary)?,
         zenoh_port: args.zenoh_port,
+        certs: args.certs.clone(),
         plan_path,
         socket,
         dir,

@@ -273,10 +273,30 @@ impl tracing::field::Visit for Message<'_> {
     }
 }
 
+thread_local! {
+    /// The key whose permissions the ACL is caching on this thread (see [`count`]).
+    static CACHING: std::cell::RefCell<String> = const { std::cell::RefCell::new(String::new()) };
+}
+
 /// Counts one ACL event's message (split out for tests).
+///
+/// When a peer declares a key expression, the ACL evaluates every action on it once to fill
+/// its cache ("ACL (ingress): caching permissions for `K` ..."), logging each evaluation as if
+/// it were a message; those are not attempts and are not counted. The messages on a cached key
+/// log "Using cached result: ... is unauthorized ..." and are counted.
 fn count(message: &str) {
+    if let Some(rest) = message.strip_prefix("ACL (ingress): caching permissions for `") {
+        let key = rest.split('`').next().unwrap_or("");
+        CACHING.with(|c| *c.borrow_mut() = key.to_string());
+        return;
+    }
     if message.contains(" is unauthorized to ") && message.contains("(ingress)") {
-        DENIALS.denied.fetch_add(1, Ordering::Relaxed);
+        let cached = message.starts_with("Using cached result:");
+        let key = message.rsplit(" on ").next().unwrap_or("");
+        let filling = !cached && CACHING.with(|c| *c.borrow() == key);
+        if !filling {
+            DENIALS.denied.fetch_add(1, Ordering::Relaxed);
+        }
     } else if message.contains("did not match any configured ACL subject") {
         DENIALS.unmatched_peers.fetch_add(1, Ordering::Relaxed);
     }
@@ -353,5 +373,12 @@ mod tests {
         count("4a1 did not match any configured ACL subject. Default permission `Deny` ...");
         let (d1, u1) = acl_denials();
         assert!(d1 - d0 >= 2 && u1 > u0);
+        // Filling the cache of a declared key is not an attempt; a message on it is.
+        count("ACL (ingress): caching permissions for `x/k` ...");
+        count("4a1 on CertCommonName(a) is unauthorized to Put (ingress) on x/k");
+        count("4a1 on CertCommonName(a) is unauthorized to Query (ingress) on x/k");
+        assert_eq!(acl_denials().0, d1);
+        count("Using cached result: 4a1 is unauthorized to Put (ingress) on x/k");
+        assert!(acl_denials().0 > d1);
     }
 }
