@@ -524,28 +524,13 @@ fn accept_loop(
         let token = token.clone();
         let refused = refused.clone();
         std::thread::spawn(move || {
-            let refuse = |why: &dyn std::fmt::Display| {
-                refused.fetch_add(1, Ordering::AcqRel);
-                eprintln!("opros: control socket: {why}");
-            };
-            if let Err(e) = ::rundir::access::check_peer_user(&stream) {
-                return refuse(&e);
-            }
             let Ok(writer) = stream.try_clone() else {
                 return;
             };
             let mut reader = BufReader::new(stream);
-            let mut first = String::new();
-            if reader.read_line(&mut first).is_err() {
+            let Some(first) = super::security::admit(&mut reader, &token, &refused) else {
                 return;
-            }
-            if let Err(e) = token.check(protocol::parse_auth(&first).unwrap_or("")) {
-                return refuse(&e);
-            }
-            first.clear();
-            if reader.read_line(&mut first).is_err() {
-                return;
-            }
+            };
             let Some(EngineMsg::Hello { node, pid }) = EngineMsg::decode(&first) else {
                 return;
             };
@@ -580,17 +565,9 @@ pub enum RunError {
         /// Its kind.
         kind: String,
     },
-    /// Hosts not on loopback and no TLS.
-    #[error(
-        "the application's hosts {} are not on loopback and no TLS is configured: give --certs \
-         DIR (certificates from `opros certs`, see SECURITY.md), or --insecure to run over plain \
-         TCP without authentication",
-        .0.join(", ")
-    )]
-    Insecure(Vec<String>),
-    /// A certificate file of `--certs` is missing.
-    #[error("--certs: {} is missing (`opros certs --out DIR HOST...` writes it)", .0.display())]
-    Certificates(PathBuf),
+    /// The links between hosts would not be protected as asked.
+    #[error(transparent)]
+    Security(#[from] super::security::SecurityError),
     /// The control token could not be made (`getrandom`).
     #[error("cannot make the control token")]
     Token(#[source] std::io::Error),
@@ -748,9 +725,10 @@ pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, R
         .local
         .iter()
         .filter_map(|n| n.spec.host.clone())
-        .filter(|h| !on_loopback(Some(h)))
+        .filter(|h| !super::security::on_loopback(Some(h)))
         .collect();
-    let security = security(args, &plan, &local_hosts)?;
+    let security =
+        super::security::decide(args.certs.as_deref(), args.insecure, &plan, &local_hosts)?;
     Ok(Some(Decision {
         plan,
         local: placement.local,
@@ -761,64 +739,6 @@ pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, R
             .collect(),
         security,
     }))
-}
-
-/// Whether a host is this machine's loopback (no network between the nodes).
-fn on_loopback(host: Option<&str>) -> bool {
-    matches!(host, None | Some("" | "localhost" | "127.0.0.1" | "::1"))
-}
-
-/// How this run's links between hosts are protected: TLS with `--certs` (its files must
-/// exist), else plain TCP, which is refused for hosts not on loopback unless `--insecure`.
-fn security(
-    args: &RunArgs,
-    plan: &profiles::Plan,
-    local_hosts: &[String],
-) -> Result<SecurityReport, RunError> {
-    let host_of = |component: &str| {
-        plan.component(component)
-            .and_then(|c| plan.node(&c.node))
-            .and_then(|n| n.spec.host.clone())
-    };
-    let mut exposed: Vec<String> = plan
-        .connections
-        .iter()
-        .filter(|c| c.route == profiles::Route::Zenoh)
-        .flat_map(|c| [host_of(&c.source.component), host_of(&c.target.component)])
-        .flatten()
-        .filter(|h| !on_loopback(Some(h)))
-        .collect();
-    exposed.sort();
-    exposed.dedup();
-    if let Some(dir) = &args.certs {
-        let mut needed = vec![dir.join("ca.pem")];
-        for h in local_hosts {
-            needed.push(dir.join(format!("{h}.pem")));
-            needed.push(dir.join(format!("{h}.key")));
-        }
-        if let Some(missing) = needed.into_iter().find(|p| !p.is_file()) {
-            return Err(RunError::Certificates(missing));
-        }
-        return Ok(SecurityReport {
-            tls: true,
-            ..SecurityReport::default()
-        });
-    }
-    if exposed.is_empty() {
-        return Ok(SecurityReport::default());
-    }
-    if !args.insecure {
-        return Err(RunError::Insecure(exposed));
-    }
-    eprintln!(
-        "opros: --insecure: the links to {} are plain TCP, unauthenticated and without access \
-         control",
-        exposed.join(", ")
-    );
-    Ok(SecurityReport {
-        insecure: true,
-        ..SecurityReport::default()
-    })
 }
 
 /// Writes the plan, opens the control socket and starts one engine per node of this host.
