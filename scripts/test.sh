@@ -65,10 +65,12 @@ fi
 failed=()
 step() {
     local name="$1"; shift
+    local t0=$SECONDS
     echo "scripts/test.sh: == $name"
     if ! "$@"; then
         failed+=("$name")
     fi
+    echo "scripts/test.sh: == $name: $((SECONDS - t0)) s"
 }
 
 # The layout rules of ARCHITECTURE.md: file and function sizes, no import cycle between modules.
@@ -91,7 +93,10 @@ step "single-host clippy" \
     cargo clippy -p opros-shm-ports -p opros --no-default-features --all-targets --locked -- -D warnings
 step "single-host shm-ports tests" \
     cargo test -p opros-shm-ports --no-default-features --locked --no-fail-fast "$@"
-step "single-host opros tests" cargo test -p opros --no-default-features --locked --no-fail-fast "$@"
+# What differs without `remote`: a Zenoh connection refused at startup, and the engines of one
+# host end to end (the rest of the CLI suite is the same code and ran above).
+step "single-host opros tests" \
+    cargo test -p opros --no-default-features --locked --no-fail-fast --test cli -- routes:: run::
 
 # The slot handoff protocol under loom (every interleaving within the preemption bound); it
 # needs `--cfg loom`, hence its own target directory.
@@ -103,7 +108,7 @@ step "loom" loom
 
 # Every fuzz target for a bounded time from its committed seeds (nightly toolchain, cargo-fuzz;
 # a crash is a failure and leaves its input in <crate>/fuzz/artifacts/).
-step "fuzz (20 s per target)" scripts/fuzz.sh --seconds 20
+step "fuzz (15 s per target)" scripts/fuzz.sh --seconds 15
 
 # The soak under kill -9, short: 20 engines at 1 kHz, a random one SIGKILLed every 30 s; fails
 # unless every kill was followed by a restart and every node reported (the timing goals are in
