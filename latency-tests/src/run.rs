@@ -280,8 +280,7 @@ fn supervisor(
         .arg("--report")
         .arg(report);
     if let Some(h) = host {
-        // The remote rows measure plain TCP between the namespaces.
-        cmd.arg("--host").arg(h).arg("--insecure");
+        cmd.arg("--host").arg(h);
     }
     cmd.stdin(Stdio::null())
         .stdout(Stdio::from(file.try_clone()?))

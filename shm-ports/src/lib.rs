@@ -21,6 +21,5 @@ pub use routed::{RoutedPorts, RoutedPortsBuilder, RoutedPortsError};
 pub use table::{Connection, ConnectionTable, Endpoint, MAX_QUEUE_SIZE, Route, TableError};
 #[cfg(feature = "remote")]
 pub use zenoh::{
-    AclDenialLayer, HostGrant, PeerNode, TlsFiles, ZenohPorts, ZenohPortsBuilder, ZenohPortsError,
-    ZenohStats, ZenohThreadStats, acl_denials, security,
+    PeerNode, ZenohPorts, ZenohPortsBuilder, ZenohPortsError, ZenohStats, ZenohThreadStats,
 };

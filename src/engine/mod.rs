@@ -66,7 +66,6 @@ pub mod protocol;
 pub mod report;
 mod routes;
 pub mod rundir;
-pub mod security;
 pub mod supervisor;
 
 pub use decls::{DeclError, port_decls};

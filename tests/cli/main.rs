@@ -12,4 +12,3 @@ mod parity;
 mod remote;
 mod routes;
 mod run;
-mod users;
