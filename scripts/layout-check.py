@@ -58,8 +58,20 @@ SKIP_DIRS = {'target', '.git', '.venv', 'node_modules', 'tests', 'benches', 'fuz
 VERBOSE = '-v' in sys.argv
 
 
+RAW_STRING = re.compile(r'b?r(#*)"')
+CHAR_LITERAL = re.compile(r"b?'(\\(x[0-9a-fA-F]{2}|u\{[0-9a-fA-F]+\}|.)|[^\\'])'")
+_STRIPPED = {}
+
+
 def strip_literals(text):
-    """Blanks comments, string and char literals (keeping newlines) so braces can be counted."""
+    """Blanks comments, string and char literals (keeping newlines) so braces can be counted.
+    Each file is read by several checks: the result is kept per text."""
+    if text not in _STRIPPED:
+        _STRIPPED[text] = _strip_literals(text)
+    return _STRIPPED[text]
+
+
+def _strip_literals(text):
     out, i, n = [], 0, len(text)
     while i < n:
         c = text[i]
@@ -80,7 +92,7 @@ def strip_literals(text):
             out.append('\n' * text.count('\n', i, j))
             i = j
             continue
-        m = re.compile(r'b?r(#*)"').match(text, i)
+        m = RAW_STRING.match(text, i) if c in 'br' else None
         if m and (i == 0 or not (text[i - 1].isalnum() or text[i - 1] == '_')):
             end = '"' + m.group(1)
             j = text.find(end, m.end())
@@ -95,7 +107,7 @@ def strip_literals(text):
             out.append('""' + '\n' * text.count('\n', i, j))
             i = j + 1
             continue
-        m = re.compile(r"b?'(\\(x[0-9a-fA-F]{2}|u\{[0-9a-fA-F]+\}|.)|[^\\'])'").match(text, i)
+        m = CHAR_LITERAL.match(text, i) if c in "b'" else None
         if m:
             out.append("' '")
             i = m.end()

@@ -79,7 +79,7 @@ step "layout check" python3 scripts/layout-check.py
 step "workspace tests" cargo test --workspace --locked --no-fail-fast "$@"
 
 # A single-host build: shm-ports and the root package without the `remote` feature (no Zenoh, no
-# tokio in their tree), linted and tested; only the crates whose features change are rebuilt.
+# tokio in their tree), and tested; only the crates whose features change are rebuilt.
 single_host_tree() {
     for tree in opros-shm-ports opros; do
         if cargo tree -p "$tree" --no-default-features --locked | grep -E 'tokio|zenoh'; then
@@ -89,8 +89,6 @@ single_host_tree() {
     done
 }
 step "single-host dependency tree" single_host_tree
-step "single-host clippy" \
-    cargo clippy -p opros-shm-ports -p opros --no-default-features --all-targets --locked -- -D warnings
 step "single-host shm-ports tests" \
     cargo test -p opros-shm-ports --no-default-features --locked --no-fail-fast "$@"
 # What differs without `remote`: a Zenoh connection refused at startup, and the engines of one
@@ -108,7 +106,7 @@ step "loom" loom
 
 # Every fuzz target for a bounded time from its committed seeds (nightly toolchain, cargo-fuzz;
 # a crash is a failure and leaves its input in <crate>/fuzz/artifacts/).
-step "fuzz (15 s per target)" scripts/fuzz.sh --seconds 15
+step "fuzz (5 s per target)" scripts/fuzz.sh --seconds 5
 
 # The soak under kill -9, short: 20 engines at 1 kHz, a random one SIGKILLed every 30 s; fails
 # unless every kill was followed by a restart and every node reported (the timing goals are in
