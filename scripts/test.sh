@@ -89,8 +89,8 @@ single_host_tree() {
     done
 }
 step "single-host dependency tree" single_host_tree
-step "single-host shm-ports tests" \
-    cargo test -p opros-shm-ports --no-default-features --locked --no-fail-fast "$@"
+step "single-host shm-ports unit tests" \
+    cargo test -p opros-shm-ports --no-default-features --locked --no-fail-fast --lib "$@"
 # What differs without `remote`: a Zenoh connection refused at startup, and the engines of one
 # host end to end (the rest of the CLI suite is the same code and ran above).
 step "single-host opros tests" \
