@@ -108,10 +108,11 @@ step "loom" loom
 # a crash is a failure and leaves its input in <crate>/fuzz/artifacts/).
 step "fuzz (5 s per target)" scripts/fuzz.sh --seconds 5
 
-# The soak under kill -9, short: 20 engines at 1 kHz, a random one SIGKILLed every 30 s; fails
+# The soak under kill -9, short (the 20-engine, 2-minute form took 299 s in a clean-clone CI run,
+# start and stop included): 8 engines at 1 kHz, a random one SIGKILLed every 20 s; fails
 # unless every kill was followed by a restart and every node reported (the timing goals are in
 # its report, not asserted here).
-step "soak (2 minutes)" scripts/soak.sh --minutes 2
+step "soak (8 engines, 1 minute)" scripts/soak.sh --minutes 1 --nodes 8 --kill-every 20
 
 if [ ${#failed[@]} -gt 0 ]; then
     echo "scripts/test.sh: FAILED: ${failed[*]}" >&2
