@@ -261,11 +261,11 @@ pub fn set_pthread_scheduler(
     }
 }
 
-/// Pins a thread to one CPU core by its pthread handle (see [`set_pthread_scheduler`]).
-pub fn pin_pthread(thread: libc::pthread_t, core: usize) -> Result<(), OsError> {
+/// The CPU set holding `core` alone (EINVAL, named after `call`, beyond `CPU_SETSIZE`).
+fn one_core_set(core: usize, call: &'static str) -> Result<libc::cpu_set_t, OsError> {
     if core >= libc::CPU_SETSIZE as usize {
         return Err(OsError {
-            call: "pthread_setaffinity_np",
+            call,
             errno: libc::EINVAL,
         });
     }
@@ -273,6 +273,12 @@ pub fn pin_pthread(thread: libc::pthread_t, core: usize) -> Result<(), OsError> 
     let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
     // SAFETY: `core` < CPU_SETSIZE, checked above.
     unsafe { libc::CPU_SET(core, &mut set) };
+    Ok(set)
+}
+
+/// Pins a thread to one CPU core by its pthread handle (see [`set_pthread_scheduler`]).
+pub fn pin_pthread(thread: libc::pthread_t, core: usize) -> Result<(), OsError> {
+    let set = one_core_set(core, "pthread_setaffinity_np")?;
     // SAFETY: `thread` is a live thread's handle (see above); `set` is a valid cpu_set_t.
     let rc = unsafe {
         libc::pthread_setaffinity_np(thread, std::mem::size_of::<libc::cpu_set_t>(), &set)
@@ -312,16 +318,7 @@ pub fn pin_current_thread(core: usize) -> Result<(), OsError> {
 
 /// Pins a thread of this process (by kernel tid; 0: the calling thread) to one CPU core.
 pub fn pin_thread(tid: i32, core: usize) -> Result<(), OsError> {
-    if core >= libc::CPU_SETSIZE as usize {
-        return Err(OsError {
-            call: "sched_setaffinity",
-            errno: libc::EINVAL,
-        });
-    }
-    // SAFETY: cpu_set_t is plain data; zeroed is the empty set.
-    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-    // SAFETY: `core` < CPU_SETSIZE, checked above.
-    unsafe { libc::CPU_SET(core, &mut set) };
+    let set = one_core_set(core, "sched_setaffinity")?;
     // SAFETY: `set` is a valid cpu_set_t of the given size; an unknown tid yields ESRCH.
     let rc = unsafe { libc::sched_setaffinity(tid, std::mem::size_of::<libc::cpu_set_t>(), &set) };
     if rc == 0 {
