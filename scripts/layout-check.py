@@ -30,11 +30,15 @@ MAX_FILE = 1000
 MAX_FN = 150
 # Crate source roots of the workspace.
 CRATES = ['src', 'rt-executor/src', 'shm-ports/src', 'profiles/src', 'cris/src', 'cris-sim/src',
-          'components/src', 'latency-tests/src', 'test-kit/src']
+          'components/src', 'latency-tests/src', 'test-kit/src', 'rundir/src']
 # Cycles accepted: frozenset of module names -> reason (keep in step with ARCHITECTURE.md).
 ALLOWED_CYCLES = {}
-# Package -> dependencies it must never have (normal or build). "opros-*" is any workspace crate.
+# Package -> dependencies it must never have (normal or build). "opros-*" is any workspace crate
+# except the leaves in LEAVES, which every crate may use.
+LEAVES = {'opros-rundir'}
 FORBIDDEN = {
+    # The per-user runtime directory: a leaf every part uses (locks, iceoryx2 root, runs).
+    'opros-rundir': ['opros-*', 'iceoryx2', 'zenoh', 'tokio'],
     'opros-rt-executor': ['opros-*', 'iceoryx2', 'zenoh', 'tokio', 'quick-xml', 'socketcan'],
     'opros-shm-ports': ['opros-profiles', 'opros-cris', 'opros-cris-sim', 'opros-components',
                         'opros', 'opros-test-kit', 'quick-xml'],
@@ -424,7 +428,8 @@ def check_dependencies():
             if d['kind'] == 'dev':
                 continue
             for r in rules or []:
-                hit = (d['name'] in members and d['name'] != pkg['name']) if r == 'opros-*' \
+                hit = (d['name'] in members and d['name'] != pkg['name']
+                       and d['name'] not in LEAVES) if r == 'opros-*' \
                     else d['name'] == r
                 if hit:
                     bad.append(f"{pkg['name']} depends on {d['name']}, which it must never")

@@ -5,7 +5,7 @@
 use clap::{Parser, Subcommand};
 use rt_executor::registry::Registry;
 
-use crate::{check, cris_cmd, engine, new, wakeup};
+use crate::{certs, check, cris_cmd, engine, new, wakeup};
 
 /// The OPRoS robot component platform.
 #[derive(Debug, Parser)]
@@ -29,6 +29,8 @@ enum Command {
     Clean,
     /// Create a crate with a component skeleton, its profiles and a host binary.
     New(new::NewArgs),
+    /// Make a CA and a certificate per host for TLS between hosts (`opros run --certs DIR`).
+    Certs(certs::CertsArgs),
     /// Bring up robot bases through the common robot interface set (CRIS).
     #[command(subcommand)]
     Cris(cris_cmd::CrisCommand),
@@ -50,11 +52,24 @@ fn log_filter() -> tracing_subscriber::EnvFilter {
 /// Parses the command line and runs it with `registry`; the process exit code.
 pub fn main(registry: Registry) -> std::process::ExitCode {
     use std::io::IsTerminal as _;
-    tracing_subscriber::fmt()
-        .with_env_filter(log_filter())
+    use tracing_subscriber::Layer as _;
+    use tracing_subscriber::layer::SubscriberExt as _;
+    use tracing_subscriber::util::SubscriberInitExt as _;
+    let log = tracing_subscriber::fmt::layer()
         .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr)
-        .init();
+        .with_filter(log_filter());
+    let subscriber = tracing_subscriber::registry().with(log);
+    // Zenoh's access control says what it refuses only at `trace`: a second layer counts it,
+    // whatever the log filter (see `shm_ports::AclDenialLayer`).
+    #[cfg(feature = "remote")]
+    let subscriber = subscriber.with(
+        shm_ports::AclDenialLayer.with_filter(
+            tracing_subscriber::filter::Targets::new()
+                .with_target(shm_ports::security::ACL_TARGET, tracing::Level::TRACE),
+        ),
+    );
+    subscriber.init();
     let cli = Cli::parse();
     let result: anyhow::Result<bool> = match cli.command {
         Command::Run(a) => engine::supervisor::run(a, &registry).map_err(Into::into),
@@ -67,6 +82,7 @@ pub fn main(registry: Registry) -> std::process::ExitCode {
         }
         Command::Clean => Ok(engine::rundir::clean_command()),
         Command::New(a) => new::run(a, &registry.component_names()).map_err(Into::into),
+        Command::Certs(a) => certs::run(a).map(|()| true).map_err(Into::into),
         Command::Cris(c) => cris_cmd::run(c).map(|()| true).map_err(Into::into),
         Command::Latency(a) => wakeup::run(a).map(|()| true).map_err(Into::into),
         Command::Engine(a) => engine::node::run(a, &registry).map_err(Into::into),

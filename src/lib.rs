@@ -4,6 +4,7 @@
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod certs;
 pub mod check;
 pub mod cli;
 pub mod cris_cmd;

@@ -20,11 +20,8 @@
 //!
 //! # The runtime directory
 //!
-//! [`runtime_dir`] is the one place the platform keeps per-user runtime state: `$XDG_RUNTIME_DIR/opros`
-//! when the session has one, else `/run/opros/<uid>` (root, or where an administrator created
-//! it), else `/tmp/opros-<uid>`; created with mode 0700 and refused unless it is a directory
-//! (not a symbolic link) owned by the effective user with no access for group or others. Lock
-//! files are in its `locks/` subdirectory, mode 0600:
+//! Lock files are in `<runtime dir>/locks/`, mode 0600 ([`rundir::lock_dir`]; the runtime
+//! directory, its checks and its whole layout are described once, in the `opros-rundir` crate):
 //!
 //! ```text
 //! <runtime dir>/locks/tty-dev-ttyUSB0.lock    a serial tty (by its canonical path)
@@ -38,7 +35,7 @@
 use std::fs::{File, OpenOptions};
 use std::io::{self, Read, Write};
 use std::os::fd::{AsFd, AsRawFd};
-use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt, PermissionsExt};
+use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
 
 use nix::errno::Errno;
@@ -47,92 +44,7 @@ use nix::fcntl::{Flock, FlockArg};
 use crate::error::DeviceError;
 pub use crate::error::Owner;
 
-/// Why the runtime directory cannot be used.
-#[derive(Debug, thiserror::Error)]
-#[error("runtime directory {path}: {reason}")]
-pub struct RuntimeDirError {
-    /// The directory.
-    pub path: PathBuf,
-    /// What is wrong with it.
-    pub reason: String,
-}
-
-fn euid() -> u32 {
-    // SAFETY: geteuid has no preconditions and cannot fail.
-    unsafe { nix::libc::geteuid() }
-}
-
-/// Creates `dir` (mode 0700) if it is missing and checks that it is private: a directory, not
-/// a symbolic link, owned by the effective user, no access for group or others.
-fn private_dir(dir: &Path) -> Result<(), RuntimeDirError> {
-    let err = |reason: String| RuntimeDirError {
-        path: dir.to_owned(),
-        reason,
-    };
-    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
-        Ok(()) => {}
-        Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {}
-        Err(e) => return Err(err(format!("cannot create it: {e}"))),
-    }
-    let m = std::fs::symlink_metadata(dir).map_err(|e| err(format!("cannot stat it: {e}")))?;
-    if m.file_type().is_symlink() {
-        return Err(err(
-            "is a symbolic link (refused: it could point anywhere)".into()
-        ));
-    }
-    if !m.is_dir() {
-        return Err(err("is not a directory".into()));
-    }
-    if m.uid() != euid() {
-        return Err(err(format!(
-            "is owned by uid {}, not by this user (uid {}): refused",
-            m.uid(),
-            euid()
-        )));
-    }
-    let mode = m.permissions().mode() & 0o777;
-    if mode & 0o077 != 0 {
-        return Err(err(format!(
-            "has mode {mode:04o}: group or others have access (it must be 0700): refused"
-        )));
-    }
-    Ok(())
-}
-
-/// The per-user runtime directory (see the [module documentation](self)), created if missing
-/// and checked before use. Cold path.
-pub fn runtime_dir() -> Result<PathBuf, RuntimeDirError> {
-    if let Some(x) = std::env::var_os("XDG_RUNTIME_DIR") {
-        let x = PathBuf::from(x);
-        if x.is_absolute() && x.is_dir() {
-            let d = x.join("opros");
-            private_dir(&d)?;
-            return Ok(d);
-        }
-    }
-    let uid = euid();
-    let run = Path::new("/run/opros");
-    let mine = run.join(uid.to_string());
-    if mine.is_dir() || (uid == 0 && Path::new("/run").is_dir()) {
-        if uid == 0 && !run.is_dir() {
-            // /run/opros itself holds one private directory per user.
-            let _ = std::fs::DirBuilder::new().mode(0o755).create(run);
-        }
-        if private_dir(&mine).is_ok() {
-            return Ok(mine);
-        }
-    }
-    let tmp = std::env::temp_dir().join(format!("opros-{uid}"));
-    private_dir(&tmp)?;
-    Ok(tmp)
-}
-
-/// The directory of the lock files, `<runtime dir>/locks`.
-pub fn lock_dir() -> Result<PathBuf, RuntimeDirError> {
-    let d = runtime_dir()?.join("locks");
-    private_dir(&d)?;
-    Ok(d)
-}
+pub use rundir::{RuntimeDirError, lock_dir, runtime_dir};
 
 /// The name of a lock file for `kind` and `key`: letters, digits, `.` and `_` kept, `/` as `-`,
 /// anything else as `%XX` (so that different keys never share a file).
@@ -395,25 +307,14 @@ mod tests {
     }
 
     #[test]
-    fn the_runtime_directory_is_private() {
-        let d = runtime_dir().unwrap();
+    fn lock_files_live_in_the_private_runtime_directory() {
+        use std::os::unix::fs::PermissionsExt;
+        let d = lock_dir().unwrap();
+        assert_eq!(d.parent(), Some(runtime_dir().unwrap().as_path()));
         let m = std::fs::symlink_metadata(&d).unwrap();
         assert!(m.is_dir());
-        assert_eq!(m.permissions().mode() & 0o077, 0);
-        assert_eq!(m.uid(), euid());
-        // A directory with access for others is refused with the reason.
-        let t = std::env::temp_dir().join(format!("opros-lock-test-{}", std::process::id()));
-        std::fs::create_dir_all(&t).unwrap();
-        std::fs::set_permissions(&t, std::fs::Permissions::from_mode(0o755)).unwrap();
-        let e = private_dir(&t).unwrap_err().to_string();
-        assert!(e.contains("mode 0755") && e.contains("refused"), "{e}");
-        let link = t.with_extension("link");
-        let _ = std::fs::remove_file(&link);
-        std::os::unix::fs::symlink(&t, &link).unwrap();
-        let e = private_dir(&link).unwrap_err().to_string();
-        assert!(e.contains("symbolic link"), "{e}");
-        std::fs::remove_file(&link).unwrap();
-        std::fs::remove_dir(&t).unwrap();
+        assert_eq!(m.permissions().mode() & 0o777, 0o700);
+        assert_eq!(m.uid(), rundir::euid());
     }
 
     #[test]

@@ -280,7 +280,8 @@ fn supervisor(
         .arg("--report")
         .arg(report);
     if let Some(h) = host {
-        cmd.arg("--host").arg(h);
+        // The remote rows measure plain TCP between the namespaces.
+        cmd.arg("--host").arg(h).arg("--insecure");
     }
     cmd.stdin(Stdio::null())
         .stdout(Stdio::from(file.try_clone()?))

@@ -21,5 +21,6 @@ pub use routed::{RoutedPorts, RoutedPortsBuilder, RoutedPortsError};
 pub use table::{Connection, ConnectionTable, Endpoint, MAX_QUEUE_SIZE, Route, TableError};
 #[cfg(feature = "remote")]
 pub use zenoh::{
-    PeerNode, ZenohPorts, ZenohPortsBuilder, ZenohPortsError, ZenohStats, ZenohThreadStats,
+    AclDenialLayer, HostGrant, PeerNode, TlsFiles, ZenohPorts, ZenohPortsBuilder, ZenohPortsError,
+    ZenohStats, ZenohThreadStats, acl_denials, security,
 };

@@ -66,6 +66,7 @@ pub mod protocol;
 pub mod report;
 mod routes;
 pub mod rundir;
+pub mod security;
 pub mod supervisor;
 
 pub use decls::{DeclError, port_decls};

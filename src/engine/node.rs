@@ -51,6 +51,10 @@ pub struct EngineArgs {
     /// of the application must use the same).
     #[arg(long)]
     pub zenoh_port: Option<u16>,
+    /// TLS between hosts with the certificates in DIR (`ca.pem`, `<host>.pem`, `<host>.key`,
+    /// as `opros certs` writes them), and access control by host.
+    #[arg(long, value_name = "DIR")]
+    pub certs: Option<PathBuf>,
 }
 
 /// Why an engine process failed.
@@ -120,6 +124,9 @@ pub enum EngineError {
     /// The report could not be serialised.
     #[error("cannot serialise the report")]
     SerializeReport(#[source] serde_json::Error),
+    /// TLS is asked for but the node has no `host` (its identity).
+    #[error("node {0}: TLS between hosts needs a host on the node (its certificate's name)")]
+    TlsWithoutHost(String),
 }
 
 /// Runs the engine of one node. Returns whether it ended cleanly.
@@ -128,6 +135,10 @@ pub fn run(args: EngineArgs, registry: &Registry) -> Result<bool, EngineError> {
         path: args.socket.clone(),
         source,
     })?;
+    if let Some(token) = std::env::var_os(::rundir::access::TOKEN_ENV) {
+        let line = protocol::auth_line(&token.to_string_lossy());
+        protocol::send_line(&mut sock, &line).map_err(EngineError::Socket)?;
+    }
     let hello = EngineMsg::Hello {
         node: args.node.clone(),
         pid: std::process::id(),
@@ -297,12 +308,54 @@ fn zenoh_ports(
         return Err(EngineError::Unreachable(unreachable));
     }
     let endpoints = mesh.endpoints(&args.node);
-    Ok(shm_ports::ZenohPorts::builder()
+    let builder = shm_ports::ZenohPorts::builder()
         .application(&plan.name)
         .node_name(&args.node)
-        .listen(endpoints.listen)
-        .connect(endpoints.connect)
-        .service_thread(service_thread))
+        .service_thread(service_thread);
+    let Some(dir) = args.certs.as_ref().filter(|_| mesh.is_linked(&args.node)) else {
+        return Ok(builder.listen(endpoints.listen).connect(endpoints.connect));
+    };
+    // TLS: every link is tls/…, this host's identity is its `host`, and each other host may do
+    // only what its nodes' connections need.
+    let host = plan
+        .node(&args.node)
+        .and_then(|n| n.spec.host.clone())
+        .ok_or_else(|| EngineError::TlsWithoutHost(args.node.clone()))?;
+    let tls = |v: Vec<String>| -> Vec<String> {
+        v.into_iter()
+            .map(|e| e.replacen("tcp/", "tls/", 1))
+            .collect()
+    };
+    let mut grants: Vec<shm_ports::HostGrant> = Vec::new();
+    for n in &plan.nodes {
+        let Some(h) = n.spec.host.clone() else {
+            continue;
+        };
+        let i = match grants.iter().position(|g| g.identity == h) {
+            Some(i) => i,
+            None => {
+                grants.push(shm_ports::HostGrant {
+                    identity: h,
+                    nodes: Vec::new(),
+                    components: Vec::new(),
+                });
+                grants.len() - 1
+            }
+        };
+        grants[i].nodes.push(n.id().to_string());
+        grants[i]
+            .components
+            .extend(plan.components_on(n.id()).map(|c| c.name.clone()));
+    }
+    Ok(builder
+        .listen(tls(endpoints.listen))
+        .connect(tls(endpoints.connect))
+        .tls(shm_ports::TlsFiles {
+            ca: dir.join("ca.pem"),
+            cert: dir.join(format!("{host}.pem")),
+            key: dir.join(format!("{host}.key")),
+        })
+        .access(&host, grants))
 }
 
 /// The port service thread runs on_event, on_request and passive components: realtime, at the
@@ -412,7 +465,7 @@ impl Control {
 
 fn write_report(path: &Path, report: &EngineReport) -> Result<(), EngineError> {
     let json = serde_json::to_vec_pretty(report).map_err(EngineError::SerializeReport)?;
-    std::fs::write(path, json).map_err(|source| EngineError::WriteReport {
+    ::rundir::write_private(path, &json).map_err(|source| EngineError::WriteReport {
         path: path.to_path_buf(),
         source,
     })

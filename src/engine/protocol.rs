@@ -23,6 +23,17 @@ pub enum EngineMsg {
     Stopped,
 }
 
+/// The line an engine sends before `hello` when its supervisor gave it a control token
+/// (`OPROS_CONTROL_TOKEN`, see `rundir::access`): `auth <token>`.
+pub fn auth_line(token: &str) -> String {
+    format!("auth {token}")
+}
+
+/// The token of an [`auth_line`].
+pub fn parse_auth(line: &str) -> Option<&str> {
+    line.trim_end().strip_prefix("auth ")
+}
+
 /// A command from the supervisor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SupervisorCmd {

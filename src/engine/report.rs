@@ -58,6 +58,20 @@ pub struct RunReport {
     pub remote_nodes: Vec<RemoteNode>,
     /// Supervision events, in order.
     pub supervision: Vec<SupervisionEvent>,
+    /// How the run was protected (see `SECURITY.md`).
+    #[serde(default)]
+    pub security: SecurityReport,
+}
+
+/// How a run was protected.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct SecurityReport {
+    /// Connections between hosts were TLS with mutual authentication and access control.
+    pub tls: bool,
+    /// Run with `--insecure`: hosts not on loopback exchanged over plain TCP, unauthenticated.
+    pub insecure: bool,
+    /// Connections to the control socket refused (another user, a missing or wrong token).
+    pub control_refused: u64,
 }
 
 /// One node.
@@ -104,13 +118,23 @@ pub struct ZenohReport {
     pub peers: Vec<PeerReport>,
     /// Peer ports that appeared with another type than the port they connect to.
     pub incompatible_peers: u64,
+    /// Messages of other hosts the access control refused (outside their grants; counted by
+    /// the engine's `AclDenialLayer`, process-wide).
+    #[serde(default)]
+    pub acl_denied: u64,
+    /// Links from peers whose certificate named no host of the application.
+    #[serde(default)]
+    pub acl_unmatched_peers: u64,
 }
 
 #[cfg(feature = "remote")]
 impl ZenohReport {
     /// The report of a node's Zenoh ports, now.
     pub fn of(z: &shm_ports::ZenohPorts) -> ZenohReport {
+        let (acl_denied, acl_unmatched_peers) = shm_ports::acl_denials();
         ZenohReport {
+            acl_denied,
+            acl_unmatched_peers,
             zid: z.zid(),
             listen: z.listen_endpoints().to_vec(),
             connect: z.connect_endpoints().to_vec(),

@@ -1,7 +1,10 @@
 //! The files of a run, in one place: its run directory (the plan, the control socket, the
 //! engines' reports, and `owner`, who made it), its iceoryx2 directory and its `/dev/shm`
 //! segments ([`shm_ports::root_dir`], [`shm_ports::shm_prefix`]); and what is left of runs
-//! whose supervisor died.
+//! whose supervisor died. The run and iceoryx2 directories are in the user's private runtime
+//! directory (`<runtime dir>/runs/<namespace>`, `<runtime dir>/iox2`; the
+//! layout, modes and checks are described once, in the `opros-rundir` crate); files are
+//! written 0600 and never through a symbolic link ([`::rundir::write_private`]).
 //!
 //! A supervisor writes `owner` (its pid and its start time in clock ticks since boot, field 22
 //! of `/proc/<pid>/stat`) when it makes the run directory. A run is *stale* when that process
@@ -26,18 +29,19 @@ pub fn new_namespace() -> String {
     format!("run{}x{:x}", std::process::id(), nanos)
 }
 
-/// The run directory of `namespace`.
-pub fn run_dir(namespace: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("opros-{namespace}"))
+/// The run directory of `namespace` (not created): `<runtime dir>/runs/<namespace>`.
+pub fn run_dir(namespace: &str) -> std::io::Result<PathBuf> {
+    Ok(::rundir::runtime_dir()?
+        .join(::rundir::RUNS)
+        .join(namespace))
 }
 
-/// Makes the run directory of `namespace` and writes `owner` (this process).
+/// Makes the run directory of `namespace` (0700, checked) and writes `owner` (this process).
 pub fn create(namespace: &str) -> std::io::Result<PathBuf> {
-    let dir = run_dir(namespace);
-    std::fs::create_dir_all(&dir)?;
+    let dir = ::rundir::run_dir(namespace)?;
     let pid = std::process::id();
     let start = start_time(pid).unwrap_or(0);
-    std::fs::write(dir.join(OWNER), format!("{pid} {start}\n"))?;
+    ::rundir::write_private(&dir.join(OWNER), format!("{pid} {start}\n").as_bytes())?;
     Ok(dir)
 }
 
@@ -62,7 +66,9 @@ fn pid_of(namespace: &str) -> Option<u32> {
 
 /// Whether the supervisor of `namespace` is alive (as far as can be told: see the module).
 fn supervisor_alive(namespace: &str, pid: u32) -> bool {
-    let owner = std::fs::read_to_string(run_dir(namespace).join(OWNER)).ok();
+    let owner = run_dir(namespace)
+        .and_then(|d| std::fs::read_to_string(d.join(OWNER)))
+        .ok();
     let recorded = owner.as_deref().and_then(|o| {
         let mut f = o.split_whitespace();
         Some((
@@ -107,34 +113,44 @@ pub struct StaleRun {
     pub engines: Vec<u32>,
 }
 
-/// Every namespace with files on this host: run directories, iceoryx2 directories and
-/// `/dev/shm` segments of namespaces made by [`new_namespace`].
+/// Every namespace of this user with files on this host: run directories and iceoryx2
+/// directories in the runtime directory, and `/dev/shm` segments owned by this user, of
+/// namespaces made by [`new_namespace`].
 fn namespaces() -> Vec<String> {
-    let mut found = Vec::new();
-    let mut scan = |dir: &Path, prefix: &str, until_underscore: bool| {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            return;
-        };
-        for e in entries.flatten() {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let Some(rest) = name.strip_prefix(prefix) else {
-                continue;
-            };
-            let ns = if until_underscore {
-                rest.split('_').next().unwrap_or("")
-            } else {
-                rest
-            };
-            if pid_of(ns).is_some() && !found.iter().any(|f| f == ns) {
-                found.push(ns.to_string());
-            }
+    use std::os::unix::fs::MetadataExt;
+    let mut found: Vec<String> = Vec::new();
+    let mut add = |ns: &str| {
+        if pid_of(ns).is_some() && !found.iter().any(|f| f == ns) {
+            found.push(ns.to_string());
         }
     };
-    scan(&std::env::temp_dir(), "opros-", false);
-    if let Some(iox) = shm_ports::root_dir("x").parent() {
-        scan(iox, "opros-", false);
+    for ns in ::rundir::list_area(::rundir::RUNS) {
+        add(&ns);
     }
-    scan(Path::new("/dev/shm"), "opros_", true);
+    // iceoryx2's files of every namespace, named `opros_<namespace>_…`.
+    if let Ok(iox) = shm_ports::root_dir() {
+        for d in [iox.clone(), iox.join("nodes"), iox.join("services")] {
+            for e in std::fs::read_dir(d).into_iter().flatten().flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if let Some(rest) = name.strip_prefix("opros_") {
+                    add(rest.split('_').next().unwrap_or(""));
+                }
+            }
+        }
+    }
+    if let Ok(entries) = std::fs::read_dir(Path::new("/dev/shm")) {
+        let me = ::rundir::euid();
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let Some(rest) = name.strip_prefix("opros_") else {
+                continue;
+            };
+            // Another user's segments are theirs to clean.
+            if e.metadata().map(|m| m.uid() == me).unwrap_or(false) {
+                add(rest.split('_').next().unwrap_or(""));
+            }
+        }
+    }
     found.sort();
     found
 }
@@ -220,7 +236,7 @@ pub fn clean_stale() -> Vec<Cleaned> {
 /// directory. Returns the number of `/dev/shm` segments removed.
 pub fn remove(namespace: &str) -> std::io::Result<usize> {
     let n = shm_ports::remove_namespace(namespace)?;
-    let dir = run_dir(namespace);
+    let dir = run_dir(namespace)?;
     if dir.exists() {
         std::fs::remove_dir_all(dir)?;
     }

@@ -23,7 +23,8 @@ use rt_executor::registry::Registry;
 use super::error_chain;
 use super::protocol::{self, EngineMsg, SupervisorCmd};
 use super::report::{
-    EngineReport, NodeReport, RemoteNode, RunReport, SupervisionEvent, print_summary,
+    EngineReport, NodeReport, RemoteNode, RunReport, SecurityReport, SupervisionEvent,
+    print_summary,
 };
 use super::rundir;
 
@@ -56,6 +57,15 @@ pub struct RunArgs {
     /// use the same.
     #[arg(long, value_name = "BASE")]
     pub zenoh_port: Option<u16>,
+    /// TLS with mutual authentication between hosts, and access control by host, with the
+    /// certificates in DIR: `ca.pem`, and `<host>.pem`, `<host>.key` of this host's nodes (as
+    /// `opros certs --out DIR HOST...` writes them; see SECURITY.md).
+    #[arg(long, value_name = "DIR")]
+    pub certs: Option<PathBuf>,
+    /// Run an application whose hosts are not on loopback without TLS: plain TCP, no
+    /// authentication, no access control. Said in the run report.
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 enum Event {
@@ -123,10 +133,15 @@ struct NodeState {
 struct Supervisor {
     exe: PathBuf,
     zenoh_port: Option<u16>,
+    certs: Option<PathBuf>,
     plan_path: PathBuf,
     socket: PathBuf,
     dir: PathBuf,
     namespace: String,
+    /// This run's control token (engines get it in their environment).
+    token: Arc<::rundir::access::Token>,
+    /// Control-socket connections refused (another user, a wrong token).
+    refused: Arc<AtomicUsize>,
     nodes: Vec<NodeState>,
     tx: Sender<Event>,
     rx: Receiver<Event>,
@@ -188,10 +203,16 @@ impl Supervisor {
             .arg(&report)
             .arg("--core-offset")
             .arg(self.nodes[idx].core_offset.to_string())
+            .env(::rundir::access::TOKEN_ENV, self.token.to_hex())
             .args(
                 self.zenoh_port
                     .map(|p| vec!["--zenoh-port".to_string(), p.to_string()])
                     .unwrap_or_default(),
+            )
+            .args(
+                self.certs
+                    .iter()
+                    .flat_map(|c| [std::ffi::OsStr::new("--certs"), c.as_os_str()]),
             )
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -489,19 +510,27 @@ fn forward(stream: Box<dyn Read + Send>, prefix: &str, to_err: bool, warnings: &
     }
 }
 
-fn accept_loop(listener: UnixListener, tx: Sender<Event>) {
+/// Accepts the engines' connections: only from this user (`SO_PEERCRED`) and with this run's
+/// token (`rundir::access`); anything else is closed, said on stderr and counted in `refused`.
+fn accept_loop(
+    listener: UnixListener,
+    tx: Sender<Event>,
+    token: Arc<::rundir::access::Token>,
+    refused: Arc<AtomicUsize>,
+) {
     for stream in listener.incoming() {
         let Ok(stream) = stream else { continue };
         let tx = tx.clone();
+        let token = token.clone();
+        let refused = refused.clone();
         std::thread::spawn(move || {
             let Ok(writer) = stream.try_clone() else {
                 return;
             };
             let mut reader = BufReader::new(stream);
-            let mut first = String::new();
-            if reader.read_line(&mut first).is_err() {
+            let Some(first) = super::security::admit(&mut reader, &token, &refused) else {
                 return;
-            }
+            };
             let Some(EngineMsg::Hello { node, pid }) = EngineMsg::decode(&first) else {
                 return;
             };
@@ -536,6 +565,12 @@ pub enum RunError {
         /// Its kind.
         kind: String,
     },
+    /// The links between hosts would not be protected as asked.
+    #[error(transparent)]
+    Security(#[from] super::security::SecurityError),
+    /// The control token could not be made (`getrandom`).
+    #[error("cannot make the control token")]
+    Token(#[source] std::io::Error),
     /// A file or socket of the run could not be made.
     #[error("cannot {what} {}", path.display())]
     File {
@@ -655,6 +690,8 @@ pub struct Decision {
     pub local: Vec<profiles::NodePlan>,
     /// The nodes other hosts' supervisors run.
     pub remote: Vec<RemoteNode>,
+    /// How the links between hosts are protected.
+    pub security: SecurityReport,
 }
 
 /// Validates the profile as `opros check` does ([`crate::validate::validate`], the same
@@ -684,6 +721,14 @@ pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, R
             kind: validated.outcome.kind.to_string(),
         });
     };
+    let local_hosts: Vec<String> = placement
+        .local
+        .iter()
+        .filter_map(|n| n.spec.host.clone())
+        .filter(|h| !super::security::on_loopback(Some(h)))
+        .collect();
+    let security =
+        super::security::decide(args.certs.as_deref(), args.insecure, &plan, &local_hosts)?;
     Ok(Some(Decision {
         plan,
         local: placement.local,
@@ -692,6 +737,7 @@ pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, R
             .into_iter()
             .map(|(node, host)| RemoteNode { node, host })
             .collect(),
+        security,
     }))
 }
 
@@ -704,7 +750,7 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
     let ns = rundir::new_namespace();
     let dir = rundir::create(&ns).map_err(|source| RunError::File {
         what: "create",
-        path: rundir::run_dir(&ns),
+        path: rundir::run_dir(&ns).unwrap_or_else(|_| PathBuf::from(&ns)),
         source,
     })?;
     let plan_path = dir.join("plan.json");
@@ -712,7 +758,7 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
         what: "plan",
         source,
     })?;
-    std::fs::write(&plan_path, json).map_err(|source| RunError::File {
+    ::rundir::write_private(&plan_path, &json).map_err(|source| RunError::File {
         what: "write",
         path: plan_path.clone(),
         source,
@@ -724,9 +770,11 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
         source,
     })?;
     let (tx, rx) = mpsc::channel();
+    let token = Arc::new(::rundir::access::Token::generate().map_err(RunError::Token)?);
+    let refused = Arc::new(AtomicUsize::new(0));
     {
-        let tx = tx.clone();
-        std::thread::spawn(move || accept_loop(listener, tx));
+        let (tx, token, refused) = (tx.clone(), token.clone(), refused.clone());
+        std::thread::spawn(move || accept_loop(listener, tx, token, refused));
     }
     let signals = Arc::new(AtomicUsize::new(0));
     {
@@ -746,10 +794,13 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
     let mut sup = Supervisor {
         exe: std::env::current_exe().map_err(RunError::HostBinary)?,
         zenoh_port: args.zenoh_port,
+        certs: args.certs.clone(),
         plan_path,
         socket,
         dir,
         namespace: ns.clone(),
+        token,
+        refused,
         nodes: node_states(&d.local),
         tx,
         rx,
@@ -913,6 +964,10 @@ fn report(
         nodes,
         remote_nodes: d.remote.clone(),
         supervision: std::mem::take(&mut sup.events),
+        security: SecurityReport {
+            control_refused: sup.refused.load(Ordering::Acquire) as u64,
+            ..d.security.clone()
+        },
     };
     print_summary(&report);
     let repeated: u32 = sup

@@ -2,10 +2,10 @@
 //! the next run; a report path that cannot be written is refused before anything starts; a
 //! second SIGINT kills what does not stop.
 //!
-//! Each test gives its runs a private `TMPDIR`, so that its run directories are its own (the
-//! iceoryx2 directory and `/dev/shm` are shared with every run on the host, and any run may
-//! clean another's debris: the tests assert that the files are gone, and what their own
-//! commands say).
+//! Each test gives its runs a private `TMPDIR` and `XDG_RUNTIME_DIR`, so that its run and
+//! iceoryx2 directories are its own (`/dev/shm` is shared with every run of the user on the
+//! host, and any run may clean another's debris: the tests assert that the files are gone, and
+//! what their own commands say).
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -18,7 +18,7 @@ use nix::unistd::Pid;
 
 fn opros(tmp: &Path) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_opros"));
-    c.env("TMPDIR", tmp);
+    c.env("TMPDIR", tmp).env("XDG_RUNTIME_DIR", tmp);
     c
 }
 
@@ -122,14 +122,22 @@ fn wait_until(what: &str, mut f: impl FnMut() -> bool) {
 }
 
 fn files_of(tmp: &Path, ns: &str) -> Vec<PathBuf> {
-    let mut found: Vec<PathBuf> = [
-        tmp.join(format!("opros-{ns}")),
-        PathBuf::from(format!("/tmp/iceoryx2/opros-{ns}")),
-    ]
-    .into_iter()
-    .filter(|p| p.exists())
-    .collect();
+    let mut found: Vec<PathBuf> = [tmp.join("opros/runs").join(ns)]
+        .into_iter()
+        .filter(|p| p.exists())
+        .collect();
     let prefix = format!("opros_{ns}_");
+    let iox = tmp.join("opros/iox2");
+    for d in [iox.clone(), iox.join("nodes"), iox.join("services")] {
+        found.extend(
+            std::fs::read_dir(d)
+                .into_iter()
+                .flatten()
+                .flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+                .map(|e| e.path()),
+        );
+    }
     if let Ok(d) = std::fs::read_dir("/dev/shm") {
         found.extend(
             d.flatten()
@@ -151,7 +159,7 @@ fn killed_run(tmp: &Path) -> String {
     let _ = run.child.wait();
     wait_until("the engines are gone", || !engines_alive(&ns));
     assert!(
-        tmp.join(format!("opros-{ns}")).is_dir(),
+        tmp.join("opros/runs").join(&ns).is_dir(),
         "the killed run left no run directory"
     );
     ns

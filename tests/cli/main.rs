@@ -12,3 +12,4 @@ mod parity;
 mod remote;
 mod routes;
 mod run;
+mod users;

@@ -14,13 +14,16 @@ fn net_pair() -> Result<NetPair, String> {
     NetPair::create("opr", "10.77.0.1", "10.77.0.2")
 }
 
-/// `ip netns exec <a or b> opros run ...`, its stderr lines on a channel.
+/// `ip netns exec <a or b> opros run ...`, its stderr lines on a channel; without `--certs`
+/// in `args`, with `--insecure` (plain TCP between the namespaces).
 fn opros_run(net: &NetPair, in_a: bool, args: &[&str]) -> (Child, mpsc::Receiver<String>) {
+    let insecure = (!args.contains(&"--certs")).then_some("--insecure");
     let mut child = net
         .exec(in_a)
         .arg(env!("CARGO_BIN_EXE_opros"))
         .arg("run")
         .args(args)
+        .args(insecure)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -384,6 +387,181 @@ fn a_crashed_engine_on_one_host_is_restarted_and_the_other_host_sees_it_come_bac
     for p in ["DataIn", "EventIn"] {
         assert_eq!(port(mp, p)["dropped"], 0, "{p}: {mp}");
         assert_eq!(port(mp, p)["malformed"], 0, "{p}: {mp}");
+    }
+    assert!(hm["metrics"]["answered"].as_u64().unwrap() > 0, "{hm}");
+}
+
+/// Makes the CA and the two hosts' certificates with `opros certs`.
+fn certs(dir: &Path) -> PathBuf {
+    let out = dir.join("certs");
+    let o = Command::new(env!("CARGO_BIN_EXE_opros"))
+        .arg("certs")
+        .arg("--out")
+        .arg(&out)
+        .args(["10.77.0.1", "10.77.0.2"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "ca.pem",
+        "ca.key",
+        "10.77.0.1.pem",
+        "10.77.0.1.key",
+        "10.77.0.2.pem",
+    ] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    out
+}
+
+#[test]
+fn hosts_off_loopback_need_tls_or_an_explicit_insecure() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = two_host_hello(dir.path());
+    let out = Command::new(env!("CARGO_BIN_EXE_opros"))
+        .arg("run")
+        .arg(&app)
+        .args(["--host", "10.77.0.2", "--for", "1s"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("hosts 10.77.0.1, 10.77.0.2 are not on loopback and no TLS is configured")
+            && err.contains("--insecure"),
+        "{err}"
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_opros"))
+        .arg("run")
+        .arg(&app)
+        .args(["--host", "10.77.0.2", "--for", "1s", "--certs"])
+        .arg(dir.path().join("nothing"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("--certs:") && err.contains("ca.pem is missing"),
+        "{err}"
+    );
+}
+
+#[test]
+fn the_helloworld_on_two_hosts_over_tls_and_a_host_without_a_certificate_gets_nothing() {
+    let net = match net_pair() {
+        Ok(n) => n,
+        Err(e) => {
+            test_kit::prerequisite_missing(
+                "two-host run over TLS",
+                &format!("network namespaces are not available here ({e})"),
+            );
+            return;
+        }
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let app = two_host_hello(dir.path());
+    let app = app.to_str().unwrap();
+    let certs = certs(dir.path());
+    let certs = certs.to_str().unwrap();
+    let (ra, rb, rx) = (
+        dir.path().join("a.json"),
+        dir.path().join("b.json"),
+        dir.path().join("x.json"),
+    );
+    let (a, a_rx) = opros_run(
+        &net,
+        true,
+        &[app, "--certs", certs, "--report", ra.to_str().unwrap()],
+    );
+    let mut a = Reap(Some(a));
+    let mut a_log = Vec::new();
+    assert!(
+        wait_line(
+            &a_rx,
+            &mut a_log,
+            "all 1 nodes running",
+            Duration::from_secs(60)
+        ),
+        "host A did not come up:\n{}",
+        a_log.join("\n")
+    );
+    // An intruder on B's address without a certificate (plain TCP): its printer gets nothing.
+    let (x, x_rx) = opros_run(
+        &net,
+        false,
+        &[
+            app,
+            "--host",
+            "10.77.0.2",
+            "--for",
+            "3s",
+            "--report",
+            rx.to_str().unwrap(),
+        ],
+    );
+    let mut x = Reap(Some(x));
+    let x_status = x.0.as_mut().unwrap().wait().unwrap();
+    let x_log: Vec<String> = x_rx.try_iter().collect();
+    assert!(x_status.success(), "intruder:\n{}", x_log.join("\n"));
+    let rx = read_report(&rx);
+    assert_eq!(rx["security"]["insecure"], true, "{}", rx["security"]);
+    let mp = component(&rx, "printer", "MessagePrinter");
+    for p in ["DataIn", "EventIn", "MessagePrint"] {
+        assert_eq!(port(mp, p)["received"], 0, "{p}: {mp}");
+    }
+    // Host B with its certificate: everything flows.
+    let (b, b_rx) = opros_run(
+        &net,
+        false,
+        &[
+            app,
+            "--host",
+            "10.77.0.2",
+            "--certs",
+            certs,
+            "--for",
+            "4s",
+            "--report",
+            rb.to_str().unwrap(),
+        ],
+    );
+    let mut b = Reap(Some(b));
+    let b_status = b.0.as_mut().unwrap().wait().unwrap();
+    let b_log: Vec<String> = b_rx.try_iter().collect();
+    assert!(b_status.success(), "host B:\n{}", b_log.join("\n"));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(a.0.as_ref().unwrap().id() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .unwrap();
+    let a_status = a.0.as_mut().unwrap().wait().unwrap();
+    a_log.extend(a_rx.try_iter());
+    assert!(a_status.success(), "host A:\n{}", a_log.join("\n"));
+    let ra = read_report(&ra);
+    let rb = read_report(&rb);
+    for r in [&ra, &rb] {
+        assert_eq!(r["security"]["tls"], true, "{}", r["security"]);
+        assert_eq!(r["security"]["insecure"], false);
+    }
+    let za = &ra["nodes"][0]["zenoh"];
+    let zb = &rb["nodes"][0]["zenoh"];
+    assert!(
+        za["listen"][0]
+            .as_str()
+            .unwrap()
+            .starts_with("tls/10.77.0.1:"),
+        "{za}"
+    );
+    assert_eq!(zb["peers"][0]["node"], "maker", "{zb}");
+    // The legitimate host did nothing its grants do not allow.
+    assert_eq!(za["acl_denied"], 0, "{za}");
+    assert_eq!(zb["acl_denied"], 0, "{zb}");
+    let mp = component(&rb, "printer", "MessagePrinter");
+    let hm = component(&ra, "maker", "HelloMaker");
+    for p in ["DataIn", "EventIn", "MessagePrint"] {
+        let c = port(mp, p);
+        assert!(c["received"].as_u64().unwrap() > 0, "{p}: {c}");
+        assert_eq!(c["malformed"], 0, "{p}: {c}");
     }
     assert!(hm["metrics"]["answered"].as_u64().unwrap() > 0, "{hm}");
 }

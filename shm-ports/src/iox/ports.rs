@@ -183,8 +183,17 @@ fn namespace_config(namespace: &str) -> Result<Config, ShmPortsError> {
     let mut config = Config::default();
     config.global.prefix = FileName::new(shm_prefix(namespace).as_bytes())
         .map_err(|e| setup(format!("prefix: {e:?}")))?;
-    let root = root_dir(namespace);
-    std::fs::create_dir_all(&root).map_err(|e| setup(format!("{}: {e}", root.display())))?;
+    let root = root_dir().map_err(|e| setup(e.to_string()))?;
+    // iceoryx2's event sockets are `<root>/<prefix><id up to 39 digits>.event`, and a Unix
+    // socket's path has at most 107 bytes.
+    let longest = root.as_os_str().len() + 1 + shm_prefix(namespace).len() + 39 + 6;
+    if longest > 107 {
+        return Err(setup(format!(
+            "the runtime directory {} is too deep for iceoryx2's sockets (paths of up to {longest} \
+             bytes, at most 107): set XDG_RUNTIME_DIR to a shorter directory",
+            root.display()
+        )));
+    }
     let root_s = format!("{}/", root.display());
     config
         .global
@@ -197,14 +206,44 @@ pub fn shm_prefix(namespace: &str) -> String {
     format!("opros_{namespace}_")
 }
 
-/// The directory of a namespace's iceoryx2 service and node files.
-pub fn root_dir(namespace: &str) -> PathBuf {
-    PathBuf::from(format!("/tmp/iceoryx2/opros-{namespace}"))
+/// The directory of iceoryx2's service and node files (its root path) for every namespace of
+/// the user, each file named with [`shm_prefix`]: `<runtime dir>/iox2`, private to the user
+/// ([`rundir::iceoryx2_root`]; the layout is described in the `opros-rundir` crate). Created if
+/// missing, checked for owner and mode.
+pub fn root_dir() -> Result<PathBuf, rundir::RuntimeDirError> {
+    rundir::iceoryx2_root()
+}
+
+/// Removes the files under `dir` whose name starts with `prefix`, and the node directories
+/// (`nodes/<id>/`) this leaves empty.
+fn remove_prefixed(dir: &std::path::Path, prefix: &str) -> std::io::Result<()> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    let in_nodes = dir.file_name().is_some_and(|n| n == "nodes");
+    for e in entries.flatten() {
+        let path = e.path();
+        if e.file_type()?.is_dir() {
+            remove_prefixed(&path, prefix)?;
+            if in_nodes && std::fs::read_dir(&path)?.next().is_none() {
+                std::fs::remove_dir(&path)?;
+            }
+        } else if e.file_name().to_string_lossy().starts_with(prefix) {
+            std::fs::remove_file(&path)?;
+        }
+    }
+    Ok(())
 }
 
 /// Removes every file of `namespace` (its `/dev/shm` segments and its directory). Only when no
 /// process of the run is alive any more (the supervisor after a run, a test at its end).
 pub fn remove_namespace(namespace: &str) -> std::io::Result<usize> {
+    if namespace.is_empty() || namespace.contains('/') || namespace.starts_with('.') {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("{namespace:?} is not a namespace"),
+        ));
+    }
     let prefix = shm_prefix(namespace);
     let mut n = 0;
     if let Ok(dir) = std::fs::read_dir("/dev/shm") {
@@ -215,10 +254,7 @@ pub fn remove_namespace(namespace: &str) -> std::io::Result<usize> {
             }
         }
     }
-    let root = root_dir(namespace);
-    if root.exists() {
-        std::fs::remove_dir_all(root)?;
-    }
+    remove_prefixed(&rundir::runtime_dir()?.join(rundir::ICEORYX2), &prefix)?;
     Ok(n)
 }
 

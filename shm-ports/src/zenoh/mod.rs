@@ -30,9 +30,11 @@ pub(crate) mod open;
 pub(crate) mod parts;
 pub(crate) mod ports;
 pub(crate) mod publisher;
+pub mod security;
 pub(crate) mod server;
 pub(crate) mod subscriber;
 pub(crate) mod wire;
 
 pub use dispatch::ZenohThreadStats;
 pub use ports::{PeerNode, ZenohPorts, ZenohPortsBuilder, ZenohPortsError, ZenohStats};
+pub use security::{AclDenialLayer, HostGrant, TlsFiles, acl_denials};

@@ -15,6 +15,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 
 use super::dispatch::{self, ZenohThreadStats};
+use super::security::{self, HostGrant, TlsFiles};
 use super::wire::{Keys, Role};
 use crate::common::thread::ServiceThreadConfig;
 use crate::table::{Connection, ConnectionTable, Endpoint, TableError, TableInput};
@@ -89,6 +90,9 @@ pub struct ZenohPortsBuilder {
     query_timeout: Duration,
     peer_wait: Duration,
     congestion: CongestionControl,
+    tls: Option<TlsFiles>,
+    access: Option<(String, Vec<HostGrant>)>,
+    connect_timeout: Option<Duration>,
 }
 
 impl ZenohPortsBuilder {
@@ -166,6 +170,30 @@ impl ZenohPortsBuilder {
         self
     }
 
+    /// TLS with mutual authentication on every link (see [`super::security`]): every endpoint
+    /// must then be `tls/…`; plain TCP is refused. Default: none (plain TCP).
+    pub fn tls(mut self, files: TlsFiles) -> Self {
+        self.tls = Some(files);
+        self
+    }
+
+    /// Access control (see [`super::security`]): this host is `me` (the CN of its
+    /// certificate) among `hosts`; each other host may do only what its nodes' connections
+    /// need, and nothing else gets in or out. Needs [`tls`](Self::tls) (the identities are
+    /// certificate names). Default: none.
+    pub fn access(mut self, me: &str, hosts: Vec<HostGrant>) -> Self {
+        self.access = Some((me.to_string(), hosts));
+        self
+    }
+
+    /// Fail `create` when no connect endpoint answers within `timeout` (default: keep
+    /// retrying in the background, the mesh's way). For tools and tests that must see a
+    /// refused link.
+    pub fn connect_timeout(mut self, timeout: Duration) -> Self {
+        self.connect_timeout = Some(timeout);
+        self
+    }
+
     /// A session error naming this builder's endpoints.
     fn session_err(&self, message: String) -> ZenohPortsError {
         ZenohPortsError::Session {
@@ -175,11 +203,17 @@ impl ZenohPortsBuilder {
         }
     }
 
-    fn session_config(&self) -> Result<zenoh::Config, ZenohPortsError> {
+    fn session_config(&self, table: &ConnectionTable) -> Result<zenoh::Config, ZenohPortsError> {
         let mut c = self.config.clone().unwrap_or_default();
         let list = |eps: &[String]| -> Result<String, ZenohPortsError> {
             let mut items = Vec::new();
             for e in eps {
+                if self.tls.is_some() && !e.starts_with("tls/") {
+                    return Err(ZenohPortsError::Endpoint {
+                        endpoint: e.clone(),
+                        message: "TLS is configured: every endpoint must be tls/…".into(),
+                    });
+                }
                 let parsed: Result<zenoh::config::EndPoint, _> = e.parse();
                 if let Err(err) = parsed {
                     return Err(ZenohPortsError::Endpoint {
@@ -218,7 +252,28 @@ impl ZenohPortsBuilder {
             "transport/link/tx/queue/congestion_control/drop/max_wait_before_drop_fragments",
             "1000000",
         )?;
+        if let Some(files) = &self.tls {
+            set(&mut c, "transport/link/tls", &security::tls_json(files))?;
+            set(&mut c, "transport/link/protocols", "[\"tls\"]")?;
+        }
+        if let Some((me, hosts)) = &self.access {
+            if self.tls.is_none() {
+                return Err(self.session_err(
+                    "access control needs TLS (its identities are certificate names)".into(),
+                ));
+            }
+            let acl = security::acl_json(&Keys::new(self.app_name()), table, me, hosts);
+            set(&mut c, "access_control", &acl)?;
+        }
+        if let Some(t) = self.connect_timeout {
+            set(&mut c, "connect/timeout_ms", &t.as_millis().to_string())?;
+            set(&mut c, "connect/exit_on_failure", "true")?;
+        }
         Ok(c)
+    }
+
+    fn app_name(&self) -> &str {
+        self.application.as_deref().unwrap_or("")
     }
 
     /// Opens the session, checks the table and starts the port service thread.
@@ -228,8 +283,8 @@ impl ZenohPortsBuilder {
             .clone()
             .filter(|a| !a.is_empty())
             .ok_or(ZenohPortsError::Application)?;
-        let config = self.session_config()?;
         let table = self.table.clone().check()?;
+        let config = self.session_config(&table)?;
         let session = zenoh::open(config)
             .wait()
             .map_err(|e| self.session_err(e.to_string()))?;
@@ -382,6 +437,9 @@ impl ZenohPorts {
             query_timeout: Duration::from_secs(10),
             peer_wait: Duration::from_secs(2),
             congestion: CongestionControl::Drop,
+            tls: None,
+            access: None,
+            connect_timeout: None,
         }
     }
 

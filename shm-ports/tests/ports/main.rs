@@ -12,6 +12,7 @@
 //! * `routed`: `RoutedPorts` sends each connection to its backend (and, without the `remote`
 //!   feature, refuses one that needs Zenoh).
 //! * `remote`: Zenoh between two network namespaces (root).
+//! * `tls`: TLS with mutual authentication and access control, tried as an attacker would.
 //!
 //! Every test uses its own namespace and removes it at the end; waits are generous and nothing
 //! asserts a duration.
@@ -24,6 +25,8 @@ mod processes;
 #[cfg(feature = "remote")]
 mod remote;
 mod routed;
+#[cfg(feature = "remote")]
+mod tls;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
