@@ -12,7 +12,7 @@
 //! - **Access control** ([`HostGrant`]): Zenoh's ACL with `default_permission: deny`. For each
 //!   other host, one subject (its CN) with one policy: on *ingress* what that host's nodes may
 //!   do, on *egress* what this host's nodes may do, each as the list of key expressions of
-//!   [`rights`]. A peer whose certificate is valid but whose CN is no host of the application
+//!   `rights`. A peer whose certificate is valid but whose CN is no host of the application
 //!   matches no subject: every message of it is dropped.
 //! - **Counting** ([`AclDenials`]): Zenoh reports a denial only as a `trace` event of its ACL
 //!   interceptor; [`AclDenialLayer`] is a `tracing` layer that counts the ingress denials (and
