@@ -3,6 +3,7 @@
 
 mod common;
 pub mod iox;
+pub mod local;
 pub mod mesh;
 pub mod routed;
 pub mod table;
@@ -16,6 +17,7 @@ pub use iox::thread::ServiceThreadStats;
 pub use iox::{
     ShmPorts, ShmPortsBuilder, ShmPortsError, remove_namespace, root_dir, shm_prefix, shm_usage,
 };
+pub use local::{LocalPorts, LocalPortsBuilder};
 pub use mesh::{Mesh, MeshEndpoints, MeshNode};
 pub use routed::{RoutedPorts, RoutedPortsBuilder, RoutedPortsError};
 pub use table::{Connection, ConnectionTable, Endpoint, MAX_QUEUE_SIZE, Route, TableError};

@@ -1,15 +1,21 @@
-//! [`RoutedPorts`]: one `PortProvider` above both backends, which sends each port to iceoryx2
-//! (same host) or Zenoh (other hosts) from the [`Route`] of its connections.
+//! [`RoutedPorts`]: one `PortProvider` above the backends, which sends each port to the
+//! in-process ports (both ends in this process), iceoryx2 (same host) or Zenoh (other hosts)
+//! from the [`Route`] of its connections.
 //!
-//! * An output connected to local and remote inputs publishes on both: the writer loans from
-//!   iceoryx2 (zero-copy to the local inputs), and `send` copies the written bytes to the Zenoh
-//!   publisher before publishing the iceoryx2 sample.
+//! * An output connected to inputs over several backends publishes on each: the writer loans
+//!   from the first of in-process, iceoryx2, Zenoh that it uses (zero-copy to those inputs), and
+//!   `send` copies the written bytes to the others before publishing the loaned sample.
+//! * An input receives over one backend (below). A [`Route::Local`] connection to an input that
+//!   also receives from another process is carried by iceoryx2 (or Zenoh, by the rule below):
+//!   its policy then orders every source in the one place that sees them all. Such a demoted
+//!   connection is logged at creation. A `Local` connection with an end outside this process
+//!   (the table of another engine) is carried by iceoryx2 too.
 //! * An input receives over one backend, so that its policy (FIFO, LIFO, LAST) orders all its
 //!   sources in one place: when any of its connections is remote, every connection to it is
 //!   carried by Zenoh (the local outputs then also publish on Zenoh for it). Such a promoted
 //!   connection is logged at creation.
-//! * A provided port with local and remote callers serves both: requests are taken from either
-//!   backend in turn and answered on the one they came from.
+//! * A provided port with callers over several backends serves them all: requests are taken from
+//!   each backend in turn and answered on the one they came from.
 //! * A required port has exactly one provider, and so one backend.
 //! * Ports without connections go to iceoryx2.
 //!
@@ -17,7 +23,7 @@
 //! some connection with an end in this process is remote. Built without the `remote` feature,
 //! such a connection is refused at creation ([`RoutedPortsError::RemoteDisabled`]).
 //!
-//! The combined ports (`BothPublisher`, `BothServer`) know neither backend: they join two `Raw*`
+//! The combined ports (`MultiPublisher`, `MultiServer`) know no backend: they join `Raw*`
 //! ports.
 
 use std::collections::BTreeSet;
@@ -31,6 +37,7 @@ use rt_executor::port::{
 
 use crate::common::{Payload, counters, open_err, resolve};
 use crate::iox::{ShmPorts, ShmPortsBuilder, ShmPortsError};
+use crate::local::{LocalPorts, LocalPortsBuilder};
 use crate::table::{Connection, ConnectionTable, Endpoint, Route, TableError};
 #[cfg(feature = "remote")]
 use crate::zenoh::{ZenohPorts, ZenohPortsBuilder, ZenohPortsError};
@@ -62,6 +69,7 @@ pub enum RoutedPortsError {
 #[derive(Debug, Clone)]
 pub struct RoutedPortsBuilder {
     shm: ShmPortsBuilder,
+    local_ports: LocalPortsBuilder,
     #[cfg(feature = "remote")]
     zenoh: ZenohPortsBuilder,
     connections: Vec<Connection>,
@@ -72,6 +80,12 @@ impl RoutedPortsBuilder {
     /// The shared-memory backend (namespace, service thread...), without connections.
     pub fn shm(mut self, b: ShmPortsBuilder) -> Self {
         self.shm = b;
+        self
+    }
+
+    /// The in-process backend (how its calls wait), without connections.
+    pub fn local(mut self, b: LocalPortsBuilder) -> Self {
+        self.local_ports = b;
         self
     }
 
@@ -102,6 +116,7 @@ impl RoutedPortsBuilder {
         {
             self.zenoh = self.zenoh.declarations(component, decls.clone());
         }
+        self.local_ports = self.local_ports.declarations(component, decls.clone());
         self.shm = self.shm.declarations(component, decls);
         self
     }
@@ -111,6 +126,12 @@ impl RoutedPortsBuilder {
         // Validate the whole table once (kinds, one provider per required port...).
         ConnectionTable::new(self.connections.clone(), Default::default())?;
         let split = Split::of(self.connections, self.local.as_ref());
+        for p in &split.demoted {
+            tracing::info!(
+                "connection {p} is carried by iceoryx2: its input also receives from another \
+                 process, and an input receives over one backend"
+            );
+        }
         for p in &split.promoted {
             tracing::warn!(
                 "connection {p} is carried by Zenoh: its input also receives from another host, \
@@ -119,6 +140,13 @@ impl RoutedPortsBuilder {
         }
         let on_shm = ends(&split.shm);
         let on_zenoh = ends(&split.zenoh);
+        let on_local = ends(&split.local);
+        let local = Arc::new(
+            self.local_ports
+                .connections(split.local)
+                .create()
+                .map_err(RoutedPortsError::Table)?,
+        );
         #[cfg(feature = "remote")]
         let zenoh = if split.zenoh.is_empty() {
             None
@@ -134,10 +162,12 @@ impl RoutedPortsBuilder {
         let shm = Arc::new(self.shm.connections(split.shm).create()?);
         Ok(RoutedPorts {
             shm,
+            local,
             #[cfg(feature = "remote")]
             zenoh,
             on_shm,
             on_zenoh,
+            on_local,
         })
     }
 }
@@ -145,6 +175,10 @@ impl RoutedPortsBuilder {
 /// The connections each backend carries here.
 struct Split {
     shm: Vec<Connection>,
+    /// Both ends here, carried in-process.
+    local: Vec<Connection>,
+    /// `from -> to` of the `Local` connections carried by iceoryx2.
+    demoted: Vec<String>,
     /// With an end here, carried by Zenoh (as given, or promoted).
     zenoh: Vec<Connection>,
     /// `from -> to` of the local connections promoted to Zenoh.
@@ -164,19 +198,40 @@ impl Split {
             .map(|c| c.to.clone())
             .collect();
         let here = |e: &Endpoint| local.is_none_or(|l| l.contains(&e.component));
+        // Inputs that receive from another process over iceoryx2: their `Local` connections
+        // join them there.
+        let shm_inputs: BTreeSet<Endpoint> = connections
+            .iter()
+            .filter(|c| {
+                c.kind != PortKind::Service
+                    && (c.route == Route::Shm
+                        || (c.route == Route::Local && !(here(&c.from) && here(&c.to))))
+            })
+            .map(|c| c.to.clone())
+            .collect();
         let mut s = Split {
             shm: Vec::new(),
+            local: Vec::new(),
+            demoted: Vec::new(),
             zenoh: Vec::new(),
             promoted: Vec::new(),
             given: Vec::new(),
         };
         for c in connections {
             let local = here(&c.from) || here(&c.to);
+            let both_here = here(&c.from) && here(&c.to);
             let over = if c.kind != PortKind::Service && remote_inputs.contains(&c.to) {
-                if c.route == Route::Shm && local {
+                if c.route != Route::Zenoh && local {
                     s.promoted.push(format!("{} -> {}", c.from, c.to));
                 }
                 Route::Zenoh
+            } else if c.route == Route::Local
+                && (!both_here || (c.kind != PortKind::Service && shm_inputs.contains(&c.to)))
+            {
+                if both_here {
+                    s.demoted.push(format!("{} -> {}", c.from, c.to));
+                }
+                Route::Shm
             } else {
                 c.route
             };
@@ -188,7 +243,8 @@ impl Split {
                     s.zenoh.push(c.over(Route::Zenoh));
                 }
                 Route::Zenoh => {}
-                Route::Shm => s.shm.push(c),
+                Route::Local => s.local.push(c),
+                _ => s.shm.push(c.over(Route::Shm)),
             }
         }
         s
@@ -214,10 +270,12 @@ fn ends(conns: &[Connection]) -> BTreeSet<Endpoint> {
 /// Ports over iceoryx2 and Zenoh behind one [`PortProvider`], routed per connection.
 pub struct RoutedPorts {
     shm: Arc<ShmPorts>,
+    local: Arc<LocalPorts>,
     #[cfg(feature = "remote")]
     zenoh: Option<Arc<ZenohPorts>>,
     on_shm: BTreeSet<Endpoint>,
     on_zenoh: BTreeSet<Endpoint>,
+    on_local: BTreeSet<Endpoint>,
 }
 
 impl std::fmt::Debug for RoutedPorts {
@@ -239,6 +297,7 @@ impl RoutedPorts {
             shm: ShmPorts::builder(),
             #[cfg(feature = "remote")]
             zenoh: ZenohPorts::builder(),
+            local_ports: LocalPorts::builder(),
             connections: Vec::new(),
             local: None,
         }
@@ -249,14 +308,20 @@ impl RoutedPorts {
         &self.shm
     }
 
+    /// The in-process backend.
+    pub fn local(&self) -> &LocalPorts {
+        &self.local
+    }
+
     /// The Zenoh backend, if some connection is remote.
     #[cfg(feature = "remote")]
     pub fn zenoh(&self) -> Option<&ZenohPorts> {
         self.zenoh.as_deref()
     }
 
-    /// Stops both port service threads.
+    /// Stops the port service threads and the in-process wakes.
     pub fn stop(&self) {
+        self.local.stop();
         self.shm.stop();
         #[cfg(feature = "remote")]
         if let Some(z) = &self.zenoh {
@@ -276,11 +341,39 @@ impl RoutedPorts {
         }
     }
 
-    /// Where a port goes: (over iceoryx2, over Zenoh).
-    fn route(&self, me: &Endpoint) -> (bool, bool) {
+    /// Where a port goes: (in-process, over iceoryx2, over Zenoh). A port of no connection
+    /// goes to iceoryx2.
+    fn route(&self, me: &Endpoint) -> (bool, bool, bool) {
         let z = self.remote().is_some() && self.on_zenoh.contains(me);
-        let s = self.on_shm.contains(me) || !z;
-        (s, z)
+        let l = self.on_local.contains(me);
+        let s = self.on_shm.contains(me) || !(z || l);
+        (l, s, z)
+    }
+
+    /// The backends of `me`, in loan order: in-process, iceoryx2, Zenoh.
+    fn backends(&self, me: &Endpoint) -> Result<Vec<&dyn PortProvider>, PortOpenError> {
+        let (l, s, z) = self.route(me);
+        let mut v: Vec<&dyn PortProvider> = Vec::with_capacity(3);
+        if l {
+            v.push(self.local.as_ref());
+        }
+        if s {
+            v.push(self.shm.as_ref());
+        }
+        if z {
+            v.push(self.remote_or_err(me)?);
+        }
+        Ok(v)
+    }
+
+    /// The one backend an input or a required port receives over: Zenoh, else in-process,
+    /// else iceoryx2.
+    fn receiver(&self, me: &Endpoint) -> Result<&dyn PortProvider, PortOpenError> {
+        match self.route(me) {
+            (_, _, true) => self.remote_or_err(me),
+            (true, _, _) => Ok(self.local.as_ref()),
+            _ => Ok(self.shm.as_ref()),
+        }
     }
 
     fn remote_or_err(&self, me: &Endpoint) -> Result<&dyn PortProvider, PortOpenError> {
@@ -295,20 +388,20 @@ impl PortProvider for RoutedPorts {
         decl: &PortDecl,
     ) -> Result<Box<dyn RawPublisher>, PortOpenError> {
         let me = Endpoint::new(component, &decl.name);
-        match self.route(&me) {
-            (true, false) => self.shm.open_publisher(component, decl),
-            (false, _) => self.remote_or_err(&me)?.open_publisher(component, decl),
-            (true, true) => {
-                let local = self.shm.open_publisher(component, decl)?;
-                let remote = self.remote_or_err(&me)?.open_publisher(component, decl)?;
-                Ok(Box::new(BothPublisher {
-                    local,
-                    remote,
-                    payload: Payload::of(decl),
-                    counters: counters(),
-                }))
-            }
+        let mut ports = Vec::with_capacity(3);
+        for b in self.backends(&me)? {
+            ports.push(b.open_publisher(component, decl)?);
         }
+        if ports.len() == 1 {
+            return Ok(ports.remove(0));
+        }
+        let first = ports.remove(0);
+        Ok(Box::new(MultiPublisher {
+            first,
+            others: ports,
+            payload: Payload::of(decl),
+            counters: counters(),
+        }))
     }
 
     fn open_subscriber(
@@ -318,12 +411,7 @@ impl PortProvider for RoutedPorts {
         wake: Option<Wake>,
     ) -> Result<Box<dyn RawSubscriber>, PortOpenError> {
         let me = Endpoint::new(component, &decl.name);
-        match self.route(&me) {
-            (_, true) => self
-                .remote_or_err(&me)?
-                .open_subscriber(component, decl, wake),
-            _ => self.shm.open_subscriber(component, decl, wake),
-        }
+        self.receiver(&me)?.open_subscriber(component, decl, wake)
     }
 
     fn open_server(
@@ -333,21 +421,18 @@ impl PortProvider for RoutedPorts {
         wake: Wake,
     ) -> Result<Box<dyn RawServer>, PortOpenError> {
         let me = Endpoint::new(component, &decl.name);
-        match self.route(&me) {
-            (true, false) => self.shm.open_server(component, decl, wake),
-            (false, _) => self.remote_or_err(&me)?.open_server(component, decl, wake),
-            (true, true) => {
-                let local = self.shm.open_server(component, decl, wake.clone())?;
-                let remote = self
-                    .remote_or_err(&me)?
-                    .open_server(component, decl, wake)?;
-                Ok(Box::new(BothServer {
-                    servers: [local, remote],
-                    turn: 0,
-                    counters: counters(),
-                }))
-            }
+        let mut servers = Vec::with_capacity(3);
+        for b in self.backends(&me)? {
+            servers.push(b.open_server(component, decl, wake.clone())?);
         }
+        if servers.len() == 1 {
+            return Ok(servers.remove(0));
+        }
+        Ok(Box::new(MultiServer {
+            servers,
+            turn: 0,
+            counters: counters(),
+        }))
     }
 
     fn open_client(
@@ -359,55 +444,61 @@ impl PortProvider for RoutedPorts {
         if decl.direction != rt_executor::port::PortDirection::Required {
             return Err(resolve::not_required(&me));
         }
-        match self.route(&me) {
-            (_, true) => self.remote_or_err(&me)?.open_client(component, decl),
-            _ => self.shm.open_client(component, decl),
-        }
+        self.receiver(&me)?.open_client(component, decl)
     }
 }
 
-/// An output with local and remote inputs: sends on both.
-struct BothPublisher {
-    local: Box<dyn RawPublisher>,
-    remote: Box<dyn RawPublisher>,
+/// An output with inputs over several backends: sends on each.
+struct MultiPublisher {
+    /// The backend the writer loans from.
+    first: Box<dyn RawPublisher>,
+    /// The others, which get a copy.
+    others: Vec<Box<dyn RawPublisher>>,
     payload: Payload,
     counters: Arc<PortCounters>,
 }
 
-impl RawPublisher for BothPublisher {
+impl RawPublisher for MultiPublisher {
     fn loan(&mut self, len: usize) -> Result<RawLoan, PortSendError> {
-        self.local.loan(len).inspect_err(|_| {
+        self.first.loan(len).inspect_err(|_| {
             PortCounters::bump(&self.counters.send_failures);
         })
     }
 
     fn send(&mut self, loan: RawLoan, len: usize) -> Result<(), PortSendError> {
         let bytes = self.payload.bytes_for(len);
-        // Remote first: the local send hands the loaned memory to the readers.
-        let remote = match self.remote.loan(len) {
-            Ok(r) => {
-                let n = bytes.min(r.bytes).min(loan.bytes);
-                // SAFETY: both loans hold at least `n` bytes, are exclusively ours until sent,
-                // and belong to different backends (they do not overlap).
-                unsafe { std::ptr::copy_nonoverlapping(loan.ptr.as_ptr(), r.ptr.as_ptr(), n) };
-                self.remote.send(r, len)
+        // The copies first: sending the loan hands its memory to the readers.
+        let mut others: Result<(), PortSendError> = Ok(());
+        let mut any = false;
+        for p in &mut self.others {
+            let r = match p.loan(len) {
+                Ok(r) => {
+                    let n = bytes.min(r.bytes).min(loan.bytes);
+                    // SAFETY: both loans hold at least `n` bytes, are exclusively ours until
+                    // sent, and belong to different backends (they do not overlap).
+                    unsafe { std::ptr::copy_nonoverlapping(loan.ptr.as_ptr(), r.ptr.as_ptr(), n) };
+                    p.send(r, len)
+                }
+                Err(e) => Err(e),
+            };
+            any |= r.is_ok();
+            if r.is_err() {
+                others = others.and(r);
             }
-            Err(e) => Err(e),
-        };
-        let local = self.local.send(loan, len);
-        match (&local, &remote) {
-            (Ok(()), Ok(())) => PortCounters::bump(&self.counters.sent),
-            (Ok(()), Err(_)) | (Err(_), Ok(())) => {
-                PortCounters::bump(&self.counters.sent);
-                PortCounters::bump(&self.counters.send_failures);
-            }
-            _ => PortCounters::bump(&self.counters.send_failures),
         }
-        local.and(remote)
+        let first = self.first.send(loan, len);
+        let ok = first.is_ok() || any;
+        if ok {
+            PortCounters::bump(&self.counters.sent);
+        }
+        if first.is_err() || others.is_err() {
+            PortCounters::bump(&self.counters.send_failures);
+        }
+        first.and(others)
     }
 
     fn discard(&mut self, loan: RawLoan) {
-        self.local.discard(loan);
+        self.first.discard(loan);
     }
 
     fn counters(&self) -> &Arc<PortCounters> {
@@ -415,27 +506,35 @@ impl RawPublisher for BothPublisher {
     }
 }
 
-/// The bit of a request handle that says it came from the remote backend.
-const REMOTE: u64 = 1 << 63;
+/// The bits of a request handle that say which backend it came from.
+const BACKEND_SHIFT: u32 = 62;
+const BACKEND_MASK: u64 = 0b11 << BACKEND_SHIFT;
 
-/// A provided port with local and remote callers: serves both, in turn.
-struct BothServer {
-    servers: [Box<dyn RawServer>; 2],
+/// A provided port with callers over several backends: serves each, in turn.
+struct MultiServer {
+    servers: Vec<Box<dyn RawServer>>,
     turn: usize,
     counters: Arc<PortCounters>,
 }
 
-impl RawServer for BothServer {
+impl MultiServer {
+    fn split(mut request: RawRequest) -> (usize, RawRequest) {
+        let i = ((request.handle & BACKEND_MASK) >> BACKEND_SHIFT) as usize;
+        request.handle &= !BACKEND_MASK;
+        (i, request)
+    }
+}
+
+impl RawServer for MultiServer {
     fn receive(&mut self) -> Result<Option<RawRequest>, PortReceiveError> {
         let mut err = None;
-        for k in 0..2 {
-            let i = (self.turn + k) % 2;
+        let n = self.servers.len();
+        for k in 0..n {
+            let i = (self.turn + k) % n;
             match self.servers[i].receive() {
                 Ok(Some(mut r)) => {
-                    self.turn = (i + 1) % 2;
-                    if i == 1 {
-                        r.handle |= REMOTE;
-                    }
+                    self.turn = (i + 1) % n;
+                    r.handle |= (i as u64) << BACKEND_SHIFT;
                     PortCounters::bump(&self.counters.received);
                     return Ok(Some(r));
                 }
@@ -449,10 +548,12 @@ impl RawServer for BothServer {
         }
     }
 
-    fn respond(&mut self, mut request: RawRequest, response: &[u8]) -> Result<(), PortSendError> {
-        let i = usize::from(request.handle & REMOTE != 0);
-        request.handle &= !REMOTE;
-        let r = self.servers[i].respond(request, response);
+    fn respond(&mut self, request: RawRequest, response: &[u8]) -> Result<(), PortSendError> {
+        let (i, request) = Self::split(request);
+        let Some(s) = self.servers.get_mut(i) else {
+            return Err(PortSendError::TransportFailure);
+        };
+        let r = s.respond(request, response);
         match r {
             Ok(()) => PortCounters::bump(&self.counters.sent),
             Err(_) => PortCounters::bump(&self.counters.send_failures),
@@ -460,10 +561,11 @@ impl RawServer for BothServer {
         r
     }
 
-    fn reject(&mut self, mut request: RawRequest) {
-        let i = usize::from(request.handle & REMOTE != 0);
-        request.handle &= !REMOTE;
-        self.servers[i].reject(request);
+    fn reject(&mut self, request: RawRequest) {
+        let (i, request) = Self::split(request);
+        if let Some(s) = self.servers.get_mut(i) {
+            s.reject(request);
+        }
     }
 
     fn counters(&self) -> &Arc<PortCounters> {

@@ -42,6 +42,8 @@ pub enum Route {
     Shm,
     /// Zenoh: the ends may be on different hosts (needs the `remote` feature).
     Zenoh,
+    /// In-process: both ends are components of one engine process ([`crate::LocalPorts`]).
+    Local,
 }
 
 impl std::fmt::Display for Route {
@@ -49,6 +51,7 @@ impl std::fmt::Display for Route {
         f.write_str(match self {
             Route::Shm => "shm",
             Route::Zenoh => "zenoh",
+            Route::Local => "local",
         })
     }
 }

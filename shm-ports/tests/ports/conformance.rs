@@ -7,7 +7,7 @@ use rt_executor::port::{
     InputPolicy, PortCountersSnapshot, PortDirection, PortKind, PortOpenError, PortPayload,
     PortProvider, RawSubscriber, Wake,
 };
-use shm_ports::{Connection, ShmPorts};
+use shm_ports::{Connection, LocalPorts, ShmPorts};
 use test_kit::port_peer::calc::AddReq;
 use test_kit::port_peer::{REPLY_WAIT, WakeCounter};
 
@@ -44,6 +44,30 @@ impl Backend for Iceoryx {
                 .create()
                 .expect("ports"),
         )
+    }
+}
+
+/// The in-process ports: one provider per namespace (both "processes" are this one).
+pub(crate) struct Local;
+
+impl Backend for Local {
+    type P = LocalPorts;
+
+    fn provider(ns: &str, connections: &[Connection]) -> Arc<LocalPorts> {
+        static PORTS: std::sync::Mutex<Vec<(String, Arc<LocalPorts>)>> =
+            std::sync::Mutex::new(Vec::new());
+        let mut g = PORTS.lock().unwrap();
+        if let Some((_, p)) = g.iter().find(|(n, _)| n == ns) {
+            return p.clone();
+        }
+        let p = Arc::new(
+            LocalPorts::builder()
+                .connections(connections.iter().cloned())
+                .create()
+                .expect("local ports"),
+        );
+        g.push((ns.to_string(), p.clone()));
+        p
     }
 }
 
@@ -373,4 +397,24 @@ fn conformance_iceoryx_type_mismatch() {
 #[test]
 fn conformance_iceoryx_services() {
     conformance_service_round_trip::<Iceoryx>();
+}
+
+#[test]
+fn conformance_local_policies() {
+    conformance_fifo_lifo_last::<Local>();
+}
+
+#[test]
+fn conformance_local_events() {
+    conformance_event_wakes::<Local>();
+}
+
+#[test]
+fn conformance_local_type_mismatch() {
+    conformance_type_mismatch::<Local>();
+}
+
+#[test]
+fn conformance_local_services() {
+    conformance_service_round_trip::<Local>();
 }

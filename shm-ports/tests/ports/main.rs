@@ -21,6 +21,7 @@ mod components;
 mod conformance;
 mod hot_path;
 mod in_process;
+mod local;
 mod processes;
 #[cfg(feature = "remote")]
 mod remote;
