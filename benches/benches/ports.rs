@@ -1,6 +1,8 @@
 //! Port layer (shm-ports over iceoryx2) beside raw iceoryx2 doing the same, in the same run and
 //! the same setup: one process, two nodes (the writer's and the reader's), busy polling.
-//! Raw iceoryx2 uses the port layer's own service type (`shm_ports::iox::PooledIpc`).
+//! Raw iceoryx2 uses the port layer's own service type (`shm_ports::iox::PooledIpc`). Beside
+//! them, `local`: the in-process ports (`LocalPorts`) that carry a connection between two
+//! components of one engine.
 //!
 //! * `u64`: loan, write, send, receive, read, release one `u64`.
 //! * `4MiB`: loan a 4 MiB slice, write its first and last word, send, receive, read both words,
@@ -22,7 +24,7 @@ use rt_executor::port::{
     ServiceDecl, ServiceMethod, Wake, WakeTarget,
 };
 use shm_ports::iox::PooledIpc;
-use shm_ports::{Connection, ShmPorts, remove_namespace};
+use shm_ports::{Connection, LocalPorts, ShmPorts, remove_namespace};
 
 const BIG: usize = 4 << 20;
 
@@ -89,10 +91,15 @@ fn ports(c: &mut Criterion) {
         )
     };
     let (tw, tr) = (make(), make());
+    let local = LocalPorts::builder()
+        .connections(conns.iter().cloned())
+        .call_wait(shm_ports::CallWait::Spin)
+        .create()
+        .expect("local ports");
     let config = raw_config("ps");
     let (nw, nr) = (raw_node(&config), raw_node(&config));
-    pubsub(c, &tw, &tr, &nw, &nr);
-    call(c, &tw, &tr, &nw, &nr);
+    pubsub(c, [&tw, &tr], &local, &nw, &nr);
+    call(c, [&tw, &tr], &local, &nw, &nr);
     drop((tw, tr));
     let _ = remove_namespace(&ns);
 }
@@ -100,12 +107,29 @@ fn ports(c: &mut Criterion) {
 /// Group `pubsub`: one `u64` and 4 MiB, loaned, sent, received, read and released.
 fn pubsub(
     c: &mut Criterion,
-    tw: &ShmPorts,
-    tr: &ShmPorts,
+    [tw, tr]: [&ShmPorts; 2],
+    local: &LocalPorts,
     nw: &Node<PooledIpc>,
     nr: &Node<PooledIpc>,
 ) {
     let u64t = <u64 as PortPayload>::payload_type();
+    let bytes = <[u8] as PortPayload>::payload_type();
+    let mut l_small = local
+        .open_publisher("w", &decl("small", PortDirection::Output, u64t.clone(), 1))
+        .unwrap();
+    let mut l_small_in = local
+        .open_subscriber(
+            "r",
+            &decl("small", PortDirection::Input, u64t.clone(), 1),
+            None,
+        )
+        .unwrap();
+    let mut l_big = local
+        .open_publisher("w", &decl("big", PortDirection::Output, bytes.clone(), BIG))
+        .unwrap();
+    let mut l_big_in = local
+        .open_subscriber("r", &decl("big", PortDirection::Input, bytes, BIG), None)
+        .unwrap();
     let bytes = <[u8] as PortPayload>::payload_type();
     let mut small = tw
         .open_publisher("w", &decl("small", PortDirection::Output, u64t.clone(), 1))
@@ -165,6 +189,19 @@ fn pubsub(
             small_in.release(s);
         })
     });
+    g.bench_function("u64/local", |b| {
+        b.iter(|| {
+            i += 1;
+            let loan = l_small.loan(1).unwrap();
+            // SAFETY: 8 writable bytes, aligned.
+            unsafe { loan.ptr.cast::<u64>().as_ptr().write(i) };
+            l_small.send(loan, 1).unwrap();
+            let s = l_small_in.receive().unwrap().unwrap();
+            // SAFETY: 8 readable bytes.
+            black_box(unsafe { s.ptr.cast::<u64>().as_ptr().read() });
+            l_small_in.release(s);
+        })
+    });
     g.bench_function("u64/raw-iceoryx2", |b| {
         b.iter(|| {
             i += 1;
@@ -199,6 +236,29 @@ fn pubsub(
             big_in.release(s);
         })
     });
+    g.bench_function("4MiB/local", |b| {
+        b.iter(|| {
+            i += 1;
+            let loan = l_big.loan(BIG).unwrap();
+            // SAFETY: BIG writable bytes.
+            unsafe {
+                loan.ptr.cast::<u64>().as_ptr().write(i);
+                loan.ptr
+                    .as_ptr()
+                    .add(BIG - 8)
+                    .cast::<u64>()
+                    .write_unaligned(i);
+            }
+            l_big.send(loan, BIG).unwrap();
+            let s = l_big_in.receive().unwrap().unwrap();
+            // SAFETY: BIG readable bytes.
+            unsafe {
+                black_box(s.ptr.cast::<u64>().as_ptr().read());
+                black_box(s.ptr.as_ptr().add(BIG - 8).cast::<u64>().read_unaligned());
+            }
+            l_big_in.release(s);
+        })
+    });
     g.bench_function("4MiB/raw-iceoryx2", |b| {
         b.iter(|| {
             i += 1;
@@ -216,13 +276,14 @@ fn pubsub(
     g.finish();
 
     drop((small, small_in, big, big_in));
+    drop((l_small, l_small_in, l_big, l_big_in));
 }
 
 /// Group `call`: a service call round trip.
 fn call(
     c: &mut Criterion,
-    tw: &ShmPorts,
-    tr: &ShmPorts,
+    [tw, tr]: [&ShmPorts; 2],
+    local: &LocalPorts,
     nw: &Node<PooledIpc>,
     nr: &Node<PooledIpc>,
 ) {
@@ -236,6 +297,12 @@ fn call(
         .open_server("w", &calc(PortDirection::Provided), Wake(Arc::new(NoWake)))
         .unwrap();
     let mut client = tr.open_client("r", &calc(PortDirection::Required)).unwrap();
+    let mut l_server = local
+        .open_server("w", &calc(PortDirection::Provided), Wake(Arc::new(NoWake)))
+        .unwrap();
+    let mut l_client = local
+        .open_client("r", &calc(PortDirection::Required))
+        .unwrap();
     let rr_w = nw
         .service_builder(&"b/calc".try_into().unwrap())
         .request_response::<u64, u64>()
@@ -271,6 +338,26 @@ fn call(
             black_box(out);
         })
     });
+    g.bench_function("round-trip/local", |b| {
+        b.iter(|| {
+            i += 1;
+            let loan = l_client.loan_request(0, 1).unwrap();
+            // SAFETY: 8 writable bytes.
+            unsafe { loan.ptr.cast::<u64>().as_ptr().write(i) };
+            let id = l_client.send_request(loan, 1).unwrap();
+            let req = l_server.receive().unwrap().unwrap();
+            // SAFETY: 8 readable bytes.
+            let v = unsafe { req.ptr.cast::<u64>().as_ptr().read() };
+            l_server.respond(req, &(v + 1).to_ne_bytes()).unwrap();
+            let mut out = [0u8; 8];
+            loop {
+                if l_client.poll_response(id, &mut out).unwrap().is_some() {
+                    break;
+                }
+            }
+            black_box(out);
+        })
+    });
     g.bench_function("round-trip/raw-iceoryx2", |b| {
         b.iter(|| {
             i += 1;
@@ -288,7 +375,7 @@ fn call(
         })
     });
     g.finish();
-    drop((server, client));
+    drop((server, client, l_server, l_client));
 }
 
 criterion_group!(benches, ports);

@@ -4,8 +4,8 @@
 use rt_executor::port::PortKind;
 
 /// The ports' connection table from the plan (every connection of the application, so that
-/// every engine sees the same table), each on the route the plan chose for it (shared memory
-/// on one host, Zenoh between hosts or when the profile asks for it).
+/// every engine sees the same table), each on the route the plan chose for it (in-process on one
+/// node, shared memory on one host, Zenoh between hosts or when the profile asks for it).
 pub fn connections(plan: &profiles::Plan) -> Vec<shm_ports::Connection> {
     plan.connections
         .iter()
@@ -19,6 +19,7 @@ pub fn connections(plan: &profiles::Plan) -> Vec<shm_ports::Connection> {
             };
             let conn = match c.route {
                 profiles::Route::Zenoh => conn.over(shm_ports::Route::Zenoh),
+                profiles::Route::Local => conn.over(shm_ports::Route::Local),
                 profiles::Route::Shm => conn,
             };
             match c.queue {

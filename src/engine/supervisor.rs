@@ -815,6 +815,9 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
         d.plan.components.len(),
         d.plan.nodes.len()
     );
+    for c in &d.plan.connections {
+        eprintln!("opros: route {}: {} -> {}", c.route, c.source, c.target);
+    }
     for r in &d.remote {
         eprintln!(
             "opros: node {} runs on host {} (started by the supervisor there)",

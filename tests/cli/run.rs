@@ -267,3 +267,83 @@ fn the_robot_demo_stops_at_the_wall_through_the_bumper_safety() {
         "commands after the stop are refused"
     );
 }
+
+/// The helloworld with both components on node `maker` (one engine), in `dir`.
+fn hello_on_one_node(dir: &Path) -> std::path::PathBuf {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/examples/hello");
+    for f in ["HelloMaker.xml", "MessagePrint.xml", "MessagePrinter.xml"] {
+        std::fs::copy(src.join(f), dir.join(f)).unwrap();
+    }
+    let app = std::fs::read_to_string(src.join("hello.xml")).unwrap();
+    let printer_node =
+        "<node id=\"printer\" restart=\"on-failure\" max_restarts=\"3\" backoff_ms=\"200\"/>";
+    assert!(
+        app.contains(printer_node) && app.contains("<node_id>printer</node_id>"),
+        "the sample's nodes changed"
+    );
+    let app = app
+        .replacen(printer_node, "", 1)
+        .replace("<node_id>printer</node_id>", "<node_id>maker</node_id>");
+    let path = dir.join("hello-one-node.xml");
+    std::fs::write(&path, app).unwrap();
+    path
+}
+
+#[test]
+fn two_components_of_one_node_connect_in_process_and_every_port_kind_delivers() {
+    let dir = tempfile::tempdir().unwrap();
+    let app = hello_on_one_node(dir.path());
+    let report = dir.path().join("r.json");
+    let out = opros()
+        .arg("run")
+        .arg(&app)
+        .args(["--for", "3s", "--report"])
+        .arg(&report)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    for (a, b) in [
+        ("HelloMaker.DataOut", "MessagePrinter.DataIn"),
+        ("HelloMaker.EventOut", "MessagePrinter.EventIn"),
+        ("HelloMaker.MessagePrint", "MessagePrinter.MessagePrint"),
+    ] {
+        let line = format!("opros: route local: {a} -> {b}");
+        assert!(stderr.contains(&line), "no '{line}' in\n{stderr}");
+    }
+    for kind in ["data   ", "event  ", "service"] {
+        assert!(
+            stdout.contains(&format!("[maker] MessagePrinter: {kind} Hello World")),
+            "no {kind} message in\n{stdout}"
+        );
+    }
+    let r = read_report(&report);
+    let maker = node(&r, "maker");
+    let hm = component(maker, "HelloMaker");
+    let mp = component(maker, "MessagePrinter");
+    let made = hm["counters"]["executions"].as_u64().unwrap();
+    assert!(made >= 10, "HelloMaker ran {made} times in 3 s at 200 ms");
+    let port = |c: &serde_json::Value, name: &str| {
+        c["ports"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap_or_else(|| panic!("no port {name} in {c}"))["counters"]
+            .clone()
+    };
+    // The same counters as over iceoryx2: every message made was sent and received (the last
+    // one may meet a receiver that is stopping).
+    let within = |n: Option<u64>| n.is_some_and(|n| n <= made && n + 1 >= made);
+    for (out_port, in_port) in [("DataOut", "DataIn"), ("EventOut", "EventIn")] {
+        let (o, i) = (port(hm, out_port), port(mp, in_port));
+        assert!(within(o["sent"].as_u64()), "{out_port} of {made}: {o}");
+        assert!(within(i["received"].as_u64()), "{in_port} of {made}: {i}");
+        assert_eq!(i["dropped"], 0, "{i}");
+        assert_eq!(o["send_failures"], 0, "{o}");
+    }
+    assert!(within(mp["counters"]["events"].as_u64()), "{mp}");
+    assert!(within(mp["counters"]["requests"].as_u64()), "{mp}");
+    assert!(within(port(mp, "MessagePrint")["sent"].as_u64()), "{mp}");
+}

@@ -248,8 +248,9 @@ fn lower_methods(port: &ServicePort, loader: &mut Loader, diags: &mut Diags) -> 
         .collect()
 }
 
-/// One connection with its route: `auto` is shared memory on one host and Zenoh between
-/// hosts; `shm` between hosts is an error.
+/// One connection with its route: `auto` is in-process on one node, shared memory between the
+/// nodes of one host and Zenoh between hosts; `shm` between hosts is an error (`shm` on one node
+/// stays shared memory, as asked).
 fn lower_connection(
     c: &FlatConnection,
     leaves: &[Leaf],
@@ -265,6 +266,7 @@ fn lower_connection(
         _ => true,
     };
     let route = match c.route {
+        RoutePreference::Auto if same_node => Route::Local,
         RoutePreference::Auto if same_host => Route::Shm,
         RoutePreference::Auto | RoutePreference::Zenoh => Route::Zenoh,
         RoutePreference::Shm => {

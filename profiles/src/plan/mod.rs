@@ -216,14 +216,17 @@ pub enum Route {
     Shm,
     /// Zenoh: between hosts, or when the profile asks for it.
     Zenoh,
+    /// In-process: both ends on one node, so in one engine process (`auto` on one node).
+    Local,
 }
 
 impl Route {
-    /// `shm` or `zenoh`.
+    /// `shm`, `zenoh` or `local`.
     pub fn as_str(self) -> &'static str {
         match self {
             Route::Shm => "shm",
             Route::Zenoh => "zenoh",
+            Route::Local => "local",
         }
     }
 }

@@ -182,7 +182,7 @@ fn helloworld_sample_yields_the_expected_plan() {
     assert!(
         plan.connections
             .iter()
-            .all(|c| c.same_node && c.route == Route::Shm)
+            .all(|c| c.same_node && c.route == Route::Local)
     );
     assert_eq!(
         plan.connections[1].queue,

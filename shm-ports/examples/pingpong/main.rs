@@ -14,9 +14,13 @@
 //!   and a `Wake`; raw: a WaitSet on a listener; both notify after publishing);
 //! * `call`: a service call, the provider busy-polls, the caller spins for the response.
 //!
+//! Then the same four cases between two components of one process (`local-*`, through
+//! `LocalPorts`, see `local.rs`), each with its ratio to the raw iceoryx2 case of the run.
+//!
 //! `PP_RAW_FIRST=1` runs raw iceoryx2 first in each pair; `PP_CLEANUP_MS` sets the pong port
 //! service thread's cleanup interval (0: none); `pingpong poll N` is the system-call check
-//! (`strace -f -c`, compare N = 0 with N = 100000).
+//! (`strace -f -c`, compare N = 0 with N = 100000), `pingpong local-poll N` the same for the
+//! in-process ports.
 //!
 //! One-way latency is taken as half the round trip. Needs `CAP_SYS_NICE` (or root) for
 //! `SCHED_FIFO`; without it the run goes on as `SCHED_OTHER` and says so.
@@ -170,6 +174,7 @@ fn port_recv(s: &mut dyn RawSubscriber, big: bool) -> Option<u64> {
     Some(v)
 }
 
+mod local;
 mod ping;
 mod pong;
 
@@ -177,6 +182,10 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("pong") {
         pong::pong(&args[2], &args[3]);
+        return;
+    }
+    if args.get(1).map(String::as_str) == Some("local-poll") {
+        local::local_poll(args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0));
         return;
     }
     if args.get(1).map(String::as_str) == Some("poll") {
@@ -248,6 +257,31 @@ fn main() {
         }
         let (a, b) = (p50[pair[0]], p50[pair[1]]);
         println!("  ratio {} / {} (p50): {:.2}", pair[0], pair[1], a / b);
+    }
+    // Between two components of one process (no raw counterpart: the ratio is against the
+    // raw iceoryx2 case of this run between two processes).
+    for (case, raw) in [
+        ("local-u64", "raw-u64"),
+        ("local-4MiB", "raw-4MiB"),
+        ("local-event", "raw-event"),
+        ("local-call", "raw-call"),
+    ] {
+        if !case.contains(only.as_str()) && !raw.contains(only.as_str()) {
+            continue;
+        }
+        let h = local::run_local(case, n);
+        println!(
+            "{case:<12} {:>10.2} {:>10.2} {:>10.2} {:>10.2}",
+            us(h.value_at_quantile(0.5)),
+            us(h.value_at_quantile(0.99)),
+            us(h.max()),
+            us(h.value_at_quantile(0.5)) / 2.0
+        );
+        let v = h.value_at_quantile(0.5) as f64;
+        if let Some(r) = p50.get(raw) {
+            println!("  ratio {case} / {raw} (p50): {:.3}", v / r);
+        }
+        p50.insert(case, v);
     }
     if let (Some(a), Some(b)) = (p50.get("ports-4MiB"), p50.get("ports-u64")) {
         println!("4 MiB / u64 through the port layer (p50): {:.2}", a / b);

@@ -11,7 +11,7 @@ use shm_ports::ServiceThreadConfig;
 
 use crate::{Line, calc, decl, lines, port_recv, port_send, ports, raw_node, raw_service};
 
-fn measure(n: usize, mut once: impl FnMut(u64)) -> Histogram<u64> {
+pub fn measure(n: usize, mut once: impl FnMut(u64)) -> Histogram<u64> {
     let mut h = Histogram::<u64>::new_with_bounds(1, 1_000_000_000, 3).expect("histogram");
     for i in 0..(n / 10).max(100) {
         once(i as u64);

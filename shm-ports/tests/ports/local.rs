@@ -584,3 +584,56 @@ fn same_engine_on_event_and_on_request_run_on_the_senders_thread() {
         "on_request ran on another thread"
     );
 }
+
+/// Calls counted by `strace -f -c` (its `total` line) for `pingpong local-poll n`.
+fn strace_calls(exe: &std::path::Path, n: u64) -> u64 {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("strace.txt");
+    let status = std::process::Command::new("strace")
+        .args(["-f", "-c", "-e", "trace=all", "-o"])
+        .arg(&out)
+        .arg(exe)
+        .args(["local-poll", &n.to_string()])
+        .stdout(std::process::Stdio::null())
+        .status()
+        .expect("strace");
+    assert!(
+        status.success(),
+        "strace {} local-poll {n}: {status}",
+        exe.display()
+    );
+    let text = std::fs::read_to_string(&out).unwrap();
+    let total = text
+        .lines()
+        .find(|l| l.trim_end().ends_with(" total"))
+        .unwrap_or_else(|| panic!("no total in\n{text}"));
+    total
+        .split_whitespace()
+        .nth(3)
+        .and_then(|f| f.parse().ok())
+        .unwrap_or_else(|| panic!("cannot read the calls of '{total}'"))
+}
+
+#[test]
+fn local_steady_state_makes_no_system_call() {
+    let ci = std::env::var("CI").is_ok_and(|v| v == "true");
+    let has_strace = std::process::Command::new("strace")
+        .arg("-V")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has_strace {
+        assert!(!ci, "strace is missing (scripts/test.sh installs it)");
+        eprintln!("skipped: strace is not installed");
+        return;
+    }
+    let exe = test_kit::port_peer::example("pingpong").unwrap_or_else(|e| panic!("{e}"));
+    let idle = strace_calls(&exe, 0);
+    let busy = strace_calls(&exe, 100_000);
+    // 100,000 rounds of poll, send + receive, an inline event and an inline call: one system
+    // call a round would add 100,000. The difference allows for start-up noise only.
+    eprintln!("system calls: {idle} for 0 rounds, {busy} for 100,000 rounds");
+    assert!(
+        busy < idle + 100,
+        "the in-process steady state made system calls: {idle} for 0 rounds, {busy} for 100,000"
+    );
+}
