@@ -220,3 +220,119 @@ fn without_the_remote_feature_a_zenoh_connection_is_refused_at_creation() {
         .create()
         .expect("b has no remote connection");
 }
+
+/// Two processes of one host: `a` and `b` in one (`p1`), `x` in the other (`p2`).
+/// * `a.out` has a same-process input (`b.in`, `local`) and another process's (`x.in`,
+///   iceoryx2): it publishes on both, and each input receives every sample once.
+/// * `b.mix` receives from `a.o2` (`local`) and from `x.o` (iceoryx2): it stays on iceoryx2, and
+///   receives both.
+/// * `a.calc` has a same-process caller (`b.calc`, `local`) and another process's (`x.calc`): it
+///   serves both.
+#[test]
+fn routed_ports_carry_same_process_connections_in_process() {
+    use rt_executor::port::{InputPolicy, PortDirection, PortProvider, Wake};
+    use shm_ports::{Connection, Route, RoutedPorts};
+    use test_kit::port_peer::WakeCounter;
+    use test_kit::port_peer::calc::AddReq;
+
+    use crate::{Ns, calc, in_u64, out_u64, recv_all, send_u64};
+
+    let ns = Ns::new("routed-local");
+    let fifo = InputPolicy::Fifo { size: 8 };
+    let conns = vec![
+        Connection::data(("a", "out"), ("b", "in"))
+            .over(Route::Local)
+            .with_queue(fifo),
+        Connection::data(("a", "out"), ("x", "in")).with_queue(fifo),
+        Connection::data(("a", "o2"), ("b", "mix"))
+            .over(Route::Local)
+            .with_queue(fifo),
+        Connection::data(("x", "o"), ("b", "mix")).with_queue(fifo),
+        Connection::service(("b", "calc"), ("a", "calc")).over(Route::Local),
+        Connection::service(("x", "calc"), ("a", "calc")),
+    ];
+    let make = |here: &[&str]| {
+        RoutedPorts::builder()
+            .shm(shm_ports::ShmPorts::builder().namespace(&ns.0))
+            .connections(conns.clone())
+            .local_components(here.iter().copied())
+            .create()
+            .unwrap()
+    };
+    let (p1, p2) = (make(&["a", "b"]), make(&["x"]));
+    // Only the two same-process connections that no other process shares an input with.
+    let local: Vec<String> = p1
+        .local()
+        .table()
+        .connections()
+        .iter()
+        .map(|c| format!("{} -> {}", c.from, c.to))
+        .collect();
+    assert_eq!(local, vec!["a.out -> b.in", "b.calc -> a.calc"]);
+    assert!(p2.local().table().connections().is_empty());
+
+    let mut out = p1.open_publisher("a", &out_u64("out")).unwrap();
+    let mut b_in = p1.open_subscriber("b", &in_u64("in", fifo), None).unwrap();
+    let mut x_in = p2.open_subscriber("x", &in_u64("in", fifo), None).unwrap();
+    let mut o2 = p1.open_publisher("a", &out_u64("o2")).unwrap();
+    let mut xo = p2.open_publisher("x", &out_u64("o")).unwrap();
+    let mut mix = p1.open_subscriber("b", &in_u64("mix", fifo), None).unwrap();
+    for v in 0..5 {
+        send_u64(out.as_mut(), v);
+    }
+    assert_eq!(recv_all(b_in.as_mut()), vec![0, 1, 2, 3, 4]);
+    assert_eq!(recv_all(x_in.as_mut()), vec![0, 1, 2, 3, 4]);
+    assert_eq!(out.counters().snapshot().sent, 5);
+    send_u64(o2.as_mut(), 10);
+    send_u64(xo.as_mut(), 20);
+    send_u64(o2.as_mut(), 11);
+    assert_eq!(recv_all(mix.as_mut()), vec![10, 20, 11]);
+
+    let mut server = p1
+        .open_server(
+            "a",
+            &calc("calc", PortDirection::Provided),
+            Wake(WakeCounter::new()),
+        )
+        .unwrap();
+    let mut local_caller = p1
+        .open_client("b", &calc("calc", PortDirection::Required))
+        .unwrap();
+    let mut other_caller = p2
+        .open_client("x", &calc("calc", PortDirection::Required))
+        .unwrap();
+    let until = std::time::Instant::now() + test_kit::port_peer::REPLY_WAIT;
+    while !other_caller.is_connected() && std::time::Instant::now() < until {
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    let mut calls = Vec::new();
+    for (c, a) in [(&mut local_caller, 1u64), (&mut other_caller, 2u64)] {
+        let loan = c.loan_request(0, 1).unwrap();
+        // SAFETY: room and alignment for an AddReq.
+        unsafe {
+            loan.ptr
+                .cast::<AddReq>()
+                .as_ptr()
+                .write(AddReq { a, b: 100 })
+        };
+        calls.push(c.send_request(loan, 1).unwrap());
+    }
+    let mut served = 0;
+    while served < 2 {
+        assert!(std::time::Instant::now() < until, "the calls never arrived");
+        if let Some(r) = server.receive().unwrap() {
+            // SAFETY: the request holds an AddReq.
+            let v = unsafe { r.ptr.cast::<AddReq>().as_ptr().read() };
+            server.respond(r, &(v.a + v.b).to_ne_bytes()).unwrap();
+            served += 1;
+        } else {
+            std::thread::yield_now();
+        }
+    }
+    let mut buf = [0u8; 8];
+    let wait = test_kit::port_peer::REPLY_WAIT;
+    assert_eq!(local_caller.wait_response(calls[0], &mut buf, wait), Ok(8));
+    assert_eq!(u64::from_ne_bytes(buf), 101);
+    assert_eq!(other_caller.wait_response(calls[1], &mut buf, wait), Ok(8));
+    assert_eq!(u64::from_ne_bytes(buf), 102);
+}
