@@ -8,8 +8,10 @@
 //! * An input receives over one backend (below). A [`Route::Local`] connection to an input that
 //!   also receives from another process is carried by iceoryx2 (or Zenoh, by the rule below):
 //!   its policy then orders every source in the one place that sees them all. Such a demoted
-//!   connection is logged at creation. A `Local` connection with an end outside this process
-//!   (the table of another engine) is carried by iceoryx2 too.
+//!   connection is logged at creation. This is decided on the routes alone, so every process
+//!   puts the same connections on iceoryx2. Another engine's own `Local` connection is left to
+//!   that engine; one with a single end here (a table that does not match this process) goes
+//!   to iceoryx2.
 //! * An input receives over one backend, so that its policy (FIFO, LIFO, LAST) orders all its
 //!   sources in one place: when any of its connections is remote, every connection to it is
 //!   carried by Zenoh (the local outputs then also publish on Zenoh for it). Such a promoted
@@ -199,14 +201,11 @@ impl Split {
             .collect();
         let here = |e: &Endpoint| local.is_none_or(|l| l.contains(&e.component));
         // Inputs that receive from another process over iceoryx2: their `Local` connections
-        // join them there.
+        // join them there. Decided on the routes alone, so that every process puts the same
+        // connections on iceoryx2 (and sizes its services the same).
         let shm_inputs: BTreeSet<Endpoint> = connections
             .iter()
-            .filter(|c| {
-                c.kind != PortKind::Service
-                    && (c.route == Route::Shm
-                        || (c.route == Route::Local && !(here(&c.from) && here(&c.to))))
-            })
+            .filter(|c| c.kind != PortKind::Service && c.route == Route::Shm)
             .map(|c| c.to.clone())
             .collect();
         let mut s = Split {
@@ -226,12 +225,21 @@ impl Split {
                 }
                 Route::Zenoh
             } else if c.route == Route::Local
-                && (!both_here || (c.kind != PortKind::Service && shm_inputs.contains(&c.to)))
+                && c.kind != PortKind::Service
+                && shm_inputs.contains(&c.to)
             {
                 if both_here {
                     s.demoted.push(format!("{} -> {}", c.from, c.to));
                 }
                 Route::Shm
+            } else if c.route == Route::Local && !both_here {
+                // Another engine's own connection (or, with one end here, a plan that does not
+                // match this process: iceoryx2 reaches either end on this host).
+                if local {
+                    Route::Shm
+                } else {
+                    continue;
+                }
             } else {
                 c.route
             };
