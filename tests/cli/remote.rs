@@ -565,3 +565,145 @@ fn the_helloworld_on_two_hosts_over_tls_and_a_host_without_a_certificate_gets_no
     }
     assert!(hm["metrics"]["answered"].as_u64().unwrap() > 0, "{hm}");
 }
+
+/// An attacker on the robot's network with a certificate the application's CA signed, for a
+/// host that is not in the application (`10.77.0.9`, a retired robot's, say), tries what the
+/// maker does: it runs its own copy of the application whose maker connects to the printer's
+/// endpoint and publishes into its data and event inputs and calls its service. The link comes
+/// up (the certificate is valid), but the target grants that identity nothing: no sample, event
+/// or call gets in, and the target's report counts the peer.
+#[test]
+fn a_host_with_a_valid_certificate_but_no_grant_gets_nothing_in() {
+    let net = match net_pair() {
+        Ok(n) => n,
+        Err(e) => {
+            test_kit::prerequisite_missing(
+                "a certified host without a grant",
+                &format!("network namespaces are not available here ({e})"),
+            );
+            return;
+        }
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let app = two_host_hello(dir.path());
+    // The attacker's copy of the application: the same name, components and connections, its
+    // engines in another order (the mesh numbers them by first use): a node of no consequence
+    // first, so that the printer keeps its index (and so its port), then the printer, then the
+    // maker, which as the later node of the pair connects to the printer.
+    let sub = |node: &str, name: &str, reference: &str| {
+        format!(
+            "<subcomponent><node_id>{node}</node_id><name>{name}</name>\
+             <reference>{reference}</reference></subcomponent>"
+        )
+    };
+    let original = std::fs::read_to_string(&app).unwrap();
+    let connections = &original[original.find("<port_connections>").unwrap()
+        ..original.find("</port_connections>").unwrap() + "</port_connections>".len()];
+    let attack = format!(
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<application_profile><name>hello</name>\
+         <nodes><node id=\"spare\" host=\"10.77.0.8\"/><node id=\"printer\" \
+         host=\"10.77.0.2\"/><node id=\"maker\" host=\"10.77.0.1\"/></nodes>\
+         <subcomponents>{}{}{}</subcomponents>{connections}</application_profile>\n",
+        sub("spare", "Idle", "MessagePrinter.xml"),
+        sub("printer", "MessagePrinter", "MessagePrinter.xml"),
+        sub("maker", "HelloMaker", "HelloMaker.xml"),
+    );
+    let attack_app = dir.path().join("attack.xml");
+    std::fs::write(&attack_app, attack).unwrap();
+    // The CA signs the two hosts and 10.77.0.9; the attacker presents 10.77.0.9's certificate
+    // from the maker's address.
+    let certs = dir.path().join("certs");
+    let o = Command::new(env!("CARGO_BIN_EXE_opros"))
+        .args(["certs", "--out"])
+        .arg(&certs)
+        .args(["10.77.0.1", "10.77.0.2", "10.77.0.9"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stolen = dir.path().join("attacker-certs");
+    std::fs::create_dir(&stolen).unwrap();
+    for (from, to) in [
+        ("ca.pem", "ca.pem"),
+        ("10.77.0.9.pem", "10.77.0.1.pem"),
+        ("10.77.0.9.key", "10.77.0.1.key"),
+    ] {
+        std::fs::copy(certs.join(from), stolen.join(to)).unwrap();
+    }
+    let (rb, rx) = (dir.path().join("b.json"), dir.path().join("x.json"));
+    let (app, attack_app) = (app.to_str().unwrap(), attack_app.to_str().unwrap());
+    let (b, b_rx) = opros_run(
+        &net,
+        false,
+        &[
+            app,
+            "--host",
+            "10.77.0.2",
+            "--certs",
+            certs.to_str().unwrap(),
+            "--report",
+            rb.to_str().unwrap(),
+        ],
+    );
+    let mut b = Reap(Some(b));
+    let mut b_log = Vec::new();
+    assert!(
+        wait_line(
+            &b_rx,
+            &mut b_log,
+            "all 1 nodes running",
+            Duration::from_secs(60)
+        ),
+        "the target did not come up:\n{}",
+        b_log.join("\n")
+    );
+    let (x, x_rx) = opros_run(
+        &net,
+        true,
+        &[
+            attack_app,
+            "--host",
+            "10.77.0.1",
+            "--certs",
+            stolen.to_str().unwrap(),
+            "--for",
+            "4s",
+            "--report",
+            rx.to_str().unwrap(),
+        ],
+    );
+    let mut x = Reap(Some(x));
+    let x_status = x.0.as_mut().unwrap().wait().unwrap();
+    let x_log: Vec<String> = x_rx.try_iter().collect();
+    assert!(x_status.success(), "attacker:\n{}", x_log.join("\n"));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(b.0.as_ref().unwrap().id() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .unwrap();
+    let b_status = b.0.as_mut().unwrap().wait().unwrap();
+    b_log.extend(b_rx.try_iter());
+    assert!(b_status.success(), "target:\n{}", b_log.join("\n"));
+
+    let rx = read_report(&rx);
+    let rb = read_report(&rb);
+    // The attacker tried: over TLS, it sent samples and events and made calls.
+    assert_eq!(rx["security"]["tls"], true, "{}", rx["security"]);
+    let hm = component(&rx, "maker", "HelloMaker");
+    assert!(port(hm, "DataOut")["sent"].as_u64().unwrap() > 0, "{hm}");
+    assert!(port(hm, "EventOut")["sent"].as_u64().unwrap() > 0, "{hm}");
+    assert_eq!(hm["metrics"]["answered"], 0, "a call was answered: {hm}");
+    // Its link reached the target's access control, which matched it to no host...
+    let zb = &rb["nodes"][0]["zenoh"];
+    assert!(
+        zb["acl_unmatched_peers"].as_u64().unwrap() >= 1,
+        "the target never saw the attacker's link: {zb}\nattacker: {}\n{}",
+        rx["nodes"][0]["zenoh"],
+        x_log.join("\n")
+    );
+    // ... and let nothing in.
+    let mp = component(&rb, "printer", "MessagePrinter");
+    for p in ["DataIn", "EventIn", "MessagePrint"] {
+        assert_eq!(port(mp, p)["received"], 0, "{p}: {mp}");
+    }
+    assert_eq!(mp["counters"]["requests"], 0, "{mp}");
+}

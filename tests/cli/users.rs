@@ -72,7 +72,9 @@ impl Run {
     }
 
     fn namespace(&mut self) -> String {
-        let l = self.wait_for("namespace ");
+        // The run's own line (`opros: running 'hello' (…, namespace <ns>)`), not a word about
+        // another run's leftovers.
+        let l = self.wait_for("opros: running ");
         let ns = l.rsplit("namespace ").next().unwrap_or("");
         ns.trim_end_matches(')').to_string()
     }
@@ -313,4 +315,77 @@ fn a_runtime_directory_another_user_created_first_is_refused_with_the_reason() {
     );
     // Nothing was written into the squatted directory.
     assert_eq!(std::fs::read_dir(&squat).unwrap().count(), 0);
+}
+
+/// The supervisor's control socket admits only its own user with this run's token. nobody's
+/// run is asked by root, who can reach any file, so only the peer's uid stops it; then by a
+/// process of nobody's own without the token. Each is closed unanswered, said on stderr and
+/// counted in the run's report; the engines, which have the token, are not disturbed.
+#[test]
+fn the_control_socket_refuses_another_user_and_a_connection_without_the_token() {
+    use std::io::{Read, Write};
+    if let Err(why) = prerequisites() {
+        test_kit::prerequisite_missing("control socket admission", &why);
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (bin, app) = readable_copy(dir.path());
+    let ndir = tempfile::tempdir().unwrap();
+    let ntmp = ndir.path().to_owned();
+    std::os::unix::fs::chown(&ntmp, Some(NOBODY), Some(NOBODY)).unwrap();
+    let nreport = ntmp.join("report.json");
+    let mut cmd = as_nobody(&bin, &ntmp);
+    cmd.arg("run").arg(&app).arg("--report").arg(&nreport);
+    let mut run = Run::start(cmd);
+    let ns = run.namespace();
+    run.wait_for("all 2 nodes running");
+    let sock = ntmp.join("opros-65534/runs").join(&ns).join("control.sock");
+
+    // Root: past every file permission, refused for its uid, before it may say anything.
+    let mut s = std::os::unix::net::UnixStream::connect(&sock)
+        .unwrap_or_else(|e| panic!("root reaches {}: {e}", sock.display()));
+    s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    let _ = s.write_all(b"auth 00\nhello maker\n");
+    let mut answer = Vec::new();
+    let _ = s.read_to_end(&mut answer);
+    assert!(answer.is_empty(), "root got an answer: {answer:?}");
+    run.wait_for(
+        "control socket: refused a connection from uid 0 (this process runs as uid 65534)",
+    );
+
+    // nobody's own process, with a guessed token.
+    let probe = "import socket, sys\n\
+                 s = socket.socket(socket.AF_UNIX)\n\
+                 s.connect(sys.argv[1])\n\
+                 s.sendall(b'auth 0123456789abcdef\\nhello maker\\n')\n\
+                 s.settimeout(60)\n\
+                 print(len(s.recv(4096)))\n";
+    let out = Command::new("setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups", "--"])
+        .args(["/usr/bin/python3", "-c", probe])
+        .arg(&sock)
+        .env_clear()
+        .env("PATH", "/usr/bin:/bin")
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "0", "answered");
+    run.wait_for("control socket: refused a connection with a missing or wrong token");
+
+    // The run itself went on and ended normally.
+    run.wait_for("MessagePrinter: data    Hello World");
+    let (ok, log) = run.stop();
+    assert!(ok, "nobody's run:\n{log}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&nreport).unwrap()).unwrap();
+    assert_eq!(
+        report["security"]["control_refused"], 2,
+        "{}",
+        report["security"]
+    );
+    assert!(printer_received(&nreport) > 0);
 }

@@ -215,24 +215,51 @@ pub fn root_dir() -> Result<PathBuf, rundir::RuntimeDirError> {
 }
 
 /// Removes the files under `dir` whose name starts with `prefix`, and the node directories
-/// (`nodes/<id>/`) this leaves empty.
-fn remove_prefixed(dir: &std::path::Path, prefix: &str) -> std::io::Result<()> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Ok(());
+/// (`nodes/<id>/`) this leaves empty. Returns how many files it removed.
+///
+/// Every namespace of the user shares this root, and iceoryx2 names a node's directory by the
+/// node's id alone (no prefix), creating it empty before it writes the node's prefixed files
+/// in it. So a node directory is removed only when this call removed a file of ours from it
+/// and it is empty now: an empty directory we did not empty may be another namespace's node
+/// being created at this moment (removing it made that node's creation fail with
+/// `InternalError`). Entries that vanish while we walk (another namespace's node ending) are
+/// not an error.
+fn remove_prefixed(dir: &std::path::Path, prefix: &str) -> std::io::Result<usize> {
+    let gone = |e: &std::io::Error| e.kind() == std::io::ErrorKind::NotFound;
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if gone(&e) => return Ok(0),
+        Err(e) => return Err(e),
     };
     let in_nodes = dir.file_name().is_some_and(|n| n == "nodes");
+    let mut removed = 0;
     for e in entries.flatten() {
         let path = e.path();
-        if e.file_type()?.is_dir() {
-            remove_prefixed(&path, prefix)?;
-            if in_nodes && std::fs::read_dir(&path)?.next().is_none() {
-                std::fs::remove_dir(&path)?;
+        let is_dir = match e.file_type() {
+            Ok(t) => t.is_dir(),
+            Err(e) if gone(&e) => continue,
+            Err(e) => return Err(e),
+        };
+        if is_dir {
+            let here = remove_prefixed(&path, prefix)?;
+            removed += here;
+            if in_nodes && here > 0 {
+                match std::fs::remove_dir(&path) {
+                    Ok(()) => {}
+                    // not empty: a file of another namespace (not ours to remove), or gone
+                    Err(e) if gone(&e) || e.raw_os_error() == Some(libc::ENOTEMPTY) => {}
+                    Err(e) => return Err(e),
+                }
             }
         } else if e.file_name().to_string_lossy().starts_with(prefix) {
-            std::fs::remove_file(&path)?;
+            match std::fs::remove_file(&path) {
+                Ok(()) => removed += 1,
+                Err(e) if gone(&e) => {}
+                Err(e) => return Err(e),
+            }
         }
     }
-    Ok(())
+    Ok(removed)
 }
 
 /// Removes every file of `namespace` (its `/dev/shm` segments and its directory). Only when no
@@ -355,6 +382,11 @@ impl ShmPorts {
             Err(p) => p.into_inner().take(),
         };
         if let Some(h) = handle {
+            self.shared
+                .link
+                .stats
+                .stop_requested
+                .store(true, Ordering::Release);
             self.shared.link.send(Command::Stop);
             let _ = h.join();
         }

@@ -51,9 +51,19 @@ pub struct ServiceThreadStats {
     pub dead_nodes_removed: AtomicU64,
     /// Whether the thread runs.
     pub running: AtomicBool,
+    /// A stop was asked: the thread ends at its next wake-up at the latest (at most 200 ms later).
+    pub stop_requested: AtomicBool,
     /// What the thread obtained of its scheduling request.
     pub obtained: Mutex<Option<RtObtained>>,
 }
+
+/// The longest the port service thread waits before it looks at
+/// [`ServiceThreadStats::stop_requested`]. A stop is announced by the control event too; the
+/// flag is the way that does not depend on iceoryx2's event reaching the thread (an engine was
+/// once seen waiting forever for its port service thread after its runtime directory had been
+/// deleted under it; with the flag, a stop takes at most this long whatever happened to the
+/// event).
+pub(crate) const STOP_POLL: Duration = Duration::from_millis(200);
 
 pub(crate) enum Command {
     Attach {
@@ -204,38 +214,48 @@ pub(crate) fn run(
         }
         loop {
             let mut rebuild = false;
-            let r = waitset.wait_and_process_once(|id| {
-                if id.has_event_from(&ctl_guard) {
-                    let _ = ctl.try_wait(|_| {});
-                    rebuild = true;
-                    return CallbackProgression::Stop;
-                }
-                if let Some(t) = &tick
-                    && id.has_event_from(t)
-                {
-                    stats.cleanups.fetch_add(1, Ordering::Relaxed);
-                    let removed = match node.lock() {
-                        Ok(n) => n.try_cleanup_dead_nodes().cleanups,
-                        Err(p) => p.into_inner().try_cleanup_dead_nodes().cleanups,
-                    };
-                    stats
-                        .dead_nodes_removed
-                        .fetch_add(removed, Ordering::Relaxed);
-                    return CallbackProgression::Continue;
-                }
-                for (k, g) in guards.iter().enumerate() {
-                    if id.has_event_from(g) {
-                        let e = &entries[k];
-                        // Drain first: a sample arriving after the drain brings its own
-                        // notification, so none is lost.
-                        let _ = e.listener.0.try_wait(|_| {});
-                        stats.wakes.fetch_add(1, Ordering::Relaxed);
-                        e.wake.wake();
+            let mut woke = false;
+            let r = waitset.wait_and_process_once_with_timeout(
+                |id| {
+                    woke = true;
+                    if id.has_event_from(&ctl_guard) {
+                        let _ = ctl.try_wait(|_| {});
+                        rebuild = true;
+                        return CallbackProgression::Stop;
                     }
-                }
-                CallbackProgression::Continue
-            });
-            stats.wakeups.fetch_add(1, Ordering::Relaxed);
+                    if let Some(t) = &tick
+                        && id.has_event_from(t)
+                    {
+                        stats.cleanups.fetch_add(1, Ordering::Relaxed);
+                        let removed = match node.lock() {
+                            Ok(n) => n.try_cleanup_dead_nodes().cleanups,
+                            Err(p) => p.into_inner().try_cleanup_dead_nodes().cleanups,
+                        };
+                        stats
+                            .dead_nodes_removed
+                            .fetch_add(removed, Ordering::Relaxed);
+                        return CallbackProgression::Continue;
+                    }
+                    for (k, g) in guards.iter().enumerate() {
+                        if id.has_event_from(g) {
+                            let e = &entries[k];
+                            // Drain first: a sample arriving after the drain brings its own
+                            // notification, so none is lost.
+                            let _ = e.listener.0.try_wait(|_| {});
+                            stats.wakes.fetch_add(1, Ordering::Relaxed);
+                            e.wake.wake();
+                        }
+                    }
+                    CallbackProgression::Continue
+                },
+                STOP_POLL,
+            );
+            if woke {
+                stats.wakeups.fetch_add(1, Ordering::Relaxed);
+            }
+            if stats.stop_requested.load(Ordering::Acquire) {
+                break 'outer;
+            }
             if rebuild {
                 break;
             }

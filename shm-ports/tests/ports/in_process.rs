@@ -76,3 +76,76 @@ fn the_port_service_thread_stops_and_woken_inputs_then_refuse_to_open() {
     send_u64(out.as_mut(), 7);
     assert_eq!(recv_all(input.as_mut()), vec![7]);
 }
+
+/// Every namespace of a user shares one iceoryx2 root, where iceoryx2 names a node's
+/// directory by its id alone and creates it empty before writing the node's files. Removing
+/// one namespace while another creates its nodes must leave the other alone: here one thread
+/// creates and drops ports (a node each time) in namespace A while another removes namespace
+/// B over and over; every creation of A succeeds and A's ports still work.
+#[test]
+fn removing_a_namespace_leaves_the_nodes_another_namespace_is_creating_alone() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let a = Ns::new("racea");
+    let done = AtomicBool::new(false);
+    let rounds = 300;
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            // Another namespace, removed again and again: each removal walks the shared root.
+            let b = Ns::new("raceb");
+            let t = ShmPorts::builder().namespace(&b.0).create().unwrap();
+            drop(t);
+            while !done.load(Ordering::Acquire) {
+                shm_ports::remove_namespace(&b.0)
+                    .unwrap_or_else(|e| panic!("removing {} beside {}: {e}", b.0, a.0));
+            }
+        });
+        let conns = [Connection::data(("a", "out"), ("b", "in"))];
+        for round in 0..rounds {
+            let t = ShmPorts::builder()
+                .namespace(&a.0)
+                .connections(conns.clone())
+                .create()
+                .unwrap_or_else(|e| {
+                    done.store(true, Ordering::Release);
+                    panic!(
+                        "round {round}: namespace {} while another was removed: {e}",
+                        a.0
+                    )
+                });
+            let mut p = t.open_publisher("a", &out_u64("out")).unwrap();
+            let mut r = t
+                .open_subscriber("b", &in_u64("in", InputPolicy::default()), None)
+                .unwrap();
+            send_u64(p.as_mut(), round);
+            assert_eq!(recv_all(r.as_mut()), vec![round], "round {round}");
+            drop((p, r));
+            drop(t);
+        }
+        done.store(true, Ordering::Release);
+    });
+}
+
+/// Stopping the port service thread does not depend on the namespace's files: with them
+/// removed under a running engine (its runtime directory deleted), `stop` still ends the
+/// thread (by the control event, or at the latest by the stop flag it polls).
+#[test]
+fn the_port_service_thread_stops_even_when_its_files_were_removed_under_it() {
+    let ns = Ns::new("orphan");
+    let t = ShmPorts::builder()
+        .namespace(&ns.0)
+        .connections([Connection::event(("a", "ev"), ("b", "ev"))])
+        .create()
+        .unwrap();
+    assert!(t.service_thread_running());
+    shm_ports::remove_namespace(&ns.0).unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        t.stop();
+        let _ = tx.send(t.service_thread_running());
+    });
+    // The bound only keeps a broken stop from hanging the suite.
+    let running = rx
+        .recv_timeout(std::time::Duration::from_secs(120))
+        .expect("stop() returned");
+    assert!(!running);
+}
