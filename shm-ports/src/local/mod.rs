@@ -37,13 +37,13 @@
 //!
 //! # Why the queues are written here
 //!
-//! The rings ([`ring`]) are bounded, preallocated at open time, allocation-free and lock-free,
+//! The rings (`ring.rs`) are bounded, preallocated at open time, allocation-free and lock-free,
 //! and a full ring drops its oldest entry from the producer side (what FIFO and LIFO inputs need,
 //! and the single-entry ring of a LAST input). No crate of the workspace offers that
 //! combination: `crossbeam`'s `ArrayQueue::force_push` comes closest but is not in the
 //! dependency tree and offers no LIFO or latest-value view, so the inputs build those from the
 //! rings as the iceoryx2 inputs build them from their subscriber queues. The ring protocol is
-//! written down in [`ring`] and checked by a stress test there.
+//! written down in `ring.rs` and checked by a stress test there.
 //!
 //! # Limits
 //!
