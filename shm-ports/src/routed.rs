@@ -143,12 +143,6 @@ impl RoutedPortsBuilder {
         let on_shm = ends(&split.shm);
         let on_zenoh = ends(&split.zenoh);
         let on_local = ends(&split.local);
-        let local = Arc::new(
-            self.local_ports
-                .connections(split.local)
-                .create()
-                .map_err(RoutedPortsError::Table)?,
-        );
         #[cfg(feature = "remote")]
         let zenoh = if split.zenoh.is_empty() {
             None
@@ -161,6 +155,12 @@ impl RoutedPortsBuilder {
                 connection: format!("{} -> {}", c.from, c.to),
             });
         }
+        let local = Arc::new(
+            self.local_ports
+                .connections(split.local)
+                .create()
+                .map_err(RoutedPortsError::Table)?,
+        );
         let shm = Arc::new(self.shm.connections(split.shm).create()?);
         Ok(RoutedPorts {
             shm,
