@@ -117,8 +117,11 @@ impl Topology {
 pub enum Placement {
     /// Same host, separate processes (iceoryx2).
     Local,
-    /// Other hosts (Zenoh between network namespaces).
+    /// Other hosts (Zenoh between network namespaces), plain TCP (`--insecure`).
     Remote,
+    /// The same remote cells over TLS with mutual authentication and access control (`--certs`,
+    /// the certificates made by `opros certs` for the two hosts): what security costs.
+    RemoteTls,
 }
 
 impl Placement {
@@ -127,7 +130,13 @@ impl Placement {
         match self {
             Placement::Local => "local",
             Placement::Remote => "remote",
+            Placement::RemoteTls => "remote-tls",
         }
+    }
+
+    /// Between two hosts (network namespaces), over Zenoh.
+    pub fn is_remote(self) -> bool {
+        matches!(self, Placement::Remote | Placement::RemoteTls)
     }
 }
 
@@ -274,7 +283,7 @@ pub fn paper_ms(
     };
     let l = match placement {
         Placement::Local => 0,
-        Placement::Remote => 1,
+        Placement::Remote | Placement::RemoteTls => 1,
     };
     let v = T[p][l][topology.index()][kind.index()];
     (!v.is_nan()).then_some(v)
@@ -315,8 +324,10 @@ impl RunSpec {
         }
         s.push('-');
         s.push_str(self.receiver.as_str());
-        if self.placement == Placement::Remote {
-            s.push_str("-remote");
+        match self.placement {
+            Placement::Local => {}
+            Placement::Remote => s.push_str("-remote"),
+            Placement::RemoteTls => s.push_str("-remote-tls"),
         }
         s
     }
@@ -332,24 +343,21 @@ impl RunSpec {
     pub fn period(&self) -> std::time::Duration {
         use std::time::Duration;
         let one = self.topology.senders() == 1;
-        match (self.placement, self.payload, one) {
-            (Placement::Local, Payload::Int, _) => Duration::from_millis(1),
+        // TLS runs keep the plain TCP run's period: the two are compared cell by cell.
+        match (self.placement.is_remote(), self.payload, one) {
+            (false, Payload::Int, _) => Duration::from_millis(1),
             // Every receiver reads all 4 MB of every message: a round of 1:M or N:1 reads 40 MB
             // on one core, N:M 400 MB.
-            (Placement::Local, Payload::Million, _) => match self.topology {
+            (false, Payload::Million, _) => match self.topology {
                 Topology::OneToOne => Duration::from_millis(2),
                 Topology::OneToMany | Topology::ManyToOne => Duration::from_millis(20),
                 Topology::ManyToMany => Duration::from_millis(200),
             },
-            (Placement::Remote, Payload::Int, true) if self.kind == Kind::Service => {
-                Duration::from_millis(5)
-            }
-            (Placement::Remote, Payload::Int, false) if self.kind == Kind::Service => {
-                Duration::from_millis(20)
-            }
-            (Placement::Remote, Payload::Int, _) => Duration::from_millis(1),
-            (Placement::Remote, Payload::Million, true) => Duration::from_millis(50),
-            (Placement::Remote, Payload::Million, false) => Duration::from_millis(250),
+            (true, Payload::Int, true) if self.kind == Kind::Service => Duration::from_millis(5),
+            (true, Payload::Int, false) if self.kind == Kind::Service => Duration::from_millis(20),
+            (true, Payload::Int, _) => Duration::from_millis(1),
+            (true, Payload::Million, true) => Duration::from_millis(50),
+            (true, Payload::Million, false) => Duration::from_millis(250),
         }
     }
 
@@ -462,8 +470,24 @@ pub fn local_runs() -> Vec<RunSpec> {
 }
 
 /// Every engine run of the remote rows, in table order: one per cell, woken receivers, a
-/// million ints copied in (see [`REMOTE_METHOD`]).
+/// million ints copied in (see [`REMOTE_METHOD`]); then the TLS twins of the one-int cells and
+/// of the million-int 1:1 cells (what encryption and authentication add to a message, and to
+/// 4 MB; the fan cells of a million ints would add minutes to the run for the same answer).
 pub fn remote_runs() -> Vec<RunSpec> {
+    let mut runs = plain_remote_runs();
+    let tls: Vec<RunSpec> = runs
+        .iter()
+        .filter(|r| r.payload == Payload::Int || r.topology == Topology::OneToOne)
+        .map(|r| RunSpec {
+            placement: Placement::RemoteTls,
+            ..*r
+        })
+        .collect();
+    runs.extend(tls);
+    runs
+}
+
+fn plain_remote_runs() -> Vec<RunSpec> {
     let mut runs = Vec::new();
     for kind in Kind::ALL {
         for payload in [Payload::Int, Payload::Million] {
@@ -571,9 +595,26 @@ mod tests {
         keys.sort();
         keys.dedup();
         assert_eq!(keys.len(), n, "a cell is measured twice");
-        // data: 4 topologies x 2 payloads; event: the same; service: 2 x 2 payloads x 2 legs.
-        assert_eq!(n, 8 + 8 + 8);
-        assert!(keys.iter().all(|k| k.placement == Placement::Remote));
+        // Plain TCP: data 4 topologies x 2 payloads; event the same; service 2 x 2 payloads x 2
+        // legs. Their TLS twins: every one-int cell and the million-int 1:1 ones.
+        let plain = keys
+            .iter()
+            .filter(|k| k.placement == Placement::Remote)
+            .count();
+        assert_eq!(plain, 8 + 8 + 8);
+        let tls: Vec<&CellKey> = keys
+            .iter()
+            .filter(|k| k.placement == Placement::RemoteTls)
+            .collect();
+        assert_eq!(tls.len(), (4 + 1) + (4 + 1) + (2 + 1) * 2);
+        assert_eq!(plain + tls.len(), n);
+        for t in tls {
+            let twin = CellKey {
+                placement: Placement::Remote,
+                ..t.clone()
+            };
+            assert!(keys.contains(&twin), "{} has no plain twin", t.label());
+        }
         let all: std::collections::HashSet<String> = all_runs().iter().map(|r| r.id()).collect();
         assert_eq!(all.len(), local_runs().len() + runs.len());
     }

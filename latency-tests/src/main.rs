@@ -336,7 +336,7 @@ fn timing(cli: &Cli) -> run::Timing {
 /// The remote rows' two hosts: network namespaces (root only). Without them the remote runs are
 /// dropped from `runs` and the reason returned, so that their cells are reported as skipped.
 fn remote_hosts(runs: &mut Vec<cells::RunSpec>) -> (Option<netns::NetPair>, Option<String>) {
-    if !runs.iter().any(|r| r.placement == cells::Placement::Remote) {
+    if !runs.iter().any(|r| r.placement.is_remote()) {
         return (None, None);
     }
     match netns::create() {

@@ -251,7 +251,7 @@ pub fn generate(
     // `--host`; their engines connect over Zenoh (the later node, the senders, connects).
     let (rh, sh) = match spec.placement {
         Placement::Local => (String::new(), String::new()),
-        Placement::Remote => (
+        Placement::Remote | Placement::RemoteTls => (
             format!(" host=\"{RECEIVER_HOST}\""),
             format!(" host=\"{SENDER_HOST}\""),
         ),
@@ -322,7 +322,7 @@ mod tests {
                 plan.nodes.iter().map(|n| n.spec.host.as_deref()).collect();
             match spec.placement {
                 Placement::Local => assert_eq!(hosts, [None, None], "{}", spec.id()),
-                Placement::Remote => assert_eq!(
+                Placement::Remote | Placement::RemoteTls => assert_eq!(
                     hosts,
                     [Some(RECEIVER_HOST), Some(SENDER_HOST)],
                     "{}",

@@ -446,11 +446,16 @@ pub fn build_cells(
 ) -> Vec<Cell> {
     let mut out = Vec::new();
     let planned = cells::all_runs();
-    for placement in [Placement::Local, Placement::Remote] {
+    for placement in [Placement::Local, Placement::Remote, Placement::RemoteTls] {
         for payload in [Payload::Int, Payload::Million] {
             for kind in Kind::ALL {
                 for topology in Topology::ALL {
+                    // The TLS rows are twins of some plain remote cells, not a table of their
+                    // own: no NA cells of theirs.
                     if kind == Kind::Service && topology.receivers() > 1 {
+                        if placement == Placement::RemoteTls {
+                            continue;
+                        }
                         let key = CellKey {
                             kind,
                             topology,
@@ -553,7 +558,7 @@ fn cell_of(
 }
 
 fn placement_off(p: Placement, remote_off: Option<&str>) -> bool {
-    p == Placement::Remote && remote_off.is_some()
+    p.is_remote() && remote_off.is_some()
 }
 
 /// The host and scheduling facts from the engines' reports.
@@ -844,9 +849,10 @@ mod tests {
     #[test]
     fn without_runs_every_cell_is_listed_with_its_rule() {
         let cells = build_cells(&[], &[], &[], &|_| false, None);
-        // local: 36 measured-or-skipped + 4 NA; remote: 24 measured-or-skipped + 4 NA.
+        // local: 36 measured-or-skipped + 4 NA; remote: 24 measured-or-skipped + 4 NA; remote
+        // over TLS: the 16 twins (every one-int cell, the million-int 1:1 ones).
         let count = |s: Status| cells.iter().filter(|c| c.status == s).count();
-        assert_eq!(count(Status::Skipped), 36 + 24);
+        assert_eq!(count(Status::Skipped), 36 + 24 + 16);
         assert_eq!(count(Status::NotApplicable), 8);
         assert!(
             cells
@@ -862,7 +868,7 @@ mod tests {
         for c in &off {
             match (c.status, c.placement) {
                 (Status::NotApplicable, _) => {}
-                (Status::Skipped, Placement::Remote) => {
+                (Status::Skipped, Placement::Remote | Placement::RemoteTls) => {
                     assert_eq!(c.note.as_deref(), Some("no namespaces"))
                 }
                 (Status::Failed, Placement::Local) => {}

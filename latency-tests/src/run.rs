@@ -36,7 +36,7 @@ impl Timing {
         let period = spec.period();
         let share = match spec.placement {
             Placement::Local => 1.0,
-            Placement::Remote => 0.5,
+            Placement::Remote | Placement::RemoteTls => 0.5,
         };
         Timing {
             warmup: self.warmup.max(period * 5),
@@ -173,8 +173,16 @@ fn run_inner(
                 anyhow::bail!("the engine run failed ({status}); see {}", log.display());
             }
         }
-        Placement::Remote => {
+        Placement::Remote | Placement::RemoteTls => {
             let net = net.context("a remote run needs the network namespaces")?;
+            // TLS: a CA and the two hosts' certificates, made as a user would (`opros certs`).
+            let certs = match spec.placement {
+                Placement::RemoteTls => Some(make_certs(dir)?),
+                _ => None,
+            };
+            let link = Link {
+                certs: certs.as_deref(),
+            };
             // The receivers' host first, until its node runs (the senders' engine connects
             // to it); it runs until the senders' host is done, then stops on SIGINT.
             let (r_report, r_log) = (dir.join("report-receivers.json"), dir.join("receivers.log"));
@@ -186,7 +194,7 @@ fn run_inner(
                     measure: timing.measure + limit,
                     ..*timing
                 },
-                Some(RECEIVER_HOST),
+                Some((RECEIVER_HOST, link)),
                 &r_report,
                 &r_log,
             )?);
@@ -200,7 +208,7 @@ fn run_inner(
                 with_exe(net.exec(true), exe),
                 &g.app,
                 timing,
-                Some(SENDER_HOST),
+                Some((SENDER_HOST, link)),
                 &s_report,
                 &s_log,
             )?);
@@ -267,7 +275,7 @@ fn supervisor(
     mut cmd: Command,
     app: &Path,
     timing: &Timing,
-    host: Option<&str>,
+    host: Option<(&str, Link<'_>)>,
     report: &Path,
     log: &Path,
 ) -> anyhow::Result<Child> {
@@ -279,15 +287,40 @@ fn supervisor(
         .arg(format!("{}ms", timing.run_for().as_millis()))
         .arg("--report")
         .arg(report);
-    if let Some(h) = host {
-        // The remote rows measure plain TCP between the namespaces.
-        cmd.arg("--host").arg(h).arg("--insecure");
+    if let Some((h, link)) = host {
+        cmd.arg("--host").arg(h);
+        match link.certs {
+            Some(dir) => cmd.arg("--certs").arg(dir),
+            // The plain remote rows measure TCP between the namespaces.
+            None => cmd.arg("--insecure"),
+        };
     }
     cmd.stdin(Stdio::null())
         .stdout(Stdio::from(file.try_clone()?))
         .stderr(Stdio::from(file))
         .spawn()
         .with_context(|| format!("cannot start {:?}", cmd.get_program()))
+}
+
+/// How the two hosts of a remote run are linked.
+#[derive(Debug, Clone, Copy)]
+struct Link<'a> {
+    /// `--certs DIR` (TLS with mutual authentication and access control), or plain TCP
+    /// (`--insecure`).
+    certs: Option<&'a Path>,
+}
+
+/// The run's CA and host certificates in `<dir>/certs`, made by the code of `opros certs
+/// --out <dir>/certs <sender host> <receiver host>` (this binary is the engine, not the CLI).
+fn make_certs(dir: &Path) -> anyhow::Result<PathBuf> {
+    let out = dir.join("certs");
+    opros::certs::run(opros::certs::CertsArgs {
+        out: out.clone(),
+        ca_name: "latency-tests CA".into(),
+        hosts: vec![SENDER_HOST.into(), RECEIVER_HOST.into()],
+    })
+    .with_context(|| format!("cannot make the certificates in {}", out.display()))?;
+    Ok(out)
 }
 
 /// Waits for `child` to end, at most `limit` (then kills it and fails).
