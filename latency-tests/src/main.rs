@@ -56,8 +56,8 @@ struct Cli {
     /// Keep the work directory (profiles, logs, engine reports).
     #[arg(long)]
     keep: bool,
-    /// Only the runs whose name contains this (e.g. `data-1to1`, `raw`); the other cells are
-    /// reported as skipped.
+    /// Only the runs whose name contains this (e.g. `data-1to1`, `raw`), or one of several
+    /// separated by commas (`service,1toM,Nto1,NtoM`); the other cells are reported as skipped.
     #[arg(long)]
     only: Option<String>,
     /// Seconds measured per run (after the warm-up); default 3 (full) or 0.2 (--quick).
@@ -194,7 +194,12 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
     let load_before = hostload::load_average();
     let cpu_before = hostload::cpu_times();
 
-    let selected = |id: &str| cli.only.as_deref().is_none_or(|f| id.contains(f));
+    let selected = |id: &str| {
+        cli.only.as_deref().is_none_or(|f| {
+            f.split(',')
+                .any(|part| !part.is_empty() && id.contains(part))
+        })
+    };
     let mut runs: Vec<cells::RunSpec> = cells::all_runs()
         .into_iter()
         .filter(|r| selected(&r.id()))

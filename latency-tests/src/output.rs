@@ -231,19 +231,24 @@ pub fn text(r: &Results) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "raw iceoryx2 0.10 baselines (the port layer's service type, two processes, same scheduling, period, payload and wait strategy; run right after their platform run in every repeat), ms:"
+        "raw iceoryx2 0.10 baselines (the port layer's service type, two processes, same topology, scheduling, period, queue, payload and wait strategy; run right after their platform run in every repeat), ms:"
     );
     for w in &r.raw_iceoryx2 {
         match w.status {
             Status::Measured => {
                 let _ = writeln!(
                     s,
-                    "  {:<44} p50 {:>9} [{}] p99 {:>9} max {:>9} ({} samples, {} lost) | baseline of {}{}",
+                    "  {:<56} p50 {:>9} [{}] p99 {:>9} max {:>9}{} ({} samples, {} lost) | baseline of {}{}",
                     w.case,
                     opt_ms(w.p50_ms),
                     spread(w.p50_spread_ms),
                     opt_ms(w.p99_ms),
                     opt_ms(w.max_ms),
+                    w.round_p50_ms.map_or(String::new(), |r| format!(
+                        " round p50 {} p99 {}",
+                        ms(r),
+                        opt_ms(w.round_p99_ms)
+                    )),
                     w.samples,
                     w.lost,
                     join_or(&w.compared_with, "-"),

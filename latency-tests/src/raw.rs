@@ -1,29 +1,56 @@
-//! The same 1:1 measurement with iceoryx2 0.10 used directly (no component, no port layer),
-//! between two processes, with the same scheduling, period, payload and wait strategy as the
-//! platform's 1:1 data cells, so that the port layer's overhead is a ratio of two figures of
-//! one run.
+//! The platform's local runs measured with iceoryx2 0.10 used directly (no component, no port
+//! layer), between two processes, with the same topology, scheduling, period, queue, payload,
+//! fill, full read and wait strategy as the platform run each is compared with, so that the
+//! port layer's overhead is a ratio of two figures of one run.
 //!
-//! * sender process: `SCHED_FIFO` 80 on core 0, `mlockall`, releases on absolute multiples of
-//!   the period (`clock_nanosleep` `TIMER_ABSTIME`), timestamp, loan, write, send (then
-//!   notify, for a woken receiver) — as `ProbeSender` on its periodic executor;
-//! * receiver process: spinning — `SCHED_FIFO` 70 on core 1 polling `receive()`; woken — a
-//!   WaitSet on a listener, on a `SCHED_OTHER` unpinned thread, as the engine's port service
-//!   thread that runs a passive receiver.
+//! * publish-subscribe (data and event runs): the sending process has one publisher per
+//!   sender (N), each its own service as each platform output is, all on one `SCHED_FIFO` 80
+//!   thread on core 0 that sends them one after the other every period (as the senders'
+//!   shared periodic executor does), timestamp → loan → write → send (→ notify, for a woken
+//!   receiver); the receiving process has M receivers, each subscribed to every publisher:
+//!   spinning — one `SCHED_FIFO` 70 thread per receiver on core 1 polling `receive()`
+//!   (yielding after an empty poll when there are several, as the platform's spinners do);
+//!   woken — one `SCHED_OTHER` unpinned thread waiting in a WaitSet on a listener per
+//!   subscriber, as the engine's port service thread that runs passive receivers.
+//! * request-response (service runs): the calling process has N clients on one `SCHED_FIFO`
+//!   80 thread on core 0 that sends every call of the round, then waits for each answer; the
+//!   providing process one server. With notifiers (the baseline): a call notifies the server's
+//!   request event, the server waits in a WaitSet on a `SCHED_OTHER` thread and notifies the
+//!   caller's response event after answering, and the caller spins 20 µs, then sleeps on its
+//!   response listener (the platform's wait). Without (a reference): the server busy-polls on
+//!   a `SCHED_FIFO` 70 thread on core 1, callers busy-poll their pending responses, nobody
+//!   can sleep.
 //!
-//! Both log `(key, time)` with `latency_tests::probes::ProbeLog`, and the logs are analysed like
-//! the platform's.
+//! Every process logs `(key, time)` with `latency_tests::probes::ProbeLog` (one log per sender
+//! and per receiver), and the logs are analysed like the platform's.
+//!
+//! Written against iceoryx2's own API rather than through any benchmark crate: the point is the
+//! plain iceoryx2 calls a user would make, nothing in between.
 
-use std::io::{BufRead, BufReader, Read as _};
+use std::collections::BTreeSet;
+use std::io::{BufRead, BufReader};
+use std::io::{Read as _, Write as _};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
+use iceoryx2::port::client::Client;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::server::Server;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use iceoryx2::service::port_factory::request_response::PortFactory as RrFactory;
 use latency_tests::probes::{
     MILLION, ProbeLog, Tag, checksum, expected_checksum, fill_million, fill_million_init, key,
+    split_key,
 };
 use rt_executor::MonoTime;
 use rt_executor::realtime::{ThreadRtRequest, apply_to_current_thread, setup_process};
@@ -31,59 +58,44 @@ use rt_executor::spec::SchedPolicy;
 use shm_ports::iox::PooledIpc;
 
 use crate::analysis::{self, RoundStats};
-use crate::cells::{CellKey, Fill, Kind, Payload, Placement, Receiver, RunSpec, Topology};
+use crate::cells::{Fill, Kind, Payload, Placement, Receiver, RunSpec, local_runs};
 use crate::profile::{SENDER_CORE, SENDER_PRIORITY, SPIN_CORE, SPIN_PRIORITY, queue_size};
-use crate::run::Timing;
+use crate::run::{LogTotals, Timing};
 
-/// One raw case: the platform run it mirrors (period, queue, scheduling, payload, fill and wait
-/// strategy of its 1:1 cell) with iceoryx2 used directly.
+/// How long a woken caller spins before it sleeps on its response listener: the port layer's
+/// default blocking wait (`shm_ports::CallWait::default()`).
+const CALL_SPIN: Duration = Duration::from_micros(20);
+
+/// One raw case: the platform run it mirrors, and whether its ends notify (woken receivers,
+/// and the service baseline) or only poll (spinning receivers, and the service reference).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RawCase {
     /// The platform run it is compared with.
     pub spec: RunSpec,
+    /// Whether the sender notifies an iceoryx2 event that the receiver sleeps on.
+    pub notify: bool,
 }
 
 impl RawCase {
-    /// Every raw case.
+    /// Every raw case: one per local platform run; two per service run (with notifiers, the
+    /// baseline; busy-polling, a reference).
     pub fn all() -> Vec<RawCase> {
-        let one = |kind, payload, receiver, fill| RawCase {
-            spec: RunSpec {
-                kind,
-                topology: Topology::OneToOne,
-                payload,
-                receiver,
-                fill,
-                placement: Placement::Local,
-            },
-        };
-        vec![
-            one(Kind::Data, Payload::Int, Receiver::Spin, None),
-            one(Kind::Data, Payload::Int, Receiver::Woken, None),
-            one(
-                Kind::Data,
-                Payload::Million,
-                Receiver::Spin,
-                Some(Fill::ZeroCopy),
-            ),
-            one(
-                Kind::Data,
-                Payload::Million,
-                Receiver::Spin,
-                Some(Fill::CopyIn),
-            ),
-            one(
-                Kind::Event,
-                Payload::Million,
-                Receiver::Woken,
-                Some(Fill::ZeroCopy),
-            ),
-            one(
-                Kind::Event,
-                Payload::Million,
-                Receiver::Woken,
-                Some(Fill::CopyIn),
-            ),
-        ]
+        local_runs()
+            .into_iter()
+            .flat_map(|spec| match spec.kind {
+                Kind::Service => vec![
+                    RawCase { spec, notify: true },
+                    RawCase {
+                        spec,
+                        notify: false,
+                    },
+                ],
+                Kind::Data | Kind::Event => vec![RawCase {
+                    spec,
+                    notify: spec.receiver == Receiver::Woken,
+                }],
+            })
+            .collect()
     }
 
     /// The platform run it is compared with (run right before it, in every repeat).
@@ -91,86 +103,155 @@ impl RawCase {
         self.spec
     }
 
-    /// The raw case a platform cell is compared with: its 1:1 local cells of data and events
-    /// (an event cell of one int with the woken one-int case: an event port is a data port
-    /// whose receiver is woken).
-    pub fn baseline_of(key: &CellKey) -> Option<RawCase> {
-        if key.topology != Topology::OneToOne || key.placement != Placement::Local {
-            return None;
-        }
-        let (receiver, fill) = match (key.kind, key.payload, key.variant.as_deref()) {
-            (Kind::Data, Payload::Int, Some("spin")) => (Receiver::Spin, None),
-            (Kind::Data, Payload::Int, Some("woken")) | (Kind::Event, Payload::Int, _) => {
-                (Receiver::Woken, None)
-            }
-            (Kind::Data, Payload::Million, Some("zero-copy")) => {
-                (Receiver::Spin, Some(Fill::ZeroCopy))
-            }
-            (Kind::Data, Payload::Million, Some("copy-in")) => (Receiver::Spin, Some(Fill::CopyIn)),
-            (Kind::Event, Payload::Million, Some("zero-copy")) => {
-                (Receiver::Woken, Some(Fill::ZeroCopy))
-            }
-            (Kind::Event, Payload::Million, Some("copy-in")) => {
-                (Receiver::Woken, Some(Fill::CopyIn))
-            }
-            _ => return None,
-        };
-        RawCase::all().into_iter().find(|c| {
-            c.spec.payload == key.payload && c.spec.receiver == receiver && c.spec.fill == fill
+    /// The raw case the cells of a platform run are compared with: that of every local run
+    /// (for services, the one with notifiers: the platform's callers and providers sleep).
+    pub fn baseline_of(spec: &RunSpec) -> Option<RawCase> {
+        (spec.placement == Placement::Local).then_some(RawCase {
+            spec: *spec,
+            notify: spec.receiver == Receiver::Woken,
         })
     }
 
-    /// A name.
-    pub fn id(&self) -> String {
-        format!("raw-{}", self.spec.id())
+    /// Whether the platform run's cells are compared with it (false: a reference row).
+    pub fn is_baseline(&self) -> bool {
+        RawCase::baseline_of(&self.spec) == Some(*self)
     }
 
-    /// `publish-subscribe int spin`, `publish-subscribe+event 1M zero-copy woken`, ...
+    fn waits(&self) -> &'static str {
+        if self.notify { "woken" } else { "spin" }
+    }
+
+    /// A name (`--only`, the work directory).
+    pub fn id(&self) -> String {
+        let s = &self.spec;
+        let mut id = format!(
+            "raw-{}-{}-{}",
+            s.kind.as_str(),
+            s.topology.slug(),
+            s.payload.as_str()
+        );
+        if let Some(f) = s.fill {
+            id.push('-');
+            id.push_str(f.as_str());
+        }
+        id.push('-');
+        id.push_str(self.waits());
+        id
+    }
+
+    /// `data: publish-subscribe 1:1 int spin`, `service: request-response+event N:1 1M copy-in
+    /// woken`, ...: the platform run's kind, the iceoryx2 pattern, topology, payload, fill and
+    /// wait (unique: a data run with woken receivers and an event run have a case each).
     pub fn label(&self) -> String {
         let s = &self.spec;
-        let api = match s.receiver {
-            Receiver::Spin => "publish-subscribe",
-            Receiver::Woken => "publish-subscribe+event",
+        let api = match (s.kind, self.notify) {
+            (Kind::Service, true) => "request-response+event",
+            (Kind::Service, false) => "request-response",
+            (_, true) => "publish-subscribe+event",
+            (_, false) => "publish-subscribe",
         };
-        match s.fill {
-            Some(f) => format!(
-                "{api} {} {} {}",
-                s.payload.as_str(),
-                f.as_str(),
-                s.receiver.as_str()
-            ),
-            None => format!("{api} {} {}", s.payload.as_str(), s.receiver.as_str()),
+        let mut l = format!(
+            "{}: {api} {} {}",
+            s.kind.as_str(),
+            s.topology.as_str(),
+            s.payload.as_str()
+        );
+        if let Some(f) = s.fill {
+            l.push(' ');
+            l.push_str(f.as_str());
+        }
+        l.push(' ');
+        l.push_str(self.waits());
+        l
+    }
+
+    /// Its figures: one (per message) for data and events, two for services (`request`,
+    /// `round-trip`), in the order of the platform run's cells.
+    pub fn legs(&self) -> usize {
+        if self.spec.kind == Kind::Service {
+            2
+        } else {
+            1
+        }
+    }
+
+    /// The name of figure `leg` (what a cell gives as `baseline`).
+    pub fn row_label(&self, leg: usize) -> String {
+        match (self.spec.kind, leg) {
+            (Kind::Service, 0) => format!("{} request", self.label()),
+            (Kind::Service, _) => format!("{} round-trip", self.label()),
+            _ => self.label(),
         }
     }
 
     /// What the two processes do, in iceoryx2 calls.
-    pub fn method(&self) -> &'static str {
-        match (self.spec.receiver, self.spec.fill) {
-            (Receiver::Spin, None) => {
-                "publisher.loan_uninit → write_payload(key) → send; the subscriber polls receive() \
-                 on a SCHED_FIFO thread"
-            }
-            (Receiver::Woken, None) => {
-                "publisher.loan_uninit → write_payload(key) → send, then notifier.notify(); the \
-                 receiver waits in a WaitSet attached to the listener, then try_wait + receive()"
-            }
-            (Receiver::Spin, Some(Fill::ZeroCopy)) => {
-                "publisher.loan_slice_uninit(1M) → all 4 MB written in place → send; the \
-                 subscriber polls receive() and sums all 1M ints"
-            }
-            (Receiver::Spin, Some(Fill::CopyIn)) => {
-                "publisher.loan_slice_uninit(1M) → write_from_slice(own Vec) → send; the \
-                 subscriber polls receive() and sums all 1M ints"
-            }
-            (Receiver::Woken, Some(Fill::ZeroCopy)) => {
-                "as the spinning zero-copy case, then notifier.notify(); the receiver waits in a \
-                 WaitSet on the listener"
-            }
-            (Receiver::Woken, Some(Fill::CopyIn)) => {
-                "as the spinning copy-in case, then notifier.notify(); the receiver waits in a \
-                 WaitSet on the listener"
-            }
+    pub fn method(&self) -> String {
+        let s = &self.spec;
+        let (n, m) = (s.topology.senders(), s.topology.receivers());
+        if s.kind == Kind::Service {
+            let request = match s.payload {
+                Payload::Int => "loan_uninit → write_payload(key) → send",
+                Payload::Million => {
+                    "loan_slice_uninit(1M) → write_from_slice(own Vec) → send (the server sums all \
+                     1M ints)"
+                }
+            };
+            return if self.notify {
+                format!(
+                    "{n} client(s) on one SCHED_FIFO 80 thread (core 0): {request}, then \
+                     notifier.notify() on the server's request event, for every call of the \
+                     round; then each caller spins 20 µs on pending.receive() and sleeps on its \
+                     own response listener (timed_wait) until its answer or the deadline. The \
+                     server waits in a WaitSet on its request listener (SCHED_OTHER, unpinned), \
+                     receives, answers (loan_uninit → write_payload(key) → send) and notifies \
+                     the caller's response event"
+                )
+            } else {
+                format!(
+                    "{n} client(s) on one SCHED_FIFO 80 thread (core 0): {request} for every \
+                     call of the round, then busy-poll pending.receive() until the answer or \
+                     the deadline; the server busy-polls receive() on a SCHED_FIFO 70 thread \
+                     on core 1 and answers (loan_uninit → write_payload(key) → send). Nothing \
+                     is notified and nobody can sleep: a reference, not a baseline"
+                )
+            };
         }
+        let send = match s.fill {
+            None => "loan_uninit → write_payload(key) → send",
+            Some(Fill::ZeroCopy) => "loan_slice_uninit(1M) → all 4 MB written in place → send",
+            Some(Fill::CopyIn) => "loan_slice_uninit(1M) → write_from_slice(own Vec) → send",
+        };
+        let read = if s.payload == Payload::Million {
+            ", summing all 1M ints of every sample"
+        } else {
+            ""
+        };
+        let recv = if self.notify {
+            format!(
+                "one SCHED_OTHER unpinned thread waits in a WaitSet on a listener per subscriber \
+                 ({}) and drains a subscriber (try_wait, receive()) when its listener fires{read}",
+                n * m
+            )
+        } else {
+            format!(
+                "{m} receiver thread(s), SCHED_FIFO 70 on core 1, busy-poll receive() on their \
+                 {n} subscriber(s){}{read}",
+                if m > 1 {
+                    ", sched_yield after an empty poll"
+                } else {
+                    ""
+                }
+            )
+        };
+        format!(
+            "{n} publisher(s), one service each with {m} subscriber(s), on one SCHED_FIFO 80 \
+             thread (core 0): {send}{} for each sender in turn; {recv}",
+            if self.notify {
+                ", then notifier.notify()"
+            } else {
+                ""
+            }
+        )
     }
 }
 
@@ -180,21 +261,30 @@ pub struct PeerArgs {
     /// `sender` or `receiver`.
     #[arg(long)]
     pub role: String,
+    /// `data`, `event` or `service`.
+    #[arg(long, default_value = "data")]
+    pub kind: String,
     /// `int` or `1M`.
     #[arg(long)]
     pub payload: String,
-    /// `spin` or `woken`.
+    /// `spin` or `woken` (services: busy-polling or with notifiers).
     #[arg(long)]
     pub receiver: String,
     /// `zero-copy` or `copy-in`.
     #[arg(long, default_value = "zero-copy")]
     pub fill: String,
+    /// Senders (publishers, clients).
+    #[arg(long, default_value_t = 1)]
+    pub senders: usize,
+    /// Receivers (subscribers of every publisher; services: 1).
+    #[arg(long, default_value_t = 1)]
+    pub receivers: usize,
     /// iceoryx2 file prefix of this case.
     #[arg(long)]
     pub prefix: String,
-    /// Where to write the log.
+    /// Where to write the logs (`sender-<i>.log`, `receiver-<j>.log`).
     #[arg(long)]
-    pub log: PathBuf,
+    pub dir: PathBuf,
     /// Sender period (µs).
     #[arg(long)]
     pub period_us: u64,
@@ -207,6 +297,9 @@ pub struct PeerArgs {
     /// Sender: rounds to send.
     #[arg(long, default_value_t = 0)]
     pub rounds: u64,
+    /// Callers: how long after the release a call's answer is waited for (µs).
+    #[arg(long, default_value_t = 100_000)]
+    pub call_timeout_us: u64,
 }
 
 /// What a raw case gave.
@@ -220,15 +313,28 @@ pub struct RawOutcome {
     pub obtained: Vec<String>,
     /// Why it failed, if it did.
     pub error: Option<String>,
-    /// Mismatched messages (1M: both ends must carry the key).
-    pub mismatches: u64,
+    /// The counters of its logs (mismatches, timeouts, send failures, ...).
+    pub totals: LogTotals,
 }
-
-const SERVICE: &str = "latency/raw";
 
 /// The port layer's own iceoryx2 service type (pooled port and sample state, no allocation
 /// per loan): the raw cases use it too, so that the comparison is like for like.
 type Svc = PooledIpc;
+type PubInt = Publisher<Svc, i32, ()>;
+type PubBig = Publisher<Svc, [i32], ()>;
+type SubInt = Subscriber<Svc, i32, ()>;
+type SubBig = Subscriber<Svc, [i32], ()>;
+type ClientInt = Client<Svc, i32, (), i32, ()>;
+type ClientBig = Client<Svc, [i32], (), i32, ()>;
+type ServerInt = Server<Svc, i32, (), i32, ()>;
+type ServerBig = Server<Svc, [i32], (), i32, ()>;
+type PendingInt = iceoryx2::pending_response::PendingResponse<Svc, i32, (), i32, ()>;
+type PendingBig = iceoryx2::pending_response::PendingResponse<Svc, [i32], (), i32, ()>;
+
+type E = anyhow::Error;
+fn ioe<T: std::fmt::Debug>(what: &'static str) -> impl FnOnce(T) -> E {
+    move |e| anyhow::anyhow!("{what}: {e:?}")
+}
 
 fn config(prefix: &str) -> anyhow::Result<iceoryx2::config::Config> {
     let mut c = iceoryx2::config::Config::default();
@@ -237,12 +343,17 @@ fn config(prefix: &str) -> anyhow::Result<iceoryx2::config::Config> {
     Ok(c)
 }
 
+/// A node of this thread (the pooled service type's ports stay on the thread that made them).
 fn node(prefix: &str) -> anyhow::Result<Node<Svc>> {
     NodeBuilder::new()
         .config(&config(prefix)?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| anyhow::anyhow!("cannot create an iceoryx2 node: {e:?}"))
+}
+
+fn name(s: &str) -> anyhow::Result<ServiceName> {
+    s.try_into().map_err(ioe("service name"))
 }
 
 fn obtained(role: &str, req: &ThreadRtRequest) -> String {
@@ -255,50 +366,45 @@ fn obtained(role: &str, req: &ThreadRtRequest) -> String {
     )
 }
 
-type E = anyhow::Error;
-fn ioe<T: std::fmt::Debug>(what: &'static str) -> impl FnOnce(T) -> E {
-    move |e| anyhow::anyhow!("{what}: {e:?}")
+fn fifo(priority: u8, core: usize) -> ThreadRtRequest {
+    ThreadRtRequest {
+        policy: SchedPolicy::Fifo,
+        priority,
+        core: Some(core),
+        prefault_stack: 256 * 1024,
+    }
 }
 
-/// What both roles of a raw peer share.
-struct Peer<'a> {
-    args: &'a PeerArgs,
-    node: Node<Svc>,
-    name: ServiceName,
-    /// The event service a woken receiver waits on (and the sender notifies).
-    events: Option<iceoryx2::service::port_factory::event::PortFactory<Svc>>,
+fn other() -> ThreadRtRequest {
+    ThreadRtRequest {
+        policy: SchedPolicy::Other,
+        priority: 0,
+        core: None,
+        prefault_stack: 256 * 1024,
+    }
+}
+
+/// The parsed options.
+#[derive(Debug, Clone)]
+struct Peer {
+    args: PeerArgs,
+    kind: Kind,
+    big: bool,
+    woken: bool,
+    copy_in: bool,
     memory_locked: bool,
 }
 
-impl Peer<'_> {
-    /// The publish-subscribe service of the case, carrying `[i32]` (a million ints).
-    fn big_service(
+impl Peer {
+    fn pubsub_int(
         &self,
-    ) -> anyhow::Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [i32], ()>,
-    > {
-        self.node
-            .service_builder(&self.name)
-            .publish_subscribe::<[i32]>()
-            .max_publishers(1)
-            .max_subscribers(1)
-            .subscriber_max_buffer_size(self.args.queue)
-            .subscriber_max_borrowed_samples(1)
-            .history_size(0)
-            .open_or_create()
-            .map_err(ioe("data service"))
-    }
-
-    /// The publish-subscribe service of the case, carrying one `i32`.
-    fn int_service(
-        &self,
-    ) -> anyhow::Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, i32, ()>>
-    {
-        self.node
-            .service_builder(&self.name)
+        node: &Node<Svc>,
+        i: usize,
+    ) -> anyhow::Result<PubSubFactory<Svc, i32, ()>> {
+        node.service_builder(&name(&format!("latency/raw/d/{i}"))?)
             .publish_subscribe::<i32>()
             .max_publishers(1)
-            .max_subscribers(1)
+            .max_subscribers(self.args.receivers)
             .subscriber_max_buffer_size(self.args.queue)
             .subscriber_max_borrowed_samples(1)
             .history_size(0)
@@ -306,11 +412,68 @@ impl Peer<'_> {
             .map_err(ioe("data service"))
     }
 
-    /// Tells the parent that this process is ready, with what it obtained.
-    fn ready(&self, got: &str) {
-        println!("ready {got} | mlockall: {}", self.memory_locked);
-        use std::io::Write as _;
-        let _ = std::io::stdout().flush();
+    fn pubsub_big(
+        &self,
+        node: &Node<Svc>,
+        i: usize,
+    ) -> anyhow::Result<PubSubFactory<Svc, [i32], ()>> {
+        node.service_builder(&name(&format!("latency/raw/d/{i}"))?)
+            .publish_subscribe::<[i32]>()
+            .max_publishers(1)
+            .max_subscribers(self.args.receivers)
+            .subscriber_max_buffer_size(self.args.queue)
+            .subscriber_max_borrowed_samples(1)
+            .history_size(0)
+            .open_or_create()
+            .map_err(ioe("data service"))
+    }
+
+    /// Event service `what` with `notifiers` and `listeners`.
+    fn event(
+        &self,
+        node: &Node<Svc>,
+        what: &str,
+        notifiers: usize,
+        listeners: usize,
+    ) -> anyhow::Result<EventFactory<Svc>> {
+        node.service_builder(&name(&format!("latency/raw/{what}"))?)
+            .event()
+            .max_notifiers(notifiers)
+            .max_listeners(listeners)
+            .open_or_create()
+            .map_err(ioe("event service"))
+    }
+
+    fn rr_int(&self, node: &Node<Svc>) -> anyhow::Result<RrFactory<Svc, i32, (), i32, ()>> {
+        node.service_builder(&name("latency/raw/rr")?)
+            .request_response::<i32, i32>()
+            .max_servers(1)
+            .max_clients(self.args.senders)
+            .max_active_requests_per_client(2)
+            .max_loaned_requests(1)
+            .max_response_buffer_size(1)
+            .max_borrowed_responses_per_pending_response(1)
+            .enable_safe_overflow_for_responses(true)
+            .open_or_create()
+            .map_err(ioe("request-response service"))
+    }
+
+    fn rr_big(&self, node: &Node<Svc>) -> anyhow::Result<RrFactory<Svc, [i32], (), i32, ()>> {
+        node.service_builder(&name("latency/raw/rr")?)
+            .request_response::<[i32], i32>()
+            .max_servers(1)
+            .max_clients(self.args.senders)
+            .max_active_requests_per_client(2)
+            .max_loaned_requests(1)
+            .max_response_buffer_size(1)
+            .max_borrowed_responses_per_pending_response(1)
+            .enable_safe_overflow_for_responses(true)
+            .open_or_create()
+            .map_err(ioe("request-response service"))
+    }
+
+    fn log_path(&self, role: &str, i: usize) -> PathBuf {
+        self.args.dir.join(format!("{role}-{i}.log"))
     }
 }
 
@@ -326,239 +489,458 @@ pub fn peer(a: &PeerArgs) -> anyhow::Result<()> {
         "woken" => true,
         other => bail!("unknown receiver '{other}'"),
     };
-    let host = setup_process(true);
-    let node = node(&a.prefix)?;
-    let name: ServiceName = SERVICE.try_into().map_err(ioe("service name"))?;
-    let events = if woken {
-        Some(
-            node.service_builder(&name)
-                .event()
-                .max_notifiers(1)
-                .max_listeners(1)
-                .open_or_create()
-                .map_err(ioe("event service"))?,
-        )
-    } else {
-        None
+    let kind = match a.kind.as_str() {
+        "data" => Kind::Data,
+        "event" => Kind::Event,
+        "service" => Kind::Service,
+        other => bail!("unknown kind '{other}'"),
     };
+    let copy_in = match a.fill.as_str() {
+        "zero-copy" => false,
+        "copy-in" => true,
+        other => bail!("unknown fill '{other}'"),
+    };
+    if a.senders == 0 || a.receivers == 0 || a.senders > 255 {
+        bail!("senders (1..=255) and receivers (1..) must be given");
+    }
+    let host = setup_process(true);
     let p = Peer {
-        args: a,
-        node,
-        name,
-        events,
+        args: a.clone(),
+        kind,
+        big,
+        woken,
+        copy_in,
         memory_locked: host.memory_locked,
     };
-    match a.role.as_str() {
-        "receiver" => receiver(&p, big, woken),
-        "sender" => sender(&p, big),
-        other => bail!("unknown role '{other}'"),
+    match (a.role.as_str(), kind) {
+        ("sender", Kind::Service) => callers(&p),
+        ("sender", _) => publishers(&p),
+        ("receiver", _) => receivers(&p),
+        (other, _) => bail!("unknown role '{other}'"),
     }
 }
 
-/// The receiving process: spins on `receive()`, or waits in a WaitSet when woken.
-fn receiver(p: &Peer<'_>, big: bool, woken: bool) -> anyhow::Result<()> {
-    // The parent closes our stdin to stop us. Spawned before this thread takes its realtime
-    // settings, which a new thread would inherit (a SCHED_FIFO watcher pinned beside the
-    // spinning receiver would never run).
+fn ready(got: &str, locked: bool) {
+    println!("ready {got} | mlockall: {locked}");
+    let _ = std::io::stdout().flush();
+}
+
+/// The receiving process: its worker threads (one per spinning receiver; one for every woken
+/// receiver; one server), until the parent closes our stdin.
+fn receivers(p: &Peer) -> anyhow::Result<()> {
+    let m = p.args.receivers;
+    let groups: Vec<Vec<usize>> = if p.kind == Kind::Service || p.woken {
+        vec![(0..m).collect()]
+    } else {
+        (0..m).map(|j| vec![j]).collect()
+    };
     let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            let mut sink = Vec::new();
-            let _ = std::io::stdin().read_to_end(&mut sink);
-            stop.store(true, Ordering::Release);
-        });
-    }
-    let req = if woken {
-        ThreadRtRequest {
-            policy: SchedPolicy::Other,
-            priority: 0,
-            core: None,
-            prefault_stack: 256 * 1024,
-        }
-    } else {
-        ThreadRtRequest {
-            policy: SchedPolicy::Fifo,
-            priority: SPIN_PRIORITY,
-            core: Some(SPIN_CORE),
-            prefault_stack: 256 * 1024,
-        }
-    };
-    let got = obtained("receiver", &req);
-    let mut log = ProbeLog::with_capacity(p.args.rounds as usize + 1000);
-    let listener = match &p.events {
-        Some(ev) => Some(ev.listener_builder().create().map_err(ioe("listener"))?),
-        None => None,
-    };
-    let queue = p.args.queue;
-    if big {
-        let svc = p.big_service()?;
-        let sub = svc
-            .subscriber_builder()
-            .buffer_size(queue)
-            .create()
-            .map_err(ioe("subscriber"))?;
-        p.ready(&got);
-        let mut drain = |log: &mut ProbeLog| {
-            while let Ok(Some(s)) = sub.receive() {
-                let p = s.payload();
-                let (f, sum, len) = (p.first().copied().unwrap_or(0), checksum(p), p.len());
-                let t = MonoTime::now();
-                drop(s);
-                if len != MILLION || sum != expected_checksum(f, MILLION) {
-                    log.counters.mismatches += 1;
-                }
-                log.record(Tag::Receive, f, t);
+    let (tx, rx) = mpsc::channel::<Result<String, String>>();
+    let mut handles = Vec::new();
+    for js in groups.clone() {
+        let (p, stop, tx) = (p.clone(), stop.clone(), tx.clone());
+        handles.push(std::thread::spawn(move || {
+            let r = if p.kind == Kind::Service {
+                server_worker(&p, &stop, &tx)
+            } else {
+                receiver_worker(&p, &js, &stop, &tx)
+            };
+            if let Err(e) = &r {
+                // Before it was ready (after, the parent reads it from the join below).
+                let _ = tx.send(Err(format!("{e:#}")));
             }
-        };
-        receive_loop(&stop, listener.as_ref(), &mut log, &mut drain)?;
-    } else {
-        let svc = p.int_service()?;
-        let sub = svc
-            .subscriber_builder()
-            .buffer_size(queue)
-            .create()
-            .map_err(ioe("subscriber"))?;
-        p.ready(&got);
-        let mut drain = |log: &mut ProbeLog| {
-            while let Ok(Some(s)) = sub.receive() {
-                let t = MonoTime::now();
-                let k = *s.payload();
-                drop(s);
-                log.record(Tag::Receive, k, t);
-            }
-        };
-        receive_loop(&stop, listener.as_ref(), &mut log, &mut drain)?;
+            r
+        }));
     }
-    log.write_to(&p.args.log, "component=raw-receiver role=receiver")?;
+    drop(tx);
+    let mut got = BTreeSet::new();
+    for _ in 0..groups.len() {
+        match rx.recv() {
+            Ok(Ok(s)) => {
+                got.insert(s);
+            }
+            Ok(Err(e)) => bail!("a receiver thread failed: {e}"),
+            Err(_) => bail!("a receiver thread ended before it was ready"),
+        }
+    }
+    ready(
+        &got.into_iter().collect::<Vec<_>>().join(", "),
+        p.memory_locked,
+    );
+    // The parent closes our stdin to stop us.
+    let mut sink = Vec::new();
+    let _ = std::io::stdin().read_to_end(&mut sink);
+    stop.store(true, Ordering::Release);
+    for h in handles {
+        match h.join() {
+            Ok(r) => r?,
+            Err(_) => bail!("a receiver thread panicked"),
+        }
+    }
     Ok(())
 }
 
-/// The sending process: one message per period on absolute releases, as `ProbeSender`.
-fn sender(p: &Peer<'_>, big: bool) -> anyhow::Result<()> {
-    let a = p.args;
-    let got = obtained(
-        "sender",
-        &ThreadRtRequest {
-            policy: SchedPolicy::Fifo,
-            priority: SENDER_PRIORITY,
-            core: Some(SENDER_CORE),
-            prefault_stack: 256 * 1024,
-        },
-    );
-    println!("ready {got} | mlockall: {}", p.memory_locked);
-    let notifier = match &p.events {
-        Some(ev) => Some(ev.notifier_builder().create().map_err(ioe("notifier"))?),
-        None => None,
+/// The subscriber of receiver `j` (index into the worker's logs) to one publisher.
+enum Sub {
+    Int(SubInt),
+    Big(SubBig),
+}
+
+impl Sub {
+    /// Takes every sample there is into `log`; whether there was one.
+    fn drain(&self, log: &mut ProbeLog) -> bool {
+        let mut got = false;
+        match self {
+            Sub::Int(sub) => {
+                while let Ok(Some(s)) = sub.receive() {
+                    let t = MonoTime::now();
+                    let k = *s.payload();
+                    drop(s);
+                    log.record(Tag::Receive, k, t);
+                    got = true;
+                }
+            }
+            Sub::Big(sub) => {
+                while let Ok(Some(s)) = sub.receive() {
+                    let p = s.payload();
+                    let (f, sum, len) = (p.first().copied().unwrap_or(0), checksum(p), p.len());
+                    let t = MonoTime::now();
+                    drop(s);
+                    if len != MILLION || sum != expected_checksum(f, MILLION) {
+                        log.counters.mismatches += 1;
+                    }
+                    log.record(Tag::Receive, f, t);
+                    got = true;
+                }
+            }
+        }
+        got
+    }
+}
+
+/// The receivers `js` of a data or event case: each subscribed to every publisher.
+fn receiver_worker(
+    p: &Peer,
+    js: &[usize],
+    stop: &AtomicBool,
+    tx: &mpsc::Sender<Result<String, String>>,
+) -> anyhow::Result<()> {
+    let got = if p.woken {
+        obtained("receiver", &other())
+    } else {
+        obtained("receiver", &fifo(SPIN_PRIORITY, SPIN_CORE))
     };
-    let mut log = ProbeLog::with_capacity(a.rounds as usize + 16);
+    let node = node(&p.args.prefix)?;
+    let n = p.args.senders;
+    let mut int_factories = Vec::new();
+    let mut big_factories = Vec::new();
+    let mut ev_factories = Vec::new();
+    for i in 0..n {
+        if p.big {
+            big_factories.push(p.pubsub_big(&node, i)?);
+        } else {
+            int_factories.push(p.pubsub_int(&node, i)?);
+        }
+        if p.woken {
+            ev_factories.push(p.event(&node, &format!("e/{i}"), 1, p.args.receivers)?);
+        }
+    }
+    // (log index, subscriber) per (receiver, publisher), and the listeners in the same order.
+    let mut subs: Vec<(usize, Sub)> = Vec::new();
+    let mut listeners: Vec<Listener<Svc>> = Vec::new();
+    for (k, _) in js.iter().enumerate() {
+        for i in 0..n {
+            let sub = if p.big {
+                Sub::Big(
+                    big_factories[i]
+                        .subscriber_builder()
+                        .buffer_size(p.args.queue)
+                        .create()
+                        .map_err(ioe("subscriber"))?,
+                )
+            } else {
+                Sub::Int(
+                    int_factories[i]
+                        .subscriber_builder()
+                        .buffer_size(p.args.queue)
+                        .create()
+                        .map_err(ioe("subscriber"))?,
+                )
+            };
+            subs.push((k, sub));
+            if p.woken {
+                listeners.push(
+                    ev_factories[i]
+                        .listener_builder()
+                        .create()
+                        .map_err(ioe("listener"))?,
+                );
+            }
+        }
+    }
+    let capacity = p.args.rounds as usize * n + 1000;
+    let mut logs: Vec<ProbeLog> = js
+        .iter()
+        .map(|_| ProbeLog::with_capacity(capacity))
+        .collect();
+    let _ = tx.send(Ok(got));
+    if p.woken {
+        let ws = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .map_err(ioe("waitset"))?;
+        let mut guards = Vec::new();
+        for l in &listeners {
+            guards.push(ws.attach_notification(l).map_err(ioe("attach"))?);
+        }
+        while !stop.load(Ordering::Acquire) {
+            ws.wait_and_process_once_with_timeout(
+                |id| {
+                    for (x, g) in guards.iter().enumerate() {
+                        if id.has_event_from(g) {
+                            // Drain the listener first: a sample that arrives after it brings
+                            // its own notification.
+                            let _ = listeners[x].try_wait(|_| {});
+                            let (k, sub) = &subs[x];
+                            sub.drain(&mut logs[*k]);
+                        }
+                    }
+                    CallbackProgression::Continue
+                },
+                Duration::from_millis(50),
+            )
+            .map_err(ioe("wait"))?;
+        }
+    } else {
+        // Spinning: poll without pause; several spinners on one core take turns.
+        let share = p.args.receivers > 1;
+        let mut polls = 0u32;
+        loop {
+            let mut any = false;
+            for (k, sub) in &subs {
+                any |= sub.drain(&mut logs[*k]);
+            }
+            if share && !any {
+                std::thread::yield_now();
+            }
+            polls = polls.wrapping_add(1);
+            if polls.is_multiple_of(1024) && stop.load(Ordering::Acquire) {
+                break;
+            }
+        }
+    }
+    for (k, j) in js.iter().enumerate() {
+        logs[k].write_to(
+            &p.log_path("receiver", *j),
+            "component=raw-receiver role=receiver",
+        )?;
+    }
+    Ok(())
+}
+
+/// The publishers of a data or event case, one per sender.
+enum Pubs {
+    Int(Vec<PubInt>),
+    /// With each sender's own million ints (copy-in).
+    Big(Vec<PubBig>, Vec<Vec<i32>>),
+}
+
+/// The sending process of a data or event case: every period, each sender in turn.
+fn publishers(p: &Peer) -> anyhow::Result<()> {
+    let a = &p.args;
+    let got = obtained("sender", &fifo(SENDER_PRIORITY, SENDER_CORE));
+    let node = node(&a.prefix)?;
+    let n = a.senders;
+    let mut int_factories = Vec::new();
+    let mut big_factories = Vec::new();
+    let mut notifiers = Vec::new();
+    let mut ev_factories = Vec::new();
+    for i in 0..n {
+        if p.big {
+            big_factories.push(p.pubsub_big(&node, i)?);
+        } else {
+            int_factories.push(p.pubsub_int(&node, i)?);
+        }
+        if p.woken {
+            let ev = p.event(&node, &format!("e/{i}"), 1, a.receivers)?;
+            notifiers.push(ev.notifier_builder().create().map_err(ioe("notifier"))?);
+            ev_factories.push(ev);
+        }
+    }
+    let mut pubs = if p.big {
+        let mut v = Vec::new();
+        let mut data = Vec::new();
+        for f in &big_factories {
+            v.push(
+                f.publisher_builder()
+                    .initial_max_slice_len(MILLION)
+                    .max_loaned_samples(2)
+                    .create()
+                    .map_err(ioe("publisher"))?,
+            );
+            if p.copy_in {
+                let mut d: Vec<i32> = vec![0; MILLION];
+                fill_million_init(&mut d, 0);
+                data.push(d);
+            }
+        }
+        Pubs::Big(v, data)
+    } else {
+        let mut v = Vec::new();
+        for f in &int_factories {
+            v.push(
+                f.publisher_builder()
+                    .max_loaned_samples(2)
+                    .create()
+                    .map_err(ioe("publisher"))?,
+            );
+        }
+        Pubs::Int(v)
+    };
+    ready(&got, p.memory_locked);
+    let mut logs: Vec<ProbeLog> = (0..n)
+        .map(|_| ProbeLog::with_capacity(a.rounds as usize + 16))
+        .collect();
     let period = a.period_us.max(1) * 1000;
     let first = a
         .start_ns
         .div_ceil(period)
         .max(MonoTime::now().as_nanos() / period + 1);
-    let notify = || {
-        if let Some(n) = &notifier {
-            let _ = n.notify();
-        }
-    };
-    if big {
-        send_big(p, first, period, &mut log, &notify)?;
-    } else {
-        let svc = p.int_service()?;
-        let publisher = svc
-            .publisher_builder()
-            .max_loaned_samples(2)
-            .create()
-            .map_err(ioe("publisher"))?;
-        for k in 0..a.rounds {
-            let round = first + k;
-            rt_executor::os::sleep_until_ns(round * period);
-            let key = key(0, round);
+    for r in 0..a.rounds {
+        let round = first + r;
+        rt_executor::os::sleep_until_ns(round * period);
+        for (i, log) in logs.iter_mut().enumerate() {
+            let key = key(i as u32, round);
             let t = MonoTime::now();
-            let sent = publisher
-                .loan_uninit()
-                .map_err(ioe("loan"))
-                .and_then(|s| s.write_payload(key).send().map_err(ioe("send")));
+            let sent = match &mut pubs {
+                Pubs::Int(v) => v[i]
+                    .loan_uninit()
+                    .map_err(ioe("loan"))
+                    .and_then(|s| s.write_payload(key).send().map_err(ioe("send"))),
+                Pubs::Big(v, data) if p.copy_in => {
+                    data[i][0] = key;
+                    v[i].loan_slice_uninit(MILLION)
+                        .map_err(ioe("loan"))
+                        .and_then(|s| s.write_from_slice(&data[i]).send().map_err(ioe("send")))
+                }
+                Pubs::Big(v, _) => v[i]
+                    .loan_slice_uninit(MILLION)
+                    .map_err(ioe("loan"))
+                    .and_then(|mut s| {
+                        fill_million(s.payload_mut(), key);
+                        // SAFETY: `fill_million` wrote every one of the MILLION elements of
+                        // the loan just above.
+                        let s = unsafe { s.assume_init() };
+                        s.send().map_err(ioe("send"))
+                    }),
+            };
             match sent {
                 Ok(_) => log.record(Tag::Send, key, t),
                 Err(_) => log.counters.send_failures += 1,
             }
-            notify();
-        }
-    }
-    log.write_to(&a.log, "component=raw-sender role=sender")?;
-    Ok(())
-}
-
-/// The sender's rounds of a million ints, zero-copy or copied in.
-fn send_big(
-    p: &Peer<'_>,
-    first: u64,
-    period: u64,
-    log: &mut ProbeLog,
-    notify: &dyn Fn(),
-) -> anyhow::Result<()> {
-    let copy_in = p.args.fill == "copy-in";
-    let svc = p.big_service()?;
-    let publisher = svc
-        .publisher_builder()
-        .initial_max_slice_len(MILLION)
-        .max_loaned_samples(2)
-        .create()
-        .map_err(ioe("publisher"))?;
-    let mut data: Vec<i32> = vec![0; MILLION];
-    fill_million_init(&mut data, 0);
-    for k in 0..p.args.rounds {
-        let round = first + k;
-        rt_executor::os::sleep_until_ns(round * period);
-        let key = key(0, round);
-        let t = MonoTime::now();
-        let sent = if copy_in {
-            data[0] = key;
-            publisher
-                .loan_slice_uninit(MILLION)
-                .map_err(ioe("loan"))
-                .and_then(|s| s.write_from_slice(&data).send().map_err(ioe("send")))
-        } else {
-            publisher
-                .loan_slice_uninit(MILLION)
-                .map_err(ioe("loan"))
-                .and_then(|mut s| {
-                    fill_million(s.payload_mut(), key);
-                    // SAFETY: `fill_million` wrote every one of the MILLION elements of the
-                    // loan just above.
-                    let s = unsafe { s.assume_init() };
-                    s.send().map_err(ioe("send"))
-                })
-        };
-        match sent {
-            Ok(_) => log.record(Tag::Send, key, t),
-            Err(_) => log.counters.send_failures += 1,
-        }
-        notify();
-    }
-    Ok(())
-}
-
-fn receive_loop(
-    stop: &AtomicBool,
-    listener: Option<&iceoryx2::port::listener::Listener<Svc>>,
-    log: &mut ProbeLog,
-    drain: &mut dyn FnMut(&mut ProbeLog),
-) -> anyhow::Result<()> {
-    match listener {
-        None => {
-            // Spinning: poll without pause.
-            let mut n = 0u32;
-            loop {
-                drain(log);
-                n = n.wrapping_add(1);
-                if n.is_multiple_of(1024) && stop.load(Ordering::Acquire) {
-                    return Ok(());
-                }
+            if let Some(nt) = notifiers.get(i) {
+                let _ = nt.notify();
             }
         }
+    }
+    for (i, log) in logs.iter().enumerate() {
+        log.write_to(&p.log_path("sender", i), "component=raw-sender role=sender")?;
+    }
+    Ok(())
+}
+
+/// The server of a service case.
+enum Srv {
+    Int(ServerInt),
+    Big(ServerBig),
+}
+
+impl Srv {
+    /// Answers every request there is (with its key), logging when it held each; the
+    /// caller's response event is notified when `notifiers` has it. Whether there was one.
+    fn drain(&self, log: &mut ProbeLog, notifiers: &[Notifier<Svc>]) -> bool {
+        let mut got = false;
+        loop {
+            let (k, answered) = match self {
+                Srv::Int(s) => match s.receive() {
+                    Ok(Some(active)) => {
+                        let t = MonoTime::now();
+                        let k = *active.payload();
+                        log.record(Tag::Receive, k, t);
+                        let sent = active
+                            .loan_uninit()
+                            .map(|r| r.write_payload(k).send().is_ok());
+                        (k, matches!(sent, Ok(true)))
+                    }
+                    _ => break,
+                },
+                Srv::Big(s) => match s.receive() {
+                    Ok(Some(active)) => {
+                        let q = active.payload();
+                        let (f, sum, len) = (q.first().copied().unwrap_or(0), checksum(q), q.len());
+                        let t = MonoTime::now();
+                        if len != MILLION || sum != expected_checksum(f, MILLION) {
+                            log.counters.mismatches += 1;
+                        }
+                        log.record(Tag::Receive, f, t);
+                        let sent = active
+                            .loan_uninit()
+                            .map(|r| r.write_payload(f).send().is_ok());
+                        (f, matches!(sent, Ok(true)))
+                    }
+                    _ => break,
+                },
+            };
+            got = true;
+            if !answered {
+                log.counters.send_failures += 1;
+            }
+            if let Some(nt) = notifiers.get(split_key(k).0 as usize) {
+                let _ = nt.notify();
+            }
+        }
+        got
+    }
+}
+
+/// The providing process's server: busy-polling, or woken by the callers' notifications.
+fn server_worker(
+    p: &Peer,
+    stop: &AtomicBool,
+    tx: &mpsc::Sender<Result<String, String>>,
+) -> anyhow::Result<()> {
+    let got = if p.woken {
+        obtained("server", &other())
+    } else {
+        obtained("server", &fifo(SPIN_PRIORITY, SPIN_CORE))
+    };
+    let node = node(&p.args.prefix)?;
+    let n = p.args.senders;
+    let (srv, _rr_int, _rr_big) = if p.big {
+        let f = p.rr_big(&node)?;
+        let s = f.server_builder().create().map_err(ioe("server"))?;
+        (Srv::Big(s), None, Some(f))
+    } else {
+        let f = p.rr_int(&node)?;
+        let s = f.server_builder().create().map_err(ioe("server"))?;
+        (Srv::Int(s), Some(f), None)
+    };
+    let mut notifiers = Vec::new();
+    let mut ev_factories = Vec::new();
+    let mut request_listener = None;
+    if p.woken {
+        let req = p.event(&node, "rr/req", n, 1)?;
+        request_listener = Some(req.listener_builder().create().map_err(ioe("listener"))?);
+        ev_factories.push(req);
+        for i in 0..n {
+            let ev = p.event(&node, &format!("rr/resp/{i}"), 1, 1)?;
+            notifiers.push(ev.notifier_builder().create().map_err(ioe("notifier"))?);
+            ev_factories.push(ev);
+        }
+    }
+    let mut log = ProbeLog::with_capacity(p.args.rounds as usize * n + 1000);
+    let _ = tx.send(Ok(got));
+    match &request_listener {
         Some(l) => {
             let ws = WaitSetBuilder::new()
                 .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -569,10 +951,8 @@ fn receive_loop(
                 ws.wait_and_process_once_with_timeout(
                     |id| {
                         if id.has_event_from(&guard) {
-                            // Drain the listener first: a sample that arrives after it brings
-                            // its own notification.
                             let _ = l.try_wait(|_| {});
-                            drain(log);
+                            srv.drain(&mut log, &notifiers);
                         }
                         CallbackProgression::Continue
                     },
@@ -580,9 +960,179 @@ fn receive_loop(
                 )
                 .map_err(ioe("wait"))?;
             }
-            Ok(())
+        }
+        None => {
+            let mut polls = 0u32;
+            loop {
+                srv.drain(&mut log, &[]);
+                polls = polls.wrapping_add(1);
+                if polls.is_multiple_of(1024) && stop.load(Ordering::Acquire) {
+                    break;
+                }
+            }
         }
     }
+    log.write_to(
+        &p.log_path("receiver", 0),
+        "component=raw-server role=receiver",
+    )?;
+    Ok(())
+}
+
+/// An outstanding call.
+enum Pending {
+    Int(PendingInt),
+    Big(PendingBig),
+}
+
+impl Pending {
+    /// The answer's key, if it has arrived.
+    fn receive(&self) -> Result<Option<i32>, ()> {
+        match self {
+            Pending::Int(p) => p.receive().map(|r| r.map(|r| *r.payload())).map_err(|_| ()),
+            Pending::Big(p) => p.receive().map(|r| r.map(|r| *r.payload())).map_err(|_| ()),
+        }
+    }
+}
+
+/// The calling process of a service case: every period, each caller calls in turn, then
+/// each waits for its answer until the deadline.
+fn callers(p: &Peer) -> anyhow::Result<()> {
+    let a = &p.args;
+    let got = obtained("callers", &fifo(SENDER_PRIORITY, SENDER_CORE));
+    let node = node(&a.prefix)?;
+    let n = a.senders;
+    let (mut int_clients, mut big_clients): (Vec<ClientInt>, Vec<ClientBig>) =
+        (Vec::new(), Vec::new());
+    let (_rr_int, _rr_big) = if p.big {
+        let f = p.rr_big(&node)?;
+        for _ in 0..n {
+            big_clients.push(
+                f.client_builder()
+                    .initial_max_slice_len(MILLION)
+                    .max_active_requests(2)
+                    .create()
+                    .map_err(ioe("client"))?,
+            );
+        }
+        (None, Some(f))
+    } else {
+        let f = p.rr_int(&node)?;
+        for _ in 0..n {
+            int_clients.push(
+                f.client_builder()
+                    .max_active_requests(2)
+                    .create()
+                    .map_err(ioe("client"))?,
+            );
+        }
+        (Some(f), None)
+    };
+    let mut ev_factories = Vec::new();
+    let mut request_notifier = None;
+    let mut listeners = Vec::new();
+    if p.woken {
+        let req = p.event(&node, "rr/req", n, 1)?;
+        request_notifier = Some(req.notifier_builder().create().map_err(ioe("notifier"))?);
+        ev_factories.push(req);
+        for i in 0..n {
+            let ev = p.event(&node, &format!("rr/resp/{i}"), 1, 1)?;
+            listeners.push(ev.listener_builder().create().map_err(ioe("listener"))?);
+            ev_factories.push(ev);
+        }
+    }
+    // Each caller's own million ints (the request is copied in, as a required port does).
+    let mut data: Vec<Vec<i32>> = Vec::new();
+    if p.big {
+        for _ in 0..n {
+            let mut d: Vec<i32> = vec![0; MILLION];
+            fill_million_init(&mut d, 0);
+            data.push(d);
+        }
+    }
+    ready(&got, p.memory_locked);
+    let mut logs: Vec<ProbeLog> = (0..n)
+        .map(|_| ProbeLog::with_capacity(a.rounds as usize * 2 + 16))
+        .collect();
+    let mut pending: Vec<Option<(i32, Pending)>> = (0..n).map(|_| None).collect();
+    let period = a.period_us.max(1) * 1000;
+    let timeout = a.call_timeout_us * 1000;
+    let first = a
+        .start_ns
+        .div_ceil(period)
+        .max(MonoTime::now().as_nanos() / period + 1);
+    for r in 0..a.rounds {
+        let round = first + r;
+        let release = round * period;
+        rt_executor::os::sleep_until_ns(release);
+        for (i, log) in logs.iter_mut().enumerate() {
+            let key = key(i as u32, round);
+            let t = MonoTime::now();
+            let sent = if p.big {
+                data[i][0] = key;
+                big_clients[i]
+                    .loan_slice_uninit(MILLION)
+                    .map_err(ioe("loan"))
+                    .and_then(|q| q.write_from_slice(&data[i]).send().map_err(ioe("send")))
+                    .map(Pending::Big)
+            } else {
+                int_clients[i]
+                    .loan_uninit()
+                    .map_err(ioe("loan"))
+                    .and_then(|q| q.write_payload(key).send().map_err(ioe("send")))
+                    .map(Pending::Int)
+            };
+            match sent {
+                Ok(pr) => {
+                    log.record(Tag::Send, key, t);
+                    pending[i] = Some((key, pr));
+                }
+                Err(_) => log.counters.send_failures += 1,
+            }
+            if let Some(nt) = &request_notifier {
+                let _ = nt.notify();
+            }
+        }
+        let deadline = release + timeout;
+        for (i, log) in logs.iter_mut().enumerate() {
+            let Some((key, pr)) = pending[i].take() else {
+                continue;
+            };
+            let spin_until = MonoTime::now().as_nanos() + CALL_SPIN.as_nanos() as u64;
+            loop {
+                match pr.receive() {
+                    Ok(Some(k)) => {
+                        let t = MonoTime::now();
+                        if k != key {
+                            log.counters.mismatches += 1;
+                        }
+                        log.record(Tag::Done, key, t);
+                        break;
+                    }
+                    Ok(None) => {}
+                    Err(()) => {
+                        log.counters.call_failures += 1;
+                        break;
+                    }
+                }
+                let now = MonoTime::now().as_nanos();
+                if now >= deadline {
+                    log.counters.timeouts += 1;
+                    break;
+                }
+                match listeners.get(i) {
+                    Some(l) if now >= spin_until => {
+                        let _ = l.timed_wait(|_| {}, Duration::from_nanos(deadline - now));
+                    }
+                    _ => std::hint::spin_loop(),
+                }
+            }
+        }
+    }
+    for (i, log) in logs.iter().enumerate() {
+        log.write_to(&p.log_path("sender", i), "component=raw-caller role=sender")?;
+    }
+    Ok(())
 }
 
 fn remove_prefix(prefix: &str) {
@@ -595,14 +1145,15 @@ fn remove_prefix(prefix: &str) {
     }
 }
 
-/// Runs one raw case: the receiver process, then the sender process, through `exe raw-peer`.
+/// Runs one raw case: the receiving process, then the sending process, through `exe
+/// raw-peer`.
 pub fn run(exe: &Path, case: &RawCase, work: &Path, timing: &Timing) -> RawOutcome {
     let mut out = RawOutcome {
         case: *case,
         stats: RoundStats::default(),
         obtained: Vec::new(),
         error: None,
-        mismatches: 0,
+        totals: LogTotals::default(),
     };
     let prefix = format!("lt{}_{}_", std::process::id(), case.id().replace('-', "_"));
     if let Err(e) = run_inner(exe, case, work, timing, &prefix, &mut out) {
@@ -623,35 +1174,53 @@ fn run_inner(
     let dir = work.join(case.id());
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir)?;
-    let period = case.platform_run().period();
-    let rounds = (timing.warmup + timing.measure).as_nanos() / period.as_nanos();
-    let common = |role: &str, log: &Path| {
+    let spec = case.platform_run();
+    // The same warm-up and measured rounds as the platform run.
+    let timing = timing.of(&spec);
+    let period = spec.period();
+    let rounds = (timing.warmup + timing.measure).as_nanos() / period.as_nanos() + 1;
+    let services = spec.kind == Kind::Service;
+    let n = spec.topology.senders();
+    let m = if services {
+        1
+    } else {
+        spec.topology.receivers()
+    };
+    // As the platform's callers: the answer of a round must be in within 4/5 of the period.
+    let call_timeout_us = (period.as_micros() * 4 / 5).max(100);
+    let common = |role: &str| {
         let mut c = Command::new(exe);
         c.arg("raw-peer")
             .arg("--role")
             .arg(role)
+            .arg("--kind")
+            .arg(spec.kind.as_str())
             .arg("--payload")
-            .arg(case.spec.payload.as_str())
+            .arg(spec.payload.as_str())
             .arg("--receiver")
-            .arg(case.spec.receiver.as_str())
+            .arg(case.waits())
             .arg("--fill")
-            .arg(case.spec.fill.unwrap_or(Fill::ZeroCopy).as_str())
+            .arg(spec.fill.unwrap_or(Fill::ZeroCopy).as_str())
+            .arg("--senders")
+            .arg(n.to_string())
+            .arg("--receivers")
+            .arg(m.to_string())
             .arg("--prefix")
             .arg(prefix)
-            .arg("--log")
-            .arg(log)
+            .arg("--dir")
+            .arg(&dir)
             .arg("--period-us")
             .arg(period.as_micros().to_string())
             .arg("--rounds")
             .arg(rounds.to_string())
             .arg("--queue")
-            .arg(queue_size(&case.platform_run()).to_string());
+            .arg(queue_size(&spec).to_string())
+            .arg("--call-timeout-us")
+            .arg(call_timeout_us.to_string());
         c
     };
-    let rlog = dir.join("receiver.log");
-    let slog = dir.join("sender.log");
     let errs = std::fs::File::create(dir.join("stderr.log"))?;
-    let mut receiver = common("receiver", &rlog)
+    let mut receiver = common("receiver")
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::from(errs.try_clone()?))
@@ -663,11 +1232,14 @@ fn run_inner(
         other => {
             let _ = receiver.kill();
             let _ = receiver.wait();
-            bail!("the raw receiver did not come up: {other:?}");
+            bail!(
+                "the raw receiver did not come up: {other:?}; see {}",
+                dir.join("stderr.log").display()
+            );
         }
     }
     let start = MonoTime::now() + Duration::from_millis(200);
-    let sender = common("sender", &slog)
+    let sender = common("sender")
         .arg("--start-ns")
         .arg(start.as_nanos().to_string())
         .stdin(Stdio::null())
@@ -687,6 +1259,7 @@ fn run_inner(
             out.obtained.push(x.to_string());
         }
     }
+    // The last messages in flight reach the receivers.
     std::thread::sleep(Duration::from_millis(20));
     drop(receiver.stdin.take());
     let deadline = Instant::now() + Duration::from_secs(10);
@@ -708,10 +1281,71 @@ fn run_inner(
             dir.join("stderr.log").display()
         );
     }
-    let s = analysis::read_log(&slog)?;
-    let r = analysis::read_log(&rlog)?;
-    out.mismatches = r.counter("mismatches");
+    let mut s = Vec::new();
+    for i in 0..n {
+        let l = analysis::read_log(&dir.join(format!("sender-{i}.log")))?;
+        out.totals.add(&l);
+        s.push(l);
+    }
+    let mut r = Vec::new();
+    for j in 0..m {
+        let l = analysis::read_log(&dir.join(format!("receiver-{j}.log")))?;
+        out.totals.add(&l);
+        r.push(l);
+    }
     let warmup = (timing.warmup.as_nanos() / period.as_nanos()) as usize;
-    out.stats = analysis::rounds(&[s], &[r], warmup.max(5), false);
+    out.stats = analysis::rounds(&s, &r, warmup.max(5), services);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cells::{CellKey, Topology};
+
+    #[test]
+    fn every_local_cell_has_a_raw_baseline_and_services_a_reference() {
+        let cases = RawCase::all();
+        let ids: BTreeSet<String> = cases.iter().map(RawCase::id).collect();
+        assert_eq!(ids.len(), cases.len(), "two cases with one id");
+        let labels: BTreeSet<String> = cases
+            .iter()
+            .flat_map(|c| (0..c.legs()).map(|l| c.row_label(l)))
+            .collect();
+        assert_eq!(labels.len(), cases.iter().map(RawCase::legs).sum::<usize>());
+        let mut keys: Vec<CellKey> = Vec::new();
+        for spec in local_runs() {
+            let b = RawCase::baseline_of(&spec).expect("a local run has a baseline");
+            assert!(cases.contains(&b) && b.is_baseline());
+            assert_eq!(b.spec, spec);
+            // A sleeping receiver needs a notifier; a spinning one gets none.
+            assert_eq!(b.notify, spec.receiver == Receiver::Woken);
+            assert_eq!(b.legs(), spec.cells().len());
+            keys.extend(spec.cells());
+        }
+        assert_eq!(keys.len(), 36);
+        // The service runs also have their busy-polling reference, the baseline of nothing.
+        let refs: Vec<&RawCase> = cases.iter().filter(|c| !c.is_baseline()).collect();
+        assert_eq!(refs.len(), 4);
+        assert!(
+            refs.iter()
+                .all(|c| c.spec.kind == Kind::Service && !c.notify)
+        );
+        for t in [
+            Topology::OneToMany,
+            Topology::ManyToOne,
+            Topology::ManyToMany,
+        ] {
+            assert!(
+                cases
+                    .iter()
+                    .any(|c| c.spec.topology == t && c.spec.kind == Kind::Data)
+            );
+        }
+        let remote = RunSpec {
+            placement: Placement::Remote,
+            ..local_runs()[0]
+        };
+        assert_eq!(RawCase::baseline_of(&remote), None);
+    }
 }

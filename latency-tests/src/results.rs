@@ -6,7 +6,7 @@ use std::collections::BTreeSet;
 use serde::{Deserialize, Serialize};
 
 use crate::aggregate::{de_inf, de_inf_pair, repeated, ser_inf, ser_inf_pair};
-use crate::analysis::Series;
+use crate::analysis::{RoundStats, Series};
 use crate::cells::{
     self, CellKey, Fill, Kind, Payload, Placement, Receiver, RunSpec, SERVICE_NA, Topology,
 };
@@ -285,7 +285,8 @@ pub struct Host {
     pub senders_obtained: Vec<String>,
     /// Spinning receivers' threads: obtained (from the engines' reports).
     pub spinning_receivers_obtained: Vec<String>,
-    /// Woken receivers (passive, `on_event`, `on_request`): the thread they run on.
+    /// Woken receivers (passive, `on_event`, `on_request`): the thread they run on and what it
+    /// obtained (from the receivers engines' reports).
     pub woken_receivers: String,
     /// Every distinct engine process as its report states it: node, each executor's obtained
     /// policy, priority and core, `mlockall`, the CPU latency request and the preemption model.
@@ -346,7 +347,14 @@ pub struct RawRow {
     pub samples: u64,
     /// Of those, lost (+∞).
     pub lost: u64,
-    /// The platform cells compared with it.
+    /// Fan-in/fan-out cases: the round figure (first send → last receive), median over
+    /// repeats (ms).
+    #[serde(default, serialize_with = "ser_inf", deserialize_with = "de_inf")]
+    pub round_p50_ms: Option<f64>,
+    /// Fan-in/fan-out cases: the round figure's 99th percentile, all repeats (ms).
+    #[serde(default, serialize_with = "ser_inf", deserialize_with = "de_inf")]
+    pub round_p99_ms: Option<f64>,
+    /// The platform cells compared with it (none for a reference row).
     pub compared_with: Vec<String>,
     /// What the case does (the iceoryx2 calls on each side).
     pub method: String,
@@ -425,11 +433,21 @@ fn note_of(runs: &[&RunOutcome]) -> Option<String> {
     (!notes.is_empty()).then(|| notes.join("; "))
 }
 
-/// The median of a raw case's run in one repeat, if it measured.
-fn raw_p50(raws: &[RawOutcome], case: &RawCase) -> Option<f64> {
+/// The per-message (or, for `leg` 1 of a service, per-call round trip) and per-round series of
+/// figure `leg` of a run's rounds, in the order of the run's cells.
+pub fn leg_series(stats: &RoundStats, leg: usize) -> (Series, Series) {
+    if leg == 0 {
+        (stats.message.clone(), stats.round.clone())
+    } else {
+        (stats.call_trip.clone(), stats.round_trip.clone())
+    }
+}
+
+/// The median of figure `leg` of a raw case's run in one repeat, if it measured.
+fn raw_p50(raws: &[RawOutcome], case: &RawCase, leg: usize) -> Option<f64> {
     raws.iter()
         .find(|r| r.case == *case && r.error.is_none())
-        .map(|r| r.stats.message.summary().p50_ms)
+        .map(|r| leg_series(&r.stats, leg).0.summary().p50_ms)
         .filter(|p| p.is_finite())
 }
 
@@ -499,8 +517,8 @@ fn cell_of(
     c.receiver = Some(spec.receiver);
     c.fill = spec.fill;
     c.period_ms = Some(spec.period().as_secs_f64() * 1e3);
-    let baseline = RawCase::baseline_of(key);
-    c.baseline = baseline.map(|b| b.label());
+    let baseline = RawCase::baseline_of(spec);
+    c.baseline = baseline.map(|b| b.row_label(i));
     let outcomes: Vec<(usize, &RunOutcome)> = runs
         .iter()
         .enumerate()
@@ -520,17 +538,11 @@ fn cell_of(
         .filter(|(_, o)| o.error.is_none())
         .map(|&(rep, o)| RepeatRun {
             outcome: o,
-            raw_p50: baseline.and_then(|b| raws.get(rep).and_then(|r| raw_p50(r, &b))),
+            raw_p50: baseline.and_then(|b| raws.get(rep).and_then(|r| raw_p50(r, &b, i))),
             copy_p50: copy_p50.get(rep).copied(),
         })
         .collect();
-    let series = |o: &RunOutcome| {
-        if i == 0 {
-            (o.stats.message.clone(), o.stats.round.clone())
-        } else {
-            (o.stats.call_trip.clone(), o.stats.round_trip.clone())
-        }
-    };
+    let series = |o: &RunOutcome| leg_series(&o.stats, i);
     c.fill_from(&good, &series);
     let all: Vec<&RunOutcome> = outcomes.iter().map(|(_, o)| *o).collect();
     c.note = note_of(&all);
@@ -563,6 +575,7 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
     let mut spin = BTreeSet::new();
     let mut denied = BTreeSet::new();
     let mut procs = BTreeSet::new();
+    let mut woken = BTreeSet::new();
     let mut locked = true;
     let mut any = false;
     for o in runs {
@@ -593,15 +606,26 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
                 .collect::<BTreeSet<_>>()
                 .into_iter()
                 .collect();
+            let threads: Vec<String> = n.port_threads.iter().map(threads_line).collect();
+            if n.node != crate::profile::SENDER_NODE {
+                for t in n.port_threads.iter().filter(|t| t.obtained.is_some()) {
+                    woken.insert(threads_line(t));
+                }
+            }
             procs.insert(format!(
-                "{} engine: executors {} | mlockall {} | CPU latency request {} | preemption {}",
+                "{} engine: executors {} | port service threads {} | mlockall {} | CPU latency \
+                 request {} | preemption {}",
                 n.node,
                 if execs.is_empty() {
-                    "none (passive components only: they run on the port service thread, which \
-                     the report does not list)"
+                    "none (passive components only: they run on the port service thread)"
                         .to_string()
                 } else {
                     execs.join(", ")
+                },
+                if threads.is_empty() {
+                    "not reported".to_string()
+                } else {
+                    threads.join(", ")
                 },
                 if c.host.memory_locked { "yes" } else { "no" },
                 c.host
@@ -636,16 +660,35 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
     h.spinning_receivers_obtained = spin.into_iter().collect();
     h.denied = denied.into_iter().collect();
     h.processes = procs.into_iter().collect();
-    h.woken_receivers = "passive components, on_event and on_request run on the engine's port \
-                         service thread, which the engine schedules at the highest realtime \
-                         priority of the node's executors, not pinned; the receivers node of a \
-                         woken cell holds only passive components, so it runs SCHED_OTHER (the \
-                         engine's report does not list that thread)"
-        .to_string();
+    h.woken_receivers = format!(
+        "passive components, on_event and on_request run on the receivers engine's port service \
+         thread (the engine schedules it at the highest realtime priority of the node's \
+         executors, not pinned; a node of passive components only has none): obtained {}",
+        if woken.is_empty() {
+            "- (no engine reported it)".to_string()
+        } else {
+            woken.into_iter().collect::<Vec<_>>().join(", ")
+        }
+    );
     h
 }
 
-/// The raw rows (one per case, over every repeat), with the cells compared with each.
+/// `iceoryx2 SCHED_OTHER 0 core none` of a port service thread that started.
+fn threads_line(t: &opros::engine::report::PortThreadReport) -> String {
+    match &t.obtained {
+        Some(ob) => format!(
+            "{} {} {} core {}",
+            t.transport,
+            ob.policy,
+            ob.priority,
+            ob.core.map_or("none".to_string(), |c| c.to_string())
+        ),
+        None => format!("{} not started", t.transport),
+    }
+}
+
+/// The raw rows (one per figure of each case, over every repeat), with the cells compared with
+/// each.
 pub fn raw_rows(raws: &[Vec<RawOutcome>], cells: &[Cell]) -> Vec<RawRow> {
     let mut out = Vec::new();
     for case in RawCase::all() {
@@ -656,50 +699,81 @@ pub fn raw_rows(raws: &[Vec<RawOutcome>], cells: &[Cell]) -> Vec<RawRow> {
         if runs.is_empty() {
             continue;
         }
-        let good: Vec<&&RawOutcome> = runs.iter().filter(|r| r.error.is_none()).collect();
-        let mut all = Series::default();
-        for r in &good {
-            all.add(&r.stats.message);
+        for leg in 0..case.legs() {
+            out.push(raw_row(&case, leg, &runs, cells));
         }
-        let s = all.summary();
-        let p50 = repeated(good.iter().map(|r| r.stats.message.summary().p50_ms));
-        let ok = !good.is_empty() && s.samples > 0;
-        let mut notes = Vec::new();
-        for (i, r) in runs.iter().enumerate() {
-            if let Some(e) = &r.error {
-                notes.push(format!("repeat {}: {e}", i + 1));
-            }
-            if r.mismatches > 0 {
-                notes.push(format!(
-                    "repeat {}: {} mismatched messages",
-                    i + 1,
-                    r.mismatches
-                ));
-            }
-        }
-        if s.lost > 0 {
-            notes.push(format!("{} lost samples (+∞)", s.lost));
-        }
-        let label = case.label();
-        out.push(RawRow {
-            case: label.clone(),
-            status: if ok { Status::Measured } else { Status::Failed },
-            p50_ms: ok.then_some(p50.median).flatten(),
-            p50_spread_ms: ok.then_some(p50.spread).flatten(),
-            p99_ms: ok.then_some(s.p99_ms),
-            max_ms: ok.then_some(s.max_ms),
-            samples: s.samples,
-            lost: s.lost,
-            compared_with: cells
-                .iter()
-                .filter(|c| c.baseline.as_deref() == Some(label.as_str()))
-                .map(|c| c.key().label())
-                .collect(),
-            method: case.method().to_string(),
-            note: (!notes.is_empty()).then(|| notes.join("; ")),
-        });
     }
     out
+}
+
+fn raw_row(case: &RawCase, leg: usize, runs: &[&RawOutcome], cells: &[Cell]) -> RawRow {
+    let good: Vec<&&RawOutcome> = runs.iter().filter(|r| r.error.is_none()).collect();
+    let mut all = Series::default();
+    let mut rounds = Series::default();
+    for r in &good {
+        let (m, rd) = leg_series(&r.stats, leg);
+        all.add(&m);
+        rounds.add(&rd);
+    }
+    let s = all.summary();
+    let p50 = repeated(
+        good.iter()
+            .map(|r| leg_series(&r.stats, leg).0.summary().p50_ms),
+    );
+    let round_p50 = repeated(
+        good.iter()
+            .map(|r| leg_series(&r.stats, leg).1.summary().p50_ms),
+    );
+    let ok = !good.is_empty() && s.samples > 0;
+    let mut notes = Vec::new();
+    for (i, r) in runs.iter().enumerate() {
+        if let Some(e) = &r.error {
+            notes.push(format!("repeat {}: {e}", i + 1));
+        }
+        let t = &r.totals;
+        for (n, what) in [
+            (t.mismatches, "mismatched messages"),
+            (t.timeouts, "calls timed out"),
+            (t.send_failures, "sends refused"),
+            (t.call_failures, "calls failed"),
+            (t.overflow, "log records dropped"),
+        ] {
+            if n > 0 {
+                notes.push(format!("repeat {}: {n} {what}", i + 1));
+            }
+        }
+    }
+    if s.lost > 0 {
+        notes.push(format!("{} lost samples (+∞)", s.lost));
+    }
+    if !case.is_baseline() {
+        notes.push(
+            "reference, not a baseline: busy-polling on both ends, nobody can sleep (the \
+             platform's callers and providers do)"
+                .to_string(),
+        );
+    }
+    let label = case.row_label(leg);
+    let fan = case.spec.topology != Topology::OneToOne;
+    RawRow {
+        case: label.clone(),
+        status: if ok { Status::Measured } else { Status::Failed },
+        p50_ms: ok.then_some(p50.median).flatten(),
+        p50_spread_ms: ok.then_some(p50.spread).flatten(),
+        p99_ms: ok.then_some(s.p99_ms),
+        max_ms: ok.then_some(s.max_ms),
+        samples: s.samples,
+        lost: s.lost,
+        round_p50_ms: (ok && fan).then_some(round_p50.median).flatten(),
+        round_p99_ms: (ok && fan).then(|| rounds.summary().p99_ms),
+        compared_with: cells
+            .iter()
+            .filter(|c| c.baseline.as_deref() == Some(label.as_str()))
+            .map(|c| c.key().label())
+            .collect(),
+        method: case.method(),
+        note: (!notes.is_empty()).then(|| notes.join("; ")),
+    }
 }
 
 fn find<'a>(cells: &'a [Cell], key: &CellKey) -> Option<&'a Cell> {

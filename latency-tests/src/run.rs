@@ -70,7 +70,8 @@ pub struct LogTotals {
 }
 
 impl LogTotals {
-    fn add(&mut self, l: &Log) {
+    /// Adds the counters of one log.
+    pub fn add(&mut self, l: &Log) {
         self.overflow += l.counter("overflow");
         self.send_failures += l.counter("send_failures");
         self.receive_errors += l.counter("receive_errors");

@@ -145,17 +145,29 @@ fn a_quick_run_fills_every_cell_of_table_1() {
     assert_eq!(json["repeats"], 1);
     assert_eq!(copy["repeat_p50_ms"].as_array().map(Vec::len), Some(1));
     let raw = json["raw_iceoryx2"].as_array().expect("raw rows");
-    assert_eq!(raw.len(), 6);
+    // One case per local run (services: two figures each, with notifiers and, as a reference,
+    // busy-polling): 16 data + 12 event + 4 service runs × 2 cases × 2 figures.
+    assert_eq!(raw.len(), 16 + 12 + 16);
     for r in raw {
         assert_eq!(r["status"], "measured", "{r}");
         assert!(r["samples"].as_u64().unwrap_or(0) > 0, "{r}");
         let of = r["compared_with"].as_array().expect("compared_with");
-        assert!(!of.is_empty(), "{r}: a baseline of no cell");
+        let case = r["case"].as_str().unwrap_or("");
+        // Only the busy-polling service references are the baseline of no cell.
+        assert_eq!(
+            of.is_empty(),
+            case.contains("request-response "),
+            "{r}: compared with {of:?}"
+        );
+        let fan = !case.contains(" 1:1 ");
+        assert_eq!(!r["round_p50_ms"].is_null(), fan, "{r}: round figure");
     }
     // Every cell naming a baseline names a raw case and has its ratio to it.
     let names: BTreeSet<&str> = raw.iter().filter_map(|r| r["case"].as_str()).collect();
     let with_baseline: Vec<&Value> = cells.iter().filter(|c| !c["baseline"].is_null()).collect();
-    assert!(with_baseline.len() >= 7, "{}", with_baseline.len());
+    // Every local cell has its raw baseline, the remote ones none.
+    assert_eq!(with_baseline.len(), 36);
+    assert!(with_baseline.iter().all(|c| c["placement"] == "local"));
     for c in with_baseline {
         let b = c["baseline"].as_str().unwrap_or("");
         assert!(names.contains(b), "{c}");
@@ -181,6 +193,23 @@ fn a_quick_run_fills_every_cell_of_table_1() {
     assert!(host["cores"].as_u64().unwrap_or(0) > 0);
     assert!(!host["senders_obtained"].as_array().unwrap().is_empty());
     assert!(!host["processes"].as_array().unwrap().is_empty());
+    // What the engines' port service threads obtained, read from their reports: every engine
+    // lists its own, and the woken receivers' line names what theirs got.
+    for p in host["processes"].as_array().unwrap() {
+        assert!(
+            p.as_str()
+                .unwrap_or("")
+                .contains("port service threads iceoryx2 "),
+            "{p}"
+        );
+    }
+    assert!(
+        host["woken_receivers"]
+            .as_str()
+            .unwrap_or("")
+            .contains("obtained iceoryx2 SCHED_"),
+        "{host}"
+    );
     assert!(host["steal_pct"].as_f64().is_some(), "{host}");
     assert!(!json["commit"].as_str().unwrap_or("").is_empty());
 

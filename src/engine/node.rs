@@ -20,9 +20,9 @@ use rt_executor::{
 };
 
 use super::protocol::{self, EngineMsg, SupervisorCmd};
-use super::report::EngineReport;
 #[cfg(feature = "remote")]
 use super::report::ZenohReport;
+use super::report::{EngineReport, PortThreadReport};
 use super::{DeclError, error_chain};
 
 /// Options of the hidden `opros engine` subcommand.
@@ -196,6 +196,7 @@ fn engine(
         zenoh: ports.zenoh().map(ZenohReport::of),
         #[cfg(not(feature = "remote"))]
         zenoh: None,
+        port_threads: port_threads(&ports),
     };
     write_report(&args.report, &report)?;
     drop(container);
@@ -203,6 +204,27 @@ fn engine(
     stopped?;
     destroyed?;
     Ok(())
+}
+
+/// What the port service threads of `ports` obtained (iceoryx2's; Zenoh's if it has one).
+fn port_threads(ports: &shm_ports::RoutedPorts) -> Vec<PortThreadReport> {
+    let read = |m: &std::sync::Mutex<Option<rt_executor::realtime::RtObtained>>| match m.lock() {
+        Ok(g) => g.clone(),
+        Err(p) => p.into_inner().clone(),
+    };
+    #[allow(unused_mut)] // without the remote feature only iceoryx2's
+    let mut v = vec![PortThreadReport {
+        transport: "iceoryx2".into(),
+        obtained: read(&ports.shm().service_thread_stats().obtained),
+    }];
+    #[cfg(feature = "remote")]
+    if let Some(z) = ports.zenoh() {
+        v.push(PortThreadReport {
+            transport: "zenoh".into(),
+            obtained: read(&z.service_thread_stats().obtained),
+        });
+    }
+    v
 }
 
 /// Ignores SIGINT (the supervisor coordinates a Ctrl-C) and returns the flag SIGTERM raises.

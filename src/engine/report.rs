@@ -22,7 +22,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use rt_executor::realtime::HostReport;
+use rt_executor::realtime::{HostReport, RtObtained};
 use rt_executor::report::ContainerReport;
 
 /// The version of the run report's schema ([`RunReport::schema_version`]): raised whenever a
@@ -94,6 +94,20 @@ pub struct NodeReport {
     /// Its Zenoh session, if it had connections to other hosts.
     #[serde(default)]
     pub zenoh: Option<ZenohReport>,
+    /// The scheduling its transports' port service threads obtained.
+    #[serde(default)]
+    pub port_threads: Vec<PortThreadReport>,
+}
+
+/// What a transport's port service thread (the thread that wakes event inputs, passive
+/// components and providers, and runs their callbacks) obtained of its scheduling request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PortThreadReport {
+    /// `iceoryx2` (same-host connections) or `zenoh` (other hosts).
+    pub transport: String,
+    /// Policy, priority and core in effect (`None`: the thread never started, nothing of this
+    /// node needed waking).
+    pub obtained: Option<RtObtained>,
 }
 
 /// A node of the application that another host's supervisor runs.
@@ -184,6 +198,9 @@ pub struct EngineReport {
     /// The Zenoh session, if any.
     #[serde(default)]
     pub zenoh: Option<ZenohReport>,
+    /// The port service threads.
+    #[serde(default)]
+    pub port_threads: Vec<PortThreadReport>,
 }
 
 /// One supervision event.
@@ -285,6 +302,18 @@ pub fn print_summary(r: &RunReport) {
                 .cpu_latency_us
                 .map_or("none".to_string(), |us| format!("{us} µs"))
         );
+        for t in &n.port_threads {
+            let ob = match &t.obtained {
+                Some(o) => {
+                    let core = o
+                        .core
+                        .map_or("unpinned".to_string(), |c| format!("core {c}"));
+                    format!("{} {} {core}", o.policy, o.priority)
+                }
+                None => "not started".into(),
+            };
+            eprintln!("    {} port service thread: {ob}", t.transport);
+        }
         for e in &rep.executors {
             let ob = e
                 .obtained

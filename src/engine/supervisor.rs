@@ -930,9 +930,9 @@ fn report(
             let engine: Option<EngineReport> = std::fs::read(sup.report_path(&n.id))
                 .ok()
                 .and_then(|b| serde_json::from_slice(&b).ok());
-            let (report, zenoh) = match engine {
-                Some(e) => (Some(e.container), e.zenoh),
-                None => (None, None),
+            let (report, zenoh, port_threads) = match engine {
+                Some(e) => (Some(e.container), e.zenoh, e.port_threads),
+                None => (None, None, Vec::new()),
             };
             NodeReport {
                 node: n.id.clone(),
@@ -943,6 +943,7 @@ fn report(
                 gave_up: n.gave_up,
                 report,
                 zenoh,
+                port_threads,
             }
         })
         .collect::<Vec<_>>();

@@ -5,12 +5,11 @@
 //! * [`ProbeSender`] (registered as `ProbeSender`): every cycle of its periodic executor it
 //!   takes a `CLOCK_MONOTONIC` timestamp and sends one message — over a data output, an event
 //!   output, or as a non-blocking call of a required service port, whose answer it then
-//!   awaits in `on_update` and logs: busy-polling for `call_spin_us`, then polling every
-//!   `call_step_ns` (20 µs; the round trip is quantised by it: a 1 µs step starved the
-//!   provider's `SCHED_OTHER` thread when the kernel woke it on the caller's core) while
-//!   sleeping in between, bounded by `call_timeout_us`. (A realtime caller that
-//!   only spun could starve the provider's thread when the kernel woke it on the caller's core;
-//!   the transport's own blocking wait spins, then sleeps, for the same reason.)
+//!   awaits in `on_update` and logs: it waits with the port's own wait
+//!   ([`RequiredPort::wait`](rt_executor::port::RequiredPort::wait)), which spins briefly and
+//!   then sleeps until the provider's answer wakes it, bounded by `call_timeout_us`. The round
+//!   trip is therefore not quantised by polling steps, and a realtime caller does not starve a
+//!   provider thread that the kernel wakes on the caller's core.
 //! * [`ProbeReceiver`] (registered as `ProbeReceiver`): receives on a data input (in
 //!   `on_execute`: a spinning receiver when the component is aperiodic, a woken one when it is
 //!   passive), an event input (`on_event`) or a provided service port (`on_request`), and takes
@@ -57,8 +56,6 @@
 //! | `log` | file written on stop | none (not written) |
 //! | `spin_yield` (receiver) | `true`: `sched_yield` after an empty poll, so that several spinning receivers can share a core | `false` |
 //! | `call_timeout_us` (sender, service) | how long after the cycle's release `on_update` waits for the answer | 100000 |
-//! | `call_spin_us` (sender, service) | how long `on_update` busy-polls before it sleeps between polls | 20 |
-//! | `call_step_ns` (sender, service) | the sleep between two polls after that | 20000 |
 //!
 //! Ports: data/event senders output `out`, receivers input `in`; service senders require and
 //! receivers provide `probe`, of service type `LatencyProbe` (`void probe(int)`, non-blocking)

@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use rt_executor::port::{MethodId, OutputPort, PendingCall, RequiredPort};
+use rt_executor::port::{MethodId, OutputPort, PendingCall, PortCallError, RequiredPort};
 use rt_executor::{ComponentError, ComponentResult, Context, MonoTime};
 
 use super::common::{Common, bad, save};
@@ -31,8 +31,6 @@ pub struct ProbeSender {
     fill: Fill,
     index: u32,
     call_timeout: Duration,
-    call_spin: Duration,
-    call_step: Duration,
     port: Option<SendPort>,
     /// The sender's own million ints (copy-in and service requests).
     data: Vec<i32>,
@@ -50,8 +48,6 @@ impl Default for ProbeSender {
             fill: Fill::ZeroCopy,
             index: 0,
             call_timeout: Duration::from_millis(100),
-            call_spin: Duration::from_micros(20),
-            call_step: Duration::from_micros(20),
             port: None,
             data: Vec::new(),
             pending: Pending::None,
@@ -98,8 +94,6 @@ impl rt_executor::Component for ProbeSender {
             ));
         }
         self.call_timeout = Duration::from_micros(p.parse_or::<u64>("call_timeout_us", 100_000)?);
-        self.call_spin = Duration::from_micros(p.parse_or::<u64>("call_spin_us", 20)?);
-        self.call_step = Duration::from_nanos(p.parse_or::<u64>("call_step_ns", 20_000)?);
         let n = max_len(common.payload);
         self.port = Some(match (common.kind, common.payload) {
             (Kind::Data, Payload::Int) => {
@@ -215,7 +209,10 @@ impl rt_executor::Component for ProbeSender {
     fn on_update(&mut self, ctx: &mut Context) -> ComponentResult {
         // Service senders: wait for the answer of this cycle's call, so that every caller of a
         // shared executor has its answer before the cycle ends. The timeout counts from the
-        // release, so that callers sharing an executor share one deadline.
+        // release, so that callers sharing an executor share one deadline. The port's own wait
+        // spins briefly, then sleeps until the provider's answer wakes it: the round trip is
+        // not quantised by polling steps, and a realtime caller does not starve a provider
+        // woken on its core.
         let c = ctx.cycle();
         let from = if c.period.is_zero() {
             MonoTime::now()
@@ -223,54 +220,28 @@ impl rt_executor::Component for ProbeSender {
             c.release
         };
         let deadline = from + self.call_timeout;
-        let spin_until = MonoTime::now() + self.call_spin;
         let key = self.pending_key;
         let Some(port) = self.port.as_mut() else {
             return Ok(());
         };
-        loop {
-            let outcome = match (&mut *port, &self.pending) {
-                (SendPort::Call(port, _), Pending::Int(p)) => port.poll(p),
-                (SendPort::CallBig(port, _), Pending::Big(p)) => port.poll(p),
-                _ => return Ok(()),
-            };
-            match outcome {
-                Ok(Some(())) => {
-                    let t = MonoTime::now();
-                    self.log.record(Tag::Done, key, t);
-                    self.pending = Pending::None;
-                    return Ok(());
-                }
-                Ok(None) => {
-                    let now = MonoTime::now();
-                    if now >= deadline {
-                        self.log.counters.timeouts += 1;
-                        match (
-                            &mut *port,
-                            std::mem::replace(&mut self.pending, Pending::None),
-                        ) {
-                            (SendPort::Call(port, _), Pending::Int(p)) => port.cancel(p),
-                            (SendPort::CallBig(port, _), Pending::Big(p)) => port.cancel(p),
-                            _ => {}
-                        }
-                        return Ok(());
-                    }
-                    if now < spin_until {
-                        std::hint::spin_loop();
-                    } else {
-                        // Give the core away: the provider's thread may be waiting for it. (A
-                        // 1 µs step starved a SCHED_OTHER provider woken on this core: half the
-                        // calls timed out. The round trip is therefore quantised by this step.)
-                        std::thread::sleep(self.call_step);
-                    }
-                }
-                Err(_) => {
-                    self.log.counters.call_failures += 1;
-                    self.pending = Pending::None;
-                    return Ok(());
-                }
+        let left = deadline.saturating_since(MonoTime::now());
+        let outcome = match (
+            &mut *port,
+            std::mem::replace(&mut self.pending, Pending::None),
+        ) {
+            (SendPort::Call(port, _), Pending::Int(p)) => port.wait(p, left),
+            (SendPort::CallBig(port, _), Pending::Big(p)) => port.wait(p, left),
+            _ => return Ok(()),
+        };
+        match outcome {
+            Ok(()) => {
+                let t = MonoTime::now();
+                self.log.record(Tag::Done, key, t);
             }
+            Err(PortCallError::Timeout) => self.log.counters.timeouts += 1,
+            Err(_) => self.log.counters.call_failures += 1,
         }
+        Ok(())
     }
 
     fn on_start(&mut self, _ctx: &mut Context) -> ComponentResult {

@@ -307,6 +307,35 @@ impl RequiredPort {
         }
     }
 
+    /// Waits up to `timeout` for the response of a pending call, the way a blocking call waits
+    /// (the transport's wait: spinning briefly, then sleeping until the provider's answer wakes
+    /// it, not polling in fixed steps). The call is finished either way: on an error
+    /// ([`PortCallError::Timeout`], [`PortCallError::NoProvider`], ...) it is forgotten, and a
+    /// late response is discarded.
+    pub fn wait<M: ServiceMethod>(
+        &mut self,
+        call: PendingCall<M>,
+        timeout: Duration,
+    ) -> Result<M::Response, PortCallError> {
+        let mut out = std::mem::MaybeUninit::<M::Response>::uninit();
+        let size = std::mem::size_of::<M::Response>();
+        // SAFETY: `out` has `size` bytes, viewed as bytes to be written by the transport.
+        let buf = unsafe { std::slice::from_raw_parts_mut(out.as_mut_ptr().cast::<u8>(), size) };
+        buf.fill(0);
+        let r = self.raw.wait_response(call.id, buf, timeout);
+        if r.is_err() {
+            // Transports forget a call that timed out; make sure none keeps it.
+            self.raw.cancel(call.id);
+        }
+        match r? {
+            n if n == size => {
+                // SAFETY: fully written (zero-filled, then the response copied in), plain data.
+                Ok(unsafe { out.assume_init() })
+            }
+            _ => Err(PortCallError::Receive(PortReceiveError::Malformed)),
+        }
+    }
+
     /// Forgets a pending call.
     pub fn cancel<M: ServiceMethod>(&mut self, call: PendingCall<M>) {
         self.raw.cancel(call.id);

@@ -1,6 +1,6 @@
 //! `--mode component-server`: one passive component `srv` in a container, with an event input
 //! `kick` (each event is echoed ×10 on the data output `echo`) and a provided `Calc` port
-//! `calc`; the only commands are `events` and `quit`.
+//! `calc` (`add`, and `slow`, answered after sleeping its argument in ms); the only commands are `events` and `quit`.
 
 use std::io::{BufRead, Write};
 use std::sync::Arc;
@@ -11,7 +11,7 @@ use rt_executor::{
     Component, ComponentResult, ComponentSpec, Container, ContainerConfig, Context, Event,
     ExecutionMode, ServiceRequest,
 };
-use test_kit::port_peer::calc::{self, Add};
+use test_kit::port_peer::calc::{self, Add, Slow};
 
 use crate::fail;
 
@@ -44,6 +44,11 @@ impl Component for Srv {
         if let Some(q) = r.decode::<Add>()? {
             let sum = q.a + q.b;
             r.respond::<Add>(&sum)?;
+        } else if let Some(ms) = r.decode::<Slow>()? {
+            // A provider that takes its time (the callers' timeouts and cancellations).
+            let ms = *ms;
+            std::thread::sleep(std::time::Duration::from_millis(ms));
+            r.respond::<Slow>(&ms)?;
         }
         Ok(())
     }

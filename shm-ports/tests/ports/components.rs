@@ -4,13 +4,13 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use rt_executor::port::{
-    InputPolicy, InputPort, MethodId, OutputPort, PortDirection, RequiredPort,
+    InputPolicy, InputPort, MethodId, OutputPort, PortCallError, PortDirection, RequiredPort,
 };
 use rt_executor::{
     Component, ComponentResult, ComponentSpec, Container, ContainerConfig, Context, ExecutionMode,
 };
 use shm_ports::{Connection, ShmPorts};
-use test_kit::port_peer::calc::{Add, AddReq};
+use test_kit::port_peer::calc::{Add, AddReq, Slow};
 use test_kit::port_peer::{REPLY_WAIT, field};
 
 use super::{Ns, args, calc, spawn};
@@ -20,8 +20,23 @@ struct Cli {
     echo: Option<InputPort<u64>>,
     calc: Option<RequiredPort>,
     add: Option<MethodId<Add>>,
+    slow: Option<MethodId<Slow>>,
     step: u64,
-    log: Arc<Mutex<(Vec<u64>, Vec<u64>)>>,
+    log: Arc<Mutex<Log>>,
+}
+
+/// What the calling container saw.
+#[derive(Default)]
+struct Log {
+    /// Answers of the blocking calls.
+    sums: Vec<u64>,
+    /// Echoed events.
+    echoes: Vec<u64>,
+    /// The non-blocking calls waited for with `RequiredPort::wait`: answered, timed out,
+    /// cancelled then followed by another call.
+    waited: Vec<Result<u64, PortCallError>>,
+    /// How long the timed-out wait took.
+    timed_out_after: Option<Duration>,
 }
 
 impl Component for Cli {
@@ -32,18 +47,23 @@ impl Component for Cli {
             .service_required(&calc("calc", PortDirection::Required))
             .open()?;
         self.add = Some(calc.method::<Add>()?);
+        self.slow = Some(calc.method::<Slow>()?);
         self.calc = Some(calc);
         Ok(())
     }
     fn on_execute(&mut self, _: &mut Context) -> ComponentResult {
-        let (Some(kick), Some(echo), Some(calc), Some(add)) =
-            (&mut self.kick, &mut self.echo, &mut self.calc, self.add)
-        else {
+        let (Some(kick), Some(echo), Some(calc), Some(add), Some(slow)) = (
+            &mut self.kick,
+            &mut self.echo,
+            &mut self.calc,
+            self.add,
+            self.slow,
+        ) else {
             return Ok(());
         };
         let mut log = self.log.lock().unwrap();
         while let Some(s) = echo.receive()? {
-            log.1.push(*s);
+            log.echoes.push(*s);
         }
         if self.step < 20 {
             kick.send(self.step)?;
@@ -55,8 +75,23 @@ impl Component for Cli {
                 },
                 Duration::from_secs(30),
             )?;
-            log.0.push(sum);
+            log.sums.push(sum);
             self.step += 1;
+        } else if self.step == 20 {
+            self.step += 1;
+            // A non-blocking call, then the port's wait: answered.
+            let p = calc.call_nonblocking(add, &AddReq { a: 7, b: 35 })?;
+            log.waited.push(calc.wait(p, Duration::from_secs(30)));
+            // A provider slower than the wait: it times out, not before its timeout.
+            let p = calc.call_nonblocking(slow, &1500)?;
+            let t0 = Instant::now();
+            log.waited.push(calc.wait(p, Duration::from_millis(100)));
+            log.timed_out_after = Some(t0.elapsed());
+            // A cancelled call: its late answer is discarded, and the next call gets its own.
+            let p = calc.call_nonblocking(slow, &50)?;
+            calc.cancel(p);
+            let p = calc.call_nonblocking(slow, &3)?;
+            log.waited.push(calc.wait(p, Duration::from_secs(30)));
         }
         Ok(())
     }
@@ -88,7 +123,7 @@ fn two_containers_in_two_processes_events_data_and_calls() {
         .declarations("srv", Default::default())
         .create()
         .unwrap();
-    let log = Arc::new(Mutex::new((Vec::new(), Vec::new())));
+    let log = Arc::new(Mutex::new(Log::default()));
     let mut container = Container::new(ContainerConfig {
         lock_memory: false,
         ..ContainerConfig::default()
@@ -99,6 +134,7 @@ fn two_containers_in_two_processes_events_data_and_calls() {
         echo: None,
         calc: None,
         add: None,
+        slow: None,
         step: 0,
         log: log.clone(),
     };
@@ -114,7 +150,7 @@ fn two_containers_in_two_processes_events_data_and_calls() {
     loop {
         let done = {
             let g = log.lock().unwrap();
-            g.0.len() == 20 && g.1.len() == 20
+            g.sums.len() == 20 && g.echoes.len() == 20 && g.waited.len() == 3
         };
         if done || Instant::now() > until {
             break;
@@ -124,8 +160,21 @@ fn two_containers_in_two_processes_events_data_and_calls() {
     container.stop().unwrap();
     let g = log.lock().unwrap();
     // Every call answered by the other container's on_request.
-    assert_eq!(g.0, (0..20).map(|i| i + 1000).collect::<Vec<_>>());
+    assert_eq!(g.sums, (0..20).map(|i| i + 1000).collect::<Vec<_>>());
     // Every event reached the other container's on_event, which echoed value × 10.
-    assert_eq!(g.1, (0..20).map(|i| i * 10).collect::<Vec<_>>());
+    assert_eq!(g.echoes, (0..20).map(|i| i * 10).collect::<Vec<_>>());
+    // Waiting for non-blocking calls: answered; timed out (and not early); after a cancelled
+    // call (answered 50 late), the next call's own answer.
+    assert_eq!(
+        g.waited,
+        vec![Ok(42), Err(PortCallError::Timeout), Ok(3)],
+        "wait: answered, timed out, after a cancel"
+    );
+    assert!(
+        g.timed_out_after
+            .is_some_and(|d| d >= Duration::from_millis(100)),
+        "the wait timed out before its timeout: {:?}",
+        g.timed_out_after
+    );
     assert_eq!(field(&srv.cmd("events"), "events"), 20);
 }
