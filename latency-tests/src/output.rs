@@ -397,17 +397,20 @@ pub fn markdown(r: &Results) -> String {
     let _ = writeln!(s, "remote — {REMOTE_METHOD}.\n");
     let _ = writeln!(
         s,
-        "## Raw iceoryx2 baselines (1:1, same run, interleaved)\n"
+        "## Raw iceoryx2 baselines (every local run, same topology, same run, interleaved)\n"
     );
     let _ = writeln!(
         s,
-        "| case | p50 ms | p50 spread | p99 ms | max ms | samples | lost | baseline of | method |"
+        "| case | p50 ms | p50 spread | p99 ms | max ms | samples | lost | round p50 ms | round p99 ms | baseline of | method | note |"
     );
-    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---|---|");
+    let _ = writeln!(
+        s,
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|"
+    );
     for w in &r.raw_iceoryx2 {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             w.case,
             if w.status == Status::Measured {
                 opt_ms(w.p50_ms)
@@ -419,8 +422,11 @@ pub fn markdown(r: &Results) -> String {
             opt_ms(w.max_ms),
             w.samples,
             w.lost,
-            join_or(&w.compared_with, "-"),
-            w.method
+            opt_ms(w.round_p50_ms),
+            opt_ms(w.round_p99_ms),
+            join_or(&w.compared_with, "- (a reference)"),
+            w.method,
+            w.note.as_deref().unwrap_or("")
         );
     }
     let notes: Vec<&Cell> = r

@@ -501,7 +501,10 @@ fn the_probes_allocate_nothing_in_steady_state() {
             ("payload", payload),
             ("fill", fill),
             ("capacity", "20000"),
-            ("call_timeout_us", "200000"),
+            // A guard only: every call of the steady state is answered (checked below). A call
+            // that times out is a lost sample, on an error path the transport handles (it looks
+            // for a dead provider, which allocates), not the steady state measured here.
+            ("call_timeout_us", "30000000"),
         ]);
         let component: Box<dyn Component> = if *sender {
             Box::new(Counted {
@@ -595,5 +598,14 @@ fn the_probes_allocate_nothing_in_steady_state() {
             "{r}: {:?}",
             find(r).counters
         );
+    }
+    // Every call was answered and its caller took the answer (the port's wait).
+    for s in ["ss", "sb"] {
+        let answered = find(s)
+            .ports
+            .first()
+            .map(|p| p.counters.received)
+            .unwrap_or(0);
+        assert!(answered >= CYCLES, "{s} took {answered} answers");
     }
 }
