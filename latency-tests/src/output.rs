@@ -26,6 +26,13 @@ fn opt_ms(v: Option<f64>) -> String {
     v.map_or("-".into(), ms)
 }
 
+/// ` round p50 .. p99 ..` of a raw fan row (empty for 1:1).
+fn raw_round(w: &crate::results::RawRow) -> String {
+    w.round_p50_ms.map_or(String::new(), |r| {
+        format!(" round p50 {} p99 {}", ms(r), opt_ms(w.round_p99_ms))
+    })
+}
+
 fn spread(v: Option<[f64; 2]>) -> String {
     v.map_or("-".into(), |[a, b]| format!("{}–{}", ms(a), ms(b)))
 }
@@ -244,11 +251,7 @@ pub fn text(r: &Results) -> String {
                     spread(w.p50_spread_ms),
                     opt_ms(w.p99_ms),
                     opt_ms(w.max_ms),
-                    w.round_p50_ms.map_or(String::new(), |r| format!(
-                        " round p50 {} p99 {}",
-                        ms(r),
-                        opt_ms(w.round_p99_ms)
-                    )),
+                    raw_round(w),
                     w.samples,
                     w.lost,
                     join_or(&w.compared_with, "-"),
