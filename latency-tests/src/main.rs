@@ -2,7 +2,7 @@
 //! prints it beside the paper's figures.
 //!
 //! ```text
-//! cargo run --release -p latency-tests            # the full table (≈ 6 minutes), into results/
+//! cargo run --release -p latency-tests            # the full table, 3 repeats (≈ 18–23 minutes), into results/
 //! cargo run --release -p latency-tests -- --quick # every cell, few samples (≈ 30 s)
 //! ```
 //!

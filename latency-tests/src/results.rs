@@ -607,7 +607,10 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
                 .into_iter()
                 .collect();
             let threads: Vec<String> = n.port_threads.iter().map(threads_line).collect();
-            if n.node != crate::profile::SENDER_NODE {
+            // The thread that runs woken receivers: that of a receivers node of passive
+            // components only (a node of spinners has executors, and its port service thread
+            // runs none of them).
+            if n.node != crate::profile::SENDER_NODE && c.executors.is_empty() {
                 for t in n.port_threads.iter().filter(|t| t.obtained.is_some()) {
                     woken.insert(threads_line(t));
                 }
