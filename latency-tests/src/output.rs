@@ -344,7 +344,7 @@ pub fn markdown(r: &Results) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "p50 = median over the repeats of each run's median (per message: in fan-in/fan-out cells every sender→receiver pair is a sample), with the repeats' min–max; p99/max over all samples of all repeats; lost samples count as +∞ (∞ where a percentile falls among them); round p50 = first send → last receive of a round (fan cells); vs raw = platform p50 ÷ raw iceoryx2 p50 of the same repeat (median over repeats); hw-norm = (paper ÷ p50) ÷ (paper copy row ÷ our copy row), per repeat, the median.\n"
+        "p50 = median over the repeats of each run's median (per message: in fan-in/fan-out cells every sender→receiver pair is a sample), with the repeats' min–max; p99/max over all samples of all repeats; lost samples count as +∞ (∞ where a percentile falls among them); round p50 = first send → last receive of a round (fan cells); vs raw = platform p50 ÷ raw iceoryx2 p50 of the same repeat (median over repeats; for a remote-tls cell, ÷ its plain remote twin's p50: what TLS costs); hw-norm = (paper ÷ p50) ÷ (paper copy row ÷ our copy row), per repeat, the median.\n"
     );
     let _ = writeln!(
         s,

@@ -443,6 +443,14 @@ pub fn leg_series(stats: &RoundStats, leg: usize) -> (Series, Series) {
     }
 }
 
+/// The median of figure `leg` of the platform run `spec` in one repeat, if it measured.
+fn twin_p50(runs: &[RunOutcome], spec: &RunSpec, leg: usize) -> Option<f64> {
+    runs.iter()
+        .find(|o| o.spec == *spec && o.error.is_none())
+        .map(|o| leg_series(&o.stats, leg).0.summary().p50_ms)
+        .filter(|p| p.is_finite())
+}
+
 /// The median of figure `leg` of a raw case's run in one repeat, if it measured.
 fn raw_p50(raws: &[RawOutcome], case: &RawCase, leg: usize) -> Option<f64> {
     raws.iter()
@@ -524,6 +532,21 @@ fn cell_of(
     c.period_ms = Some(spec.period().as_secs_f64() * 1e3);
     let baseline = RawCase::baseline_of(spec);
     c.baseline = baseline.map(|b| b.row_label(i));
+    // A TLS cell is compared with its plain TCP twin of the same repeat (what security costs),
+    // not with raw iceoryx2.
+    let twin = (spec.placement == Placement::RemoteTls).then_some(RunSpec {
+        placement: Placement::Remote,
+        ..*spec
+    });
+    if twin.is_some() {
+        c.baseline = Some(
+            CellKey {
+                placement: Placement::Remote,
+                ..key.clone()
+            }
+            .label(),
+        );
+    }
     let outcomes: Vec<(usize, &RunOutcome)> = runs
         .iter()
         .enumerate()
@@ -543,7 +566,10 @@ fn cell_of(
         .filter(|(_, o)| o.error.is_none())
         .map(|&(rep, o)| RepeatRun {
             outcome: o,
-            raw_p50: baseline.and_then(|b| raws.get(rep).and_then(|r| raw_p50(r, &b, i))),
+            raw_p50: match &twin {
+                Some(t) => runs.get(rep).and_then(|v| twin_p50(v, t, i)),
+                None => baseline.and_then(|b| raws.get(rep).and_then(|r| raw_p50(r, &b, i))),
+            },
             copy_p50: copy_p50.get(rep).copied(),
         })
         .collect();
@@ -886,11 +912,11 @@ pub fn targets(cells: &[Cell], copy: &CopyRow) -> Vec<TargetCheck> {
             met: r.is_some_and(|v| v <= 1.3),
         });
     }
-    // 5. Port-layer overhead <= 1.3x raw iceoryx2 (the cells that have a baseline).
-    for c in cells
-        .iter()
-        .filter(|c| c.status == Status::Measured && c.baseline.is_some())
-    {
+    // 5. Port-layer overhead <= 1.3x raw iceoryx2 (the cells that have a raw baseline; a TLS
+    // cell's baseline is its plain TCP twin, reported and not a target).
+    for c in cells.iter().filter(|c| {
+        c.status == Status::Measured && c.baseline.is_some() && c.placement != Placement::RemoteTls
+    }) {
         t.push(TargetCheck {
             target: "port-layer overhead ≤ 1.3× raw iceoryx2 (platform p50 ÷ raw p50, same repeat)"
                 .into(),
