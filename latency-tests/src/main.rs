@@ -60,7 +60,7 @@ struct Cli {
     /// separated by commas (`service,1toM,Nto1,NtoM`); the other cells are reported as skipped.
     #[arg(long)]
     only: Option<String>,
-    /// Seconds measured per run (after the warm-up); default 3 (full) or 0.2 (--quick).
+    /// Seconds measured per run (after the warm-up); default 2 (full) or 0.2 (--quick).
     #[arg(long)]
     measure_s: Option<f64>,
     /// Runs of every cell, interleaved (all cells, then all again): a cell's p50 is the median
@@ -332,7 +332,7 @@ fn timing(cli: &Cli) -> run::Timing {
     } else {
         run::Timing {
             warmup: Duration::from_millis(500),
-            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(3.0)),
+            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(2.0)),
             min_rounds: 20,
         }
     }
