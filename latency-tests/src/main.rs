@@ -2,7 +2,7 @@
 //! prints it beside the paper's figures.
 //!
 //! ```text
-//! cargo run --release -p latency-tests            # the full table (≈ 6 minutes), into results/
+//! cargo run --release -p latency-tests            # the full table, 3 repeats (≈ 18–23 minutes), into results/
 //! cargo run --release -p latency-tests -- --quick # every cell, few samples (≈ 30 s)
 //! ```
 //!
@@ -56,11 +56,11 @@ struct Cli {
     /// Keep the work directory (profiles, logs, engine reports).
     #[arg(long)]
     keep: bool,
-    /// Only the runs whose name contains this (e.g. `data-1to1`, `raw`); the other cells are
-    /// reported as skipped.
+    /// Only the runs whose name contains this (e.g. `data-1to1`, `raw`), or one of several
+    /// separated by commas (`service,1toM,Nto1,NtoM`); the other cells are reported as skipped.
     #[arg(long)]
     only: Option<String>,
-    /// Seconds measured per run (after the warm-up); default 3 (full) or 0.2 (--quick).
+    /// Seconds measured per run (after the warm-up); default 2 (full) or 0.2 (--quick).
     #[arg(long)]
     measure_s: Option<f64>,
     /// Runs of every cell, interleaved (all cells, then all again): a cell's p50 is the median
@@ -194,7 +194,12 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
     let load_before = hostload::load_average();
     let cpu_before = hostload::cpu_times();
 
-    let selected = |id: &str| cli.only.as_deref().is_none_or(|f| id.contains(f));
+    let selected = |id: &str| {
+        cli.only.as_deref().is_none_or(|f| {
+            f.split(',')
+                .any(|part| !part.is_empty() && id.contains(part))
+        })
+    };
     let mut runs: Vec<cells::RunSpec> = cells::all_runs()
         .into_iter()
         .filter(|r| selected(&r.id()))
@@ -327,7 +332,7 @@ fn timing(cli: &Cli) -> run::Timing {
     } else {
         run::Timing {
             warmup: Duration::from_millis(500),
-            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(3.0)),
+            measure: Duration::from_secs_f64(cli.measure_s.unwrap_or(2.0)),
             min_rounds: 20,
         }
     }
@@ -336,7 +341,7 @@ fn timing(cli: &Cli) -> run::Timing {
 /// The remote rows' two hosts: network namespaces (root only). Without them the remote runs are
 /// dropped from `runs` and the reason returned, so that their cells are reported as skipped.
 fn remote_hosts(runs: &mut Vec<cells::RunSpec>) -> (Option<netns::NetPair>, Option<String>) {
-    if !runs.iter().any(|r| r.placement == cells::Placement::Remote) {
+    if !runs.iter().any(|r| r.placement.is_remote()) {
         return (None, None);
     }
     match netns::create() {

@@ -26,6 +26,13 @@ fn opt_ms(v: Option<f64>) -> String {
     v.map_or("-".into(), ms)
 }
 
+/// ` round p50 .. p99 ..` of a raw fan row (empty for 1:1).
+fn raw_round(w: &crate::results::RawRow) -> String {
+    w.round_p50_ms.map_or(String::new(), |r| {
+        format!(" round p50 {} p99 {}", ms(r), opt_ms(w.round_p99_ms))
+    })
+}
+
 fn spread(v: Option<[f64; 2]>) -> String {
     v.map_or("-".into(), |[a, b]| format!("{}–{}", ms(a), ms(b)))
 }
@@ -231,19 +238,20 @@ pub fn text(r: &Results) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "raw iceoryx2 0.10 baselines (the port layer's service type, two processes, same scheduling, period, payload and wait strategy; run right after their platform run in every repeat), ms:"
+        "raw iceoryx2 0.10 baselines (the port layer's service type, two processes, same topology, scheduling, period, queue, payload and wait strategy; run right after their platform run in every repeat), ms:"
     );
     for w in &r.raw_iceoryx2 {
         match w.status {
             Status::Measured => {
                 let _ = writeln!(
                     s,
-                    "  {:<44} p50 {:>9} [{}] p99 {:>9} max {:>9} ({} samples, {} lost) | baseline of {}{}",
+                    "  {:<56} p50 {:>9} [{}] p99 {:>9} max {:>9}{} ({} samples, {} lost) | baseline of {}{}",
                     w.case,
                     opt_ms(w.p50_ms),
                     spread(w.p50_spread_ms),
                     opt_ms(w.p99_ms),
                     opt_ms(w.max_ms),
+                    raw_round(w),
                     w.samples,
                     w.lost,
                     join_or(&w.compared_with, "-"),
@@ -336,7 +344,7 @@ pub fn markdown(r: &Results) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "p50 = median over the repeats of each run's median (per message: in fan-in/fan-out cells every sender→receiver pair is a sample), with the repeats' min–max; p99/max over all samples of all repeats; lost samples count as +∞ (∞ where a percentile falls among them); round p50 = first send → last receive of a round (fan cells); vs raw = platform p50 ÷ raw iceoryx2 p50 of the same repeat (median over repeats); hw-norm = (paper ÷ p50) ÷ (paper copy row ÷ our copy row), per repeat, the median.\n"
+        "p50 = median over the repeats of each run's median (per message: in fan-in/fan-out cells every sender→receiver pair is a sample), with the repeats' min–max; p99/max over all samples of all repeats; lost samples count as +∞ (∞ where a percentile falls among them); round p50 = first send → last receive of a round (fan cells); vs raw = platform p50 ÷ raw iceoryx2 p50 of the same repeat (median over repeats; for a remote-tls cell, ÷ its plain remote twin's p50: what TLS costs); hw-norm = (paper ÷ p50) ÷ (paper copy row ÷ our copy row), per repeat, the median.\n"
     );
     let _ = writeln!(
         s,
@@ -392,17 +400,20 @@ pub fn markdown(r: &Results) -> String {
     let _ = writeln!(s, "remote — {REMOTE_METHOD}.\n");
     let _ = writeln!(
         s,
-        "## Raw iceoryx2 baselines (1:1, same run, interleaved)\n"
+        "## Raw iceoryx2 baselines (every local run, same topology, same run, interleaved)\n"
     );
     let _ = writeln!(
         s,
-        "| case | p50 ms | p50 spread | p99 ms | max ms | samples | lost | baseline of | method |"
+        "| case | p50 ms | p50 spread | p99 ms | max ms | samples | lost | round p50 ms | round p99 ms | baseline of | method | note |"
     );
-    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---|---|");
+    let _ = writeln!(
+        s,
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|"
+    );
     for w in &r.raw_iceoryx2 {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             w.case,
             if w.status == Status::Measured {
                 opt_ms(w.p50_ms)
@@ -414,8 +425,11 @@ pub fn markdown(r: &Results) -> String {
             opt_ms(w.max_ms),
             w.samples,
             w.lost,
-            join_or(&w.compared_with, "-"),
-            w.method
+            opt_ms(w.round_p50_ms),
+            opt_ms(w.round_p99_ms),
+            join_or(&w.compared_with, "- (a reference)"),
+            w.method,
+            w.note.as_deref().unwrap_or("")
         );
     }
     let notes: Vec<&Cell> = r
