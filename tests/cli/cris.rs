@@ -227,7 +227,7 @@ fn cris_drive_cia402_moves_the_simulated_drives_and_releases_them() {
     use ::cris::cia402::State;
     let sim = cia402_sim();
     let link = format!(
-        "cia402:slcan:{}#left=2,right=3",
+        "cia402:slcan:{}#left=2,right=3,consumer=3000",
         sim.path().unwrap().display()
     );
     let t0 = Instant::now();
@@ -618,7 +618,7 @@ fn a_second_owner_of_a_device_is_refused_naming_the_first_ones_pid() {
     // A CAN link (slcan): CiA 402 drives, and ODrive axes or a probe on the same adapter.
     let sim = cia402_sim();
     let path = sim.path().unwrap().display().to_string();
-    let dev = format!("cia402:slcan:{path}#left=2,right=3");
+    let dev = format!("cia402:slcan:{path}#left=2,right=3,consumer=3000");
     let mut first = opros()
         .args(["cris", "drive", "--base", "cia402", "--link", &dev])
         .stdout(Stdio::piped())
@@ -699,8 +699,9 @@ fn run_robot_profile(device: &str, secs: u32) -> (serde_json::Value, serde_json:
         cruise["metrics"]["accepted"].as_u64().unwrap() > 0,
         "{device}: {cruise}"
     );
-    // The drivers' timeouts are those of a real robot (350 ms for a CiA 402 heartbeat, for
-    // example): on a heavily loaded machine the simulators, threads of this test at normal
+    // The drivers' timeouts are those of a real robot (the CiA 402 drives' heartbeat consumer
+    // is given 3 s here instead of the default 350 ms, which a busy machine exceeded: the drives
+    // then faulted with EMCY 0x8130 during the bring-up): on a heavily loaded machine the simulators, threads of this test at normal
     // priority, may miss one, and the component goes to Error and stops the base. That is
     // shown, not failed: the callers check that the base moved forward and was stopped.
     if !rp["last_fault"].is_null() {
@@ -744,7 +745,10 @@ fn one_robot_profile_drives_every_base_by_its_cris_device_alone() {
     // Two simulated CiA 402 drives over slcan: enabled, turned forward, released.
     let sim = cia402_sim();
     let path = sim.path().unwrap().display().to_string();
-    run_robot_profile(&format!("cia402:slcan:{path}#left=2,right=3"), 3);
+    run_robot_profile(
+        &format!("cia402:slcan:{path}#left=2,right=3,consumer=3000"),
+        3,
+    );
     for node in [2, 3] {
         assert!(
             eventually(Duration::from_secs(3), || {

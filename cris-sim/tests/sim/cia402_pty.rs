@@ -61,6 +61,10 @@ fn relaxed() -> Cia402Config {
         pdo_timeout: Duration::from_secs(3),
         rpdo_deadline: Duration::from_secs(3),
         deadman_timeout: Duration::from_secs(3),
+        // The drives' heartbeat consumers watch this test's thread, which a busy machine keeps
+        // off the CPU for longer than the default 350 ms: a drive would then fault with EMCY
+        // 0x8130 (life guard or heartbeat error), which is right for a robot and wrong here.
+        consumer_time: Duration::from_secs(3),
         ..Cia402Config::default()
     }
 }

@@ -81,9 +81,22 @@ impl Worker {
     }
 }
 
+/// Burns `d` of this thread's own CPU time (its CPU clock, not the wall clock): an overrun made
+/// this way is one by the executor's definition (the member's own execution exceeds its budget)
+/// however long other threads of the host keep it off the CPU meanwhile, so that a busy host
+/// cannot turn it into a host stall or shorten it below the budget.
 fn spin_for(d: Duration) {
-    let t = std::time::Instant::now();
-    while t.elapsed() < d {
+    let cpu = || {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `ts` is a valid timespec for the call to write.
+        unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+    };
+    let t = cpu();
+    while cpu() - t < d {
         std::hint::spin_loop();
     }
 }
