@@ -538,14 +538,8 @@ fn cell_of(
         placement: Placement::Remote,
         ..*spec
     });
-    if twin.is_some() {
-        c.baseline = Some(
-            CellKey {
-                placement: Placement::Remote,
-                ..key.clone()
-            }
-            .label(),
-        );
+    if let Some(t) = &twin {
+        c.baseline = t.cells().get(i).map(CellKey::label);
     }
     let outcomes: Vec<(usize, &RunOutcome)> = runs
         .iter()
