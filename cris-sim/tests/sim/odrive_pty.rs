@@ -188,8 +188,16 @@ fn odrive_can_mock_enables_follows_setpoints_and_is_watched() {
         assert!(Instant::now() < end, "not idle: {s}");
         std::thread::sleep(Duration::from_millis(100));
     }
-    // The mock dies: its heartbeat stops, a lost link.
+    // A restart of the bring-up: what queued up while the driver was not updated (the mock's
+    // heartbeats of the closed loop before its IDLE, then of IDLE) is discarded, not taken for
+    // the axes' state now (a stale closed-loop heartbeat made the bring-up take an axis for
+    // enabled, then see it "leave" closed-loop control).
     drv.reconnect(Timestamp::now()).unwrap();
+    assert!(
+        drv.odrive_stats().stale_discarded > 0,
+        "{}",
+        drv.odrive_stats()
+    );
     run_until(
         &mut drv,
         Duration::from_secs(30),
@@ -197,6 +205,7 @@ fn odrive_can_mock_enables_follows_setpoints_and_is_watched() {
         "closed loop again",
         |d| d.is_enabled(),
     );
+    // The mock dies: its heartbeat stops, a lost link.
     peer.kill();
     let end = Instant::now() + Duration::from_secs(10);
     let e = loop {

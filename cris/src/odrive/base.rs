@@ -20,6 +20,9 @@ use crate::types::{
 
 /// Reads per update at most this many frames (bounds the work of one step).
 const MAX_FRAMES_PER_UPDATE: usize = 256;
+/// At most this many pending frames are discarded at a restart (a link flooding faster than it
+/// is read must not hold the restart forever).
+const MAX_STALE_FRAMES: usize = 1 << 16;
 
 /// Counters of the CAN Simple layer, cumulative since the driver was opened.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -48,6 +51,9 @@ pub struct OdriveStats {
     pub canopen_nmt_seen: u64,
     /// Times both axes reached closed-loop control.
     pub enables: u64,
+    /// Frames discarded unread when the bring-up restarted ([`Driver::reconnect`]): they
+    /// described the axes before the restart.
+    pub stale_discarded: u64,
 }
 
 impl fmt::Display for OdriveStats {
@@ -56,7 +62,7 @@ impl fmt::Display for OdriveStats {
             f,
             "heartbeats {} (lost {}), encoder estimates {}, setpoints sent {}, state requests {}, \
              clear errors {}, requests {} (answered {}), ignored frames {}, bad length {}, \
-             CANopen NMT seen {}, enables {}",
+             CANopen NMT seen {}, enables {}, stale frames discarded at a restart {}",
             self.heartbeats,
             self.heartbeat_lost,
             self.encoder_estimates,
@@ -68,7 +74,8 @@ impl fmt::Display for OdriveStats {
             self.frames_ignored,
             self.bad_length,
             self.canopen_nmt_seen,
-            self.enables
+            self.enables,
+            self.stale_discarded
         )
     }
 }
@@ -714,6 +721,16 @@ impl<B: CanBus> Driver for OdriveBase<B> {
     fn reconnect(&mut self, now: Timestamp) -> Result<(), DeviceError> {
         if matches!(self.fault, Some(BaseIoError::Link(_))) {
             self.bus.reopen()?;
+        }
+        // What is already received describes the axes before the restart: a heartbeat of the
+        // closed loop they have left since, say, which would let the bring-up take an axis for
+        // enabled and then see it leave (the frames queue up while nobody updates the driver).
+        // The bring-up starts from what the axes say after it; the discarded frames are counted.
+        for _ in 0..MAX_STALE_FRAMES {
+            match self.bus.recv() {
+                Ok(Some(_)) => self.od.stale_discarded += 1,
+                _ => break,
+            }
         }
         for a in &mut self.axes {
             a.restart(now);
