@@ -566,22 +566,30 @@ fn the_helloworld_on_two_hosts_over_tls_and_a_host_without_a_certificate_gets_no
     assert!(hm["metrics"]["answered"].as_u64().unwrap() > 0, "{hm}");
 }
 
-/// An attacker on the robot's network with a certificate the application's CA signed, for a
-/// host that is not in the application (`10.77.0.9`, a retired robot's, say), tries what the
-/// maker does: it runs its own copy of the application whose maker connects to the printer's
-/// endpoint and publishes into its data and event inputs and calls its service. The link comes
-/// up (the certificate is valid), but the target grants that identity nothing: no sample, event
-/// or call gets in, and the target's report counts the peer.
-#[test]
-fn a_host_with_a_valid_certificate_but_no_grant_gets_nothing_in() {
+/// What an attacker on the robot's network presents as its certificate.
+#[derive(Clone, Copy, PartialEq)]
+enum Credential {
+    /// One the application's CA signed for a host that is not in the application
+    /// (`10.77.0.9`, a retired robot's, say).
+    OtherHost,
+    /// The maker host's own certificate with one byte of its signature changed.
+    Tampered,
+}
+
+/// The attack of the two tests below: the target runs the printer (host B, TLS); the
+/// attacker, on the maker's address with `credential`, runs its own copy of the application
+/// whose maker connects to the printer's endpoint and publishes into its data and event
+/// inputs and calls its service. Returns the target's report, the attacker's and the
+/// attacker's log (`None`: no network namespaces here, said as a missing prerequisite).
+fn attack(credential: Credential) -> Option<(serde_json::Value, serde_json::Value, Vec<String>)> {
     let net = match net_pair() {
         Ok(n) => n,
         Err(e) => {
             test_kit::prerequisite_missing(
-                "a certified host without a grant",
+                "an attacker on the robot's network",
                 &format!("network namespaces are not available here ({e})"),
             );
-            return;
+            return None;
         }
     };
     let dir = tempfile::tempdir().unwrap();
@@ -622,12 +630,31 @@ fn a_host_with_a_valid_certificate_but_no_grant_gets_nothing_in() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stolen = dir.path().join("attacker-certs");
     std::fs::create_dir(&stolen).unwrap();
-    for (from, to) in [
-        ("ca.pem", "ca.pem"),
-        ("10.77.0.9.pem", "10.77.0.1.pem"),
-        ("10.77.0.9.key", "10.77.0.1.key"),
-    ] {
-        std::fs::copy(certs.join(from), stolen.join(to)).unwrap();
+    std::fs::copy(certs.join("ca.pem"), stolen.join("ca.pem")).unwrap();
+    match credential {
+        Credential::OtherHost => {
+            std::fs::copy(certs.join("10.77.0.9.pem"), stolen.join("10.77.0.1.pem")).unwrap();
+            std::fs::copy(certs.join("10.77.0.9.key"), stolen.join("10.77.0.1.key")).unwrap();
+        }
+        Credential::Tampered => {
+            // One base64 character of the last line before the end: inside the signature.
+            let pem = std::fs::read_to_string(certs.join("10.77.0.1.pem")).unwrap();
+            let mut lines: Vec<String> = pem.lines().map(str::to_string).collect();
+            let end = lines
+                .iter()
+                .position(|l| l.starts_with("-----END"))
+                .unwrap();
+            let last = &mut lines[end - 1];
+            let at = last.trim_end_matches('=').len() - 4;
+            let c = if last.as_bytes()[at] == b'A' {
+                "B"
+            } else {
+                "A"
+            };
+            last.replace_range(at..at + 1, c);
+            std::fs::write(stolen.join("10.77.0.1.pem"), lines.join("\n") + "\n").unwrap();
+            std::fs::copy(certs.join("10.77.0.1.key"), stolen.join("10.77.0.1.key")).unwrap();
+        }
     }
     let (rb, rx) = (dir.path().join("b.json"), dir.path().join("x.json"));
     let (app, attack_app) = (app.to_str().unwrap(), attack_app.to_str().unwrap());
@@ -684,8 +711,17 @@ fn a_host_with_a_valid_certificate_but_no_grant_gets_nothing_in() {
     b_log.extend(b_rx.try_iter());
     assert!(b_status.success(), "target:\n{}", b_log.join("\n"));
 
-    let rx = read_report(&rx);
-    let rb = read_report(&rb);
+    Some((read_report(&rb), read_report(&rx), x_log))
+}
+
+/// With a certificate the CA signed for no host of the application, the link comes up but
+/// the target grants that identity nothing: no sample, event or call gets in, and the target's
+/// report counts the peer.
+#[test]
+fn a_host_with_a_valid_certificate_but_no_grant_gets_nothing_in() {
+    let Some((rb, rx, x_log)) = attack(Credential::OtherHost) else {
+        return;
+    };
     // The attacker tried: over TLS, it sent samples and events and made calls.
     assert_eq!(rx["security"]["tls"], true, "{}", rx["security"]);
     let hm = component(&rx, "maker", "HelloMaker");
@@ -706,4 +742,34 @@ fn a_host_with_a_valid_certificate_but_no_grant_gets_nothing_in() {
         assert_eq!(port(mp, p)["received"], 0, "{p}: {mp}");
     }
     assert_eq!(mp["counters"]["requests"], 0, "{mp}");
+}
+
+/// With the maker host's certificate tampered with (one byte of its signature changed), the
+/// TLS handshake fails: the attacker tries to connect to the printer's endpoint the whole
+/// time, no link comes up (the target sees no peer at all, not even one to refuse by its
+/// access control, where the valid certificate of another host got that far), and nothing
+/// gets in.
+#[test]
+fn a_tampered_certificate_gets_no_link() {
+    let Some((rb, rx, x_log)) = attack(Credential::Tampered) else {
+        return;
+    };
+    let zx = &rx["nodes"][0]["zenoh"];
+    assert!(
+        zx["connect"][0]
+            .as_str()
+            .is_some_and(|e| e.starts_with("tls/10.77.0.2:")),
+        "the attacker did not try the printer's endpoint: {zx}\n{}",
+        x_log.join("\n")
+    );
+    assert_eq!(zx["peers"].as_array().map(Vec::len), Some(0), "{zx}");
+    let zb = &rb["nodes"][0]["zenoh"];
+    assert_eq!(zb["acl_unmatched_peers"], 0, "a link came up: {zb}");
+    assert_eq!(zb["peers"].as_array().map(Vec::len), Some(0), "{zb}");
+    let hm = component(&rx, "maker", "HelloMaker");
+    assert_eq!(hm["metrics"]["answered"], 0, "a call was answered: {hm}");
+    let mp = component(&rb, "printer", "MessagePrinter");
+    for p in ["DataIn", "EventIn", "MessagePrint"] {
+        assert_eq!(port(mp, p)["received"], 0, "{p}: {mp}");
+    }
 }
