@@ -121,6 +121,7 @@ pub enum Placement {
     Remote,
     /// The same remote cells over TLS with mutual authentication and access control (`--certs`,
     /// the certificates made by `opros certs` for the two hosts): what security costs.
+    #[serde(rename = "remote-tls")]
     RemoteTls,
 }
 
