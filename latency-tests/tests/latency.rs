@@ -23,15 +23,15 @@ use shm_ports::{Connection, ShmPorts, remove_namespace};
 
 const KINDS: [&str; 3] = ["data", "event", "service"];
 const TOPOLOGIES: [&str; 4] = ["1:1", "1:M", "N:1", "N:M"];
-const PLACEMENTS: [&str; 2] = ["local", "remote"];
+const PLACEMENTS: [&str; 3] = ["local", "remote", "remote-tls"];
 const PAYLOADS: [&str; 2] = ["int", "1M"];
 
 fn expected_variants(kind: &str, placement: &str, payload: &str) -> BTreeSet<Option<&'static str>> {
     let v: &[Option<&str>] = match (kind, placement, payload) {
         ("data", "local", "int") => &[Some("spin"), Some("woken")],
-        ("data", "remote", "int") => &[Some("woken")],
+        ("data", "remote" | "remote-tls", "int") => &[Some("woken")],
         ("data" | "event", "local", "1M") => &[Some("zero-copy"), Some("copy-in")],
-        ("data" | "event", "remote", "1M") => &[Some("copy-in")],
+        ("data" | "event", "remote" | "remote-tls", "1M") => &[Some("copy-in")],
         ("event", _, "int") => &[None],
         ("service", _, _) => &[Some("request"), Some("round-trip")],
         _ => &[],
@@ -94,6 +94,13 @@ fn a_quick_run_fills_every_cell_of_table_1() {
                         })
                         .collect();
                     let name = format!("{kind} {topology} {placement} {payload}");
+                    let na = kind == "service" && (topology == "1:M" || topology == "N:M");
+                    // The TLS rows are twins of the one-int remote cells and of the million-int
+                    // 1:1 ones (no NA cells of their own).
+                    if placement == "remote-tls" && (na || (payload == "1M" && topology != "1:1")) {
+                        assert!(here.is_empty(), "{name}: not a TLS twin");
+                        continue;
+                    }
                     assert!(!here.is_empty(), "cell {name} is missing");
                     seen += here.len();
                     for c in &here {
@@ -101,7 +108,6 @@ fn a_quick_run_fills_every_cell_of_table_1() {
                             assert!(c.get(field).is_some(), "cell {name} lacks '{field}'");
                         }
                     }
-                    let na = kind == "service" && (topology == "1:M" || topology == "N:M");
                     if na {
                         assert_eq!(here.len(), 1, "{name}");
                         let c = here[0];
@@ -110,7 +116,7 @@ fn a_quick_run_fills_every_cell_of_table_1() {
                         assert!(c["p50_ms"].is_null(), "{name}");
                         let note = c["note"].as_str().unwrap_or("");
                         assert!(note.contains("exactly one provided port"), "{name}: {note}");
-                    } else if placement == "remote" && remote_off(&here) {
+                    } else if placement != "local" && remote_off(&here) {
                         // No network namespaces (not root): skipped, with the reason.
                         for c in &here {
                             assert_eq!(c["status"], "skipped", "{name}");
@@ -136,8 +142,8 @@ fn a_quick_run_fills_every_cell_of_table_1() {
         }
     }
     assert_eq!(seen, cells.len(), "cells outside the table");
-    // 36 local cells, 24 remote ones, 8 NA.
-    assert_eq!(cells.len(), 68);
+    // 36 local cells, 24 remote ones, 8 NA, 16 TLS twins.
+    assert_eq!(cells.len(), 84);
 
     let copy = &json["copy_benchmark"];
     assert_eq!(copy["paper_ms"], 7.61);
@@ -165,10 +171,28 @@ fn a_quick_run_fills_every_cell_of_table_1() {
     // Every cell naming a baseline names a raw case and has its ratio to it.
     let names: BTreeSet<&str> = raw.iter().filter_map(|r| r["case"].as_str()).collect();
     let with_baseline: Vec<&Value> = cells.iter().filter(|c| !c["baseline"].is_null()).collect();
-    // Every local cell has its raw baseline, the remote ones none.
-    assert_eq!(with_baseline.len(), 36);
-    assert!(with_baseline.iter().all(|c| c["placement"] == "local"));
-    for c in with_baseline {
+    // Every local cell has its raw baseline, the plain remote ones none, a TLS one its plain
+    // TCP twin.
+    let (local, tls): (Vec<&Value>, Vec<&Value>) = with_baseline
+        .into_iter()
+        .partition(|c| c["placement"] == "local");
+    assert_eq!(local.len(), 36);
+    assert_eq!(tls.len(), 16);
+    for c in tls {
+        assert_eq!(c["placement"], "remote-tls", "{c}");
+        let b = c["baseline"].as_str().unwrap_or("");
+        let twin = cells.iter().find(|t| {
+            t["placement"] == "remote"
+                && [&t["kind"], &t["topology"], &t["payload"]]
+                    .iter()
+                    .zip([&c["kind"], &c["topology"], &c["payload"]])
+                    .all(|(a, b)| a == &b)
+                && t["variant"] == c["variant"]
+        });
+        assert!(twin.is_some(), "{c}: no plain twin");
+        assert!(b.contains(" remote "), "{c}");
+    }
+    for c in local {
         let b = c["baseline"].as_str().unwrap_or("");
         assert!(names.contains(b), "{c}");
         // A ratio wherever both medians are finite (a busy machine may censor either).
