@@ -47,6 +47,18 @@ pub enum CallWait {
     Spin,
 }
 
+impl CallWait {
+    /// Until when a call made at `start` with `timeout` spins before it sleeps: at once for
+    /// `Block`, the spin (at most the timeout) for `SpinThenBlock`, the deadline for `Spin`.
+    pub(crate) fn spin_until(self, start: MonoTime, timeout: Duration) -> MonoTime {
+        match self {
+            CallWait::Block => start,
+            CallWait::SpinThenBlock(d) => start + d.min(timeout),
+            CallWait::Spin => start + timeout,
+        }
+    }
+}
+
 impl Default for CallWait {
     fn default() -> Self {
         CallWait::SpinThenBlock(Duration::from_micros(20))
@@ -259,11 +271,7 @@ impl RawClient for IoxClient {
         };
         let start = MonoTime::now();
         let deadline = start + timeout;
-        let spin_until = match self.wait {
-            CallWait::Block => start,
-            CallWait::SpinThenBlock(d) => start + d.min(timeout),
-            CallWait::Spin => deadline,
-        };
+        let spin_until = self.wait.spin_until(start, timeout);
         loop {
             if let Some(n) = self.take(slot, out)? {
                 return Ok(n);

@@ -519,11 +519,7 @@ impl RawClient for LocalClient {
         }
         let start = MonoTime::now();
         let deadline = start + timeout;
-        let spin_until = match self.wait {
-            CallWait::Block => start,
-            CallWait::SpinThenBlock(d) => start + d.min(timeout),
-            CallWait::Spin => deadline,
-        };
+        let spin_until = self.wait.spin_until(start, timeout);
         loop {
             if let Some(n) = self.take(slot, out)? {
                 return Ok(n);
