@@ -5,7 +5,7 @@
 use clap::{Parser, Subcommand};
 use rt_executor::registry::Registry;
 
-use crate::{certs, check, cris_cmd, engine, new, wakeup};
+use crate::{certs, check, cris_cmd, engine, new, ops, wakeup};
 
 /// The OPRoS robot component platform.
 #[derive(Debug, Parser)]
@@ -36,6 +36,13 @@ enum Command {
     Cris(cris_cmd::CrisCommand),
     /// Measure the wakeup latency of the platform's periodic executors (a cyclictest counterpart).
     Latency(wakeup::LatencyArgs),
+    /// Draw an application: nodes, composites, components, ports and connections (DOT, Mermaid
+    /// or SVG).
+    Graph(ops::graph::GraphArgs),
+    /// Print the samples a running application's output port sends (decoded).
+    Echo(ops::tap::EchoArgs),
+    /// Measure the rate and jitter of a running application's output port.
+    Hz(ops::tap::HzArgs),
     /// The engine process of one node (started by `opros run`).
     #[command(hide = true)]
     Engine(engine::node::EngineArgs),
@@ -85,6 +92,9 @@ pub fn main(registry: Registry) -> std::process::ExitCode {
         Command::Certs(a) => certs::run(a).map(|()| true).map_err(Into::into),
         Command::Cris(c) => cris_cmd::run(c).map(|()| true).map_err(Into::into),
         Command::Latency(a) => wakeup::run(a).map(|()| true).map_err(Into::into),
+        Command::Graph(a) => ops::graph::run(a, &registry).map_err(Into::into),
+        Command::Echo(a) => ops::tap::echo(a, &registry).map_err(Into::into),
+        Command::Hz(a) => ops::tap::hz(a).map_err(Into::into),
         Command::Engine(a) => engine::node::run(a, &registry).map_err(Into::into),
     };
     match result {

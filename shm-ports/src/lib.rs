@@ -7,6 +7,7 @@ pub mod local;
 pub mod mesh;
 pub mod routed;
 pub mod table;
+pub mod tap;
 #[cfg(feature = "remote")]
 pub mod zenoh;
 
@@ -21,6 +22,7 @@ pub use local::{LocalPorts, LocalPortsBuilder};
 pub use mesh::{Mesh, MeshEndpoints, MeshNode};
 pub use routed::{RoutedPorts, RoutedPortsBuilder, RoutedPortsError};
 pub use table::{Connection, ConnectionTable, Endpoint, MAX_QUEUE_SIZE, Route, TableError};
+pub use tap::{TAP_READERS, Tap, TapError, TapSample};
 #[cfg(feature = "remote")]
 pub use zenoh::{
     AclDenialLayer, HostGrant, PeerNode, TlsFiles, ZenohPorts, ZenohPortsBuilder, ZenohPortsError,

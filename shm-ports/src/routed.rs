@@ -20,6 +20,8 @@
 //!   each backend in turn and answered on the one they came from.
 //! * A required port has exactly one provider, and so one backend.
 //! * Ports without connections go to iceoryx2.
+//! * An output with no input over iceoryx2 keeps an iceoryx2 publisher for taps
+//!   ([`crate::tap`]): it publishes there only while a tap reads.
 //!
 //! Each backend is given only the connections it carries; the Zenoh session is opened only if
 //! some connection with an end in this process is remote. Built without the `remote` feature,
@@ -399,6 +401,27 @@ impl PortProvider for RoutedPorts {
         let mut ports = Vec::with_capacity(3);
         for b in self.backends(&me)? {
             ports.push(b.open_publisher(component, decl)?);
+        }
+        let (_, on_shm, _) = self.route(&me);
+        if !on_shm {
+            // No input over iceoryx2: its publisher is kept for taps (see `crate::tap`).
+            let inner = if ports.len() == 1 {
+                ports.remove(0)
+            } else {
+                let first = ports.remove(0);
+                Box::new(MultiPublisher {
+                    first,
+                    others: ports,
+                    payload: Payload::of(decl),
+                    counters: counters(),
+                })
+            };
+            let tap = self.shm.open_iox_publisher(component, decl)?;
+            return Ok(Box::new(crate::tap::TappedPublisher::new(
+                inner,
+                tap,
+                Payload::of(decl),
+            )));
         }
         if ports.len() == 1 {
             return Ok(ports.remove(0));

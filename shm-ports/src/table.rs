@@ -425,14 +425,14 @@ impl ConnectionTable {
 /// Limits of one output's publish-subscribe service, derived from the table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct OutputSizing {
-    /// Subscribers: one per connected input.
+    /// Subscribers: one per connected input, plus the tap's (`crate::tap`).
     pub max_subscribers: usize,
     /// Largest queue of a connected input.
     pub max_buffer: usize,
     /// Largest number of samples one input holds at once (its staging plus one being read).
     pub max_borrowed: usize,
     /// Nodes that may open the service: one per component involved, plus one for a restarted
-    /// process whose dead predecessor is not yet cleaned up.
+    /// process whose dead predecessor is not yet cleaned up, plus the tap's process.
     pub max_nodes: usize,
 }
 
@@ -461,10 +461,12 @@ impl ConnectionTable {
             max_borrowed = max_borrowed.max(borrowed_for(p));
         }
         OutputSizing {
-            max_subscribers: inputs.len().max(1),
+            max_subscribers: inputs.len() + crate::tap::TAP_READERS,
             max_buffer,
             max_borrowed,
-            max_nodes: Self::components(std::iter::once(output).chain(inputs.iter())) + 1,
+            max_nodes: Self::components(std::iter::once(output).chain(inputs.iter()))
+                + 1
+                + crate::tap::TAP_READERS,
         }
     }
 }
@@ -526,10 +528,11 @@ mod tests {
         assert_eq!(
             s,
             OutputSizing {
-                max_subscribers: 2,
+                // Two inputs and the tap; three components, a restarted one and the tap's.
+                max_subscribers: 3,
                 max_buffer: 4,
                 max_borrowed: 5,
-                max_nodes: 4
+                max_nodes: 5
             }
         );
         let err = ConnectionTable::new(

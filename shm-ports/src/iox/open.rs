@@ -320,12 +320,14 @@ impl ShmPorts {
     }
 }
 
-impl PortProvider for ShmPorts {
-    fn open_publisher(
+impl ShmPorts {
+    /// The iceoryx2 publisher of the output `component.decl` (also the tap of an output whose
+    /// inputs are reached over another backend: see `crate::tap`).
+    pub(crate) fn open_iox_publisher(
         &self,
         component: &str,
         decl: &PortDecl,
-    ) -> Result<Box<dyn RawPublisher>, PortOpenError> {
+    ) -> Result<IoxPublisher, PortOpenError> {
         let sh = &self.shared;
         let me = resolve::output(&sh.table, component, decl)?;
         let sizing = sh.table.output_sizing(&me, None);
@@ -358,14 +360,24 @@ impl PortProvider for ShmPorts {
             let service = super::wire::output_service(&me);
             let (event, notifier) =
                 arrival_notifier(node, &me, &service, output_events(&sizing), "the notifier")?;
-            Ok(Box::new(IoxPublisher::new(
+            Ok(IoxPublisher::new(
                 publisher,
                 notifier,
                 data,
                 event,
                 Payload::of(decl),
-            )) as Box<dyn RawPublisher>)
+            ))
         })
+    }
+}
+
+impl PortProvider for ShmPorts {
+    fn open_publisher(
+        &self,
+        component: &str,
+        decl: &PortDecl,
+    ) -> Result<Box<dyn RawPublisher>, PortOpenError> {
+        Ok(Box::new(self.open_iox_publisher(component, decl)?))
     }
 
     fn open_subscriber(

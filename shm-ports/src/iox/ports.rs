@@ -167,7 +167,7 @@ impl ShmPortsBuilder {
     }
 }
 
-fn namespace_config(namespace: &str) -> Result<Config, ShmPortsError> {
+pub(crate) fn namespace_config(namespace: &str) -> Result<Config, ShmPortsError> {
     let ok = !namespace.is_empty()
         && namespace.len() <= 48
         && namespace

@@ -70,6 +70,19 @@ impl IoxPublisher {
         }
     }
 
+    /// Whether some subscriber is connected to the service (one atomic load).
+    #[inline]
+    pub(crate) fn has_subscribers(&self) -> bool {
+        self._data.dynamic_config().number_of_subscribers() > 0
+    }
+
+    /// Counts a sample of the sender that this publisher did not carry (nobody read it, or its
+    /// loan failed), so that a reader's sequence numbers stay the sender's and a gap is a loss.
+    #[inline]
+    pub(crate) fn skip(&mut self) {
+        self.seq += 1;
+    }
+
     fn fail(&self, e: PortSendError) -> PortSendError {
         send_failed(&self.counters, e)
     }

@@ -145,7 +145,12 @@ impl OutputShared {
     /// Samples the pool needs: every input's queue and held samples, and the loans.
     pub(crate) fn pool_samples(&self) -> usize {
         let s = &self.sizing;
-        s.max_subscribers * (s.max_buffer + s.max_borrowed) + MAX_LOANS
+        // The table's sizing counts a tap reader, which reads over iceoryx2, never from here.
+        let inputs = s
+            .max_subscribers
+            .saturating_sub(crate::tap::TAP_READERS)
+            .max(1);
+        inputs * (s.max_buffer + s.max_borrowed) + MAX_LOANS
     }
 
     /// Creates the pool (first publisher) or reuses it (a reopened one); refuses a second
