@@ -24,6 +24,11 @@
 //! a realtime thread) and reads the sender's send time from the sample header, so its polling
 //! period does not show in the timestamps.
 //!
+//! The tap's queue is as long as the output's longest input queue (the service's
+//! `subscriber_max_buffer_size`; 1 for an output without inputs on iceoryx2): a longer one would
+//! enlarge every output's shared memory for a reader that is rarely there. A reader that polls
+//! every millisecond so misses nothing of an output sending below about 1 kHz.
+//!
 //! Samples the tap missed (its queue overflowed between two polls, or the in-process wrapper
 //! could not loan) are counted from the sequence numbers of the header: the in-process wrapper
 //! advances its publisher's sequence number on every send of the port, tapped or not, so in both

@@ -26,6 +26,7 @@ mod processes;
 #[cfg(feature = "remote")]
 mod remote;
 mod routed;
+mod taps;
 #[cfg(feature = "remote")]
 mod tls;
 
