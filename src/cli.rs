@@ -43,6 +43,8 @@ enum Command {
     Echo(ops::tap::EchoArgs),
     /// Measure the rate and jitter of a running application's output port.
     Hz(ops::tap::HzArgs),
+    /// Record a running application's output ports to an MCAP file.
+    Record(ops::record::RecordArgs),
     /// The engine process of one node (started by `opros run`).
     #[command(hide = true)]
     Engine(engine::node::EngineArgs),
@@ -95,6 +97,7 @@ pub fn main(registry: Registry) -> std::process::ExitCode {
         Command::Graph(a) => ops::graph::run(a, &registry).map_err(Into::into),
         Command::Echo(a) => ops::tap::echo(a, &registry).map_err(Into::into),
         Command::Hz(a) => ops::tap::hz(a).map_err(Into::into),
+        Command::Record(a) => ops::record::record(a, &registry).map_err(Into::into),
         Command::Engine(a) => engine::node::run(a, &registry).map_err(Into::into),
     };
     match result {

@@ -1,7 +1,8 @@
-//! The operations commands: what a user asks of a running application (`echo`, `hz`) and of a
-//! profile (`graph`).
+//! The operations commands: what a user asks of a running application (`echo`, `hz`,
+//! `record`), of a recording (`replay`) and of a profile (`graph`).
 
 pub mod graph;
+pub mod record;
 pub mod tap;
 
 use std::path::PathBuf;
@@ -92,6 +93,32 @@ pub enum OpsError {
         samples: usize,
         /// The window.
         window: String,
+    },
+    /// An MCAP file cannot be written or read.
+    #[error("{path}: {message}")]
+    Mcap {
+        /// The file.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+    /// A file cannot be written.
+    #[error("cannot write {path}")]
+    Write {
+        /// The file.
+        path: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file cannot be read.
+    #[error("cannot read {path}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
     },
     /// JSON output failed.
     #[error("cannot write JSON")]

@@ -234,13 +234,25 @@ pub fn decode(registry: &Registry, type_name: &str, bytes: &[u8]) -> serde_json:
     serde_json::json!({ "type": type_name, "hex": hex(bytes) })
 }
 
-fn hex(b: &[u8]) -> String {
+/// `b` in lowercase hex.
+pub fn hex(b: &[u8]) -> String {
     use std::fmt::Write as _;
     let mut s = String::with_capacity(b.len() * 2);
     for x in b {
         let _ = write!(s, "{x:02x}");
     }
     s
+}
+
+/// The bytes of a hex string (`None` if it is not one).
+pub fn unhex(s: &str) -> Option<Vec<u8>> {
+    if s.len() % 2 != 0 {
+        return None;
+    }
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok())
+        .collect()
 }
 
 /// `opros echo`.
@@ -445,6 +457,13 @@ mod tests {
             decode(&r, "u32", &[1, 2]),
             serde_json::json!({"type": "u32", "hex": "0102"})
         );
+    }
+
+    #[test]
+    fn hex_round_trips() {
+        assert_eq!(unhex(&hex(&[0, 1, 0xab, 0xff])), Some(vec![0, 1, 0xab, 0xff]));
+        assert_eq!(unhex("abc"), None);
+        assert_eq!(unhex("zz"), None);
     }
 
     #[test]
