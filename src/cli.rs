@@ -36,6 +36,18 @@ enum Command {
     Cris(cris_cmd::CrisCommand),
     /// Measure the wakeup latency of the platform's periodic executors (a cyclictest counterpart).
     Latency(wakeup::LatencyArgs),
+    /// List the applications running for this user on this host: nodes, pids, components and
+    /// their states, executors (period, core, policy obtained).
+    Ls(crate::ops::commands::LsArgs),
+    /// A live view of a running application: executors' wakeup latency, overruns, host
+    /// stalls, migrations and CPU use; components' state and execution time; ports' rates
+    /// and drops (`--once` prints one view).
+    Top(crate::ops::top::TopArgs),
+    /// Control one component of a running application: start, stop, reset, recover, get and
+    /// set its properties.
+    Ctl(crate::ops::commands::CtlArgs),
+    /// Print the output of a running application's engines (`-f` to follow).
+    Logs(crate::ops::commands::LogsArgs),
     /// The engine process of one node (started by `opros run`).
     #[command(hide = true)]
     Engine(engine::node::EngineArgs),
@@ -86,6 +98,10 @@ pub fn main(registry: Registry) -> std::process::ExitCode {
         Command::Cris(c) => cris_cmd::run(c).map(|()| true).map_err(Into::into),
         Command::Latency(a) => wakeup::run(a).map(|()| true).map_err(Into::into),
         Command::Engine(a) => engine::node::run(a, &registry).map_err(Into::into),
+        Command::Ls(a) => crate::ops::commands::ls(&a).map_err(Into::into),
+        Command::Top(a) => crate::ops::top::top(&a).map_err(Into::into),
+        Command::Ctl(a) => crate::ops::commands::ctl(&a).map_err(Into::into),
+        Command::Logs(a) => crate::ops::commands::logs(&a).map_err(Into::into),
     };
     match result {
         Ok(true) => std::process::ExitCode::SUCCESS,

@@ -10,6 +10,7 @@ pub mod cli;
 pub mod cris_cmd;
 pub mod engine;
 pub mod new;
+pub mod ops;
 pub mod validate;
 pub mod wakeup;
 

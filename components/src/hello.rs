@@ -118,6 +118,25 @@ impl Component for HelloMaker {
         Ok(())
     }
 
+    /// `message` can be changed while it runs (`opros ctl APP maker set message=...`): the
+    /// next message has the new text. Refused when it would not fit a message with its number.
+    fn on_property_changed(
+        &mut self,
+        _ctx: &mut Context,
+        name: &str,
+        value: &str,
+    ) -> ComponentResult {
+        if name == "message" {
+            if value.len() + 21 > MAX_MESSAGE {
+                return Err(rt_executor::ComponentError::Failed(
+                    "a message of more than 235 bytes does not fit with its number",
+                ));
+            }
+            self.message = value.to_string();
+        }
+        Ok(())
+    }
+
     fn on_execute(&mut self, _ctx: &mut Context) -> ComponentResult {
         self.count += 1;
         let text = format_into(

@@ -171,4 +171,20 @@ pub trait Component: Send + 'static {
         let _ = ctx;
         Ok(())
     }
+    /// Someone (`opros ctl APP COMPONENT set KEY=VALUE`, or [`crate::Container::set_property`])
+    /// asks to change property `name` to `value` while the component runs. Called between
+    /// callbacks, never during one, on the thread that asked (not a realtime thread);
+    /// `ctx.properties()` still holds the old value. `Ok`: the change is accepted and stored
+    /// in the context's properties; `Err`: refused, the property keeps its value and the asker
+    /// gets the error's text. The default accepts every change: a component that reads its
+    /// properties only in `on_initialize` sees it at its next initialisation.
+    fn on_property_changed(
+        &mut self,
+        ctx: &mut Context,
+        name: &str,
+        value: &str,
+    ) -> ComponentResult {
+        let _ = (ctx, name, value);
+        Ok(())
+    }
 }

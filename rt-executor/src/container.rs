@@ -617,6 +617,28 @@ impl Container {
         Ok(())
     }
 
+    /// Asks component `name` to change property `key` to `value`: the value must fit the
+    /// property's type, then the component's [`Component::on_property_changed`](crate::Component::on_property_changed)
+    /// may refuse it; an accepted value is stored in its properties. Runs on the calling
+    /// thread between the component's callbacks (its executor skips it while it waits, as for a
+    /// lifecycle request).
+    pub fn set_property(
+        &self,
+        name: &str,
+        key: &str,
+        value: &str,
+    ) -> Result<(), crate::slot::PropertyChangeError> {
+        self.slot(name)
+            .ok_or_else(|| crate::slot::PropertyChangeError::NoSuchComponent(name.to_string()))?
+            .set_property(key, value, self.config.request_timeout)
+    }
+
+    /// A copy of component `name`'s properties (waits until it is free between callbacks);
+    /// `None`: no such component, or it stayed busy longer than the request timeout.
+    pub fn properties(&self, name: &str) -> Option<crate::properties::Properties> {
+        self.with_context(name, |ctx| ctx.properties().clone())
+    }
+
     /// Runs `f` with exclusive access to a component's context (waits until it is free).
     pub fn with_context<R>(&self, name: &str, f: impl FnOnce(&mut Context) -> R) -> Option<R> {
         self.slot(name)?

@@ -77,6 +77,14 @@ impl ThreadCpuClock {
         }
     }
 
+    /// The CPU-time clock of thread `tid` (a kernel thread id, as `gettid` gives) of this
+    /// process, built as the kernel encodes per-thread CPU clocks (`MAKE_THREAD_CPUCLOCK`:
+    /// `(!tid << 3) | CPUCLOCK_PERTHREAD | CPUCLOCK_SCHED`), which is what
+    /// `pthread_getcpuclockid` returns on Linux. Reading it fails once the thread has ended.
+    pub fn of_tid(tid: i32) -> ThreadCpuClock {
+        ThreadCpuClock((!tid << 3) | 6)
+    }
+
     /// The raw clock id (to keep it in an atomic).
     pub fn raw(self) -> i32 {
         self.0

@@ -33,6 +33,31 @@ pub struct PropertyError {
     pub wanted: &'static str,
 }
 
+/// Whether `value` is a valid value of a property of the OPRoS type `type_name` (`int`,
+/// `long`, `unsigned …`, `float`, `double`, `bool`; any other type, `string` included, takes
+/// any text). Returns why not.
+pub fn check_value(name: &str, type_name: &str, value: &str) -> Result<(), String> {
+    let t = type_name.trim().to_ascii_lowercase();
+    let v = value.trim();
+    let ok = match t.as_str() {
+        "int" | "long" | "short" | "long long" | "int32" | "int64" | "int16" | "char" => {
+            v.parse::<i64>().is_ok()
+        }
+        "unsigned" | "unsigned int" | "unsigned long" | "unsigned short" | "unsigned char"
+        | "uint32" | "uint64" | "uint16" => v.parse::<u64>().is_ok(),
+        "float" | "double" => v.parse::<f64>().is_ok(),
+        "bool" | "boolean" => matches!(v, "true" | "false" | "0" | "1"),
+        _ => true,
+    };
+    if ok {
+        Ok(())
+    } else {
+        Err(format!(
+            "'{value}' is not a valid {type_name} (the type of {name})"
+        ))
+    }
+}
+
 impl Properties {
     /// No properties.
     pub fn new() -> Self {

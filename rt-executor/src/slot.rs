@@ -584,6 +584,52 @@ impl Slot {
         }
     }
 
+    /// Asks the component to change property `name` to `value`
+    /// ([`Component::on_property_changed`]); stores it when the component accepts. Waits up to
+    /// `timeout` for the component to be free, like a lifecycle request.
+    pub(crate) fn set_property(
+        &self,
+        name: &str,
+        value: &str,
+        timeout: Duration,
+    ) -> Result<(), PropertyChangeError> {
+        let mut guard =
+            self.claim_for_control(timeout)
+                .map_err(|waited| PropertyChangeError::Busy {
+                    component: self.name.to_string(),
+                    waited_ms: waited.as_millis() as u64,
+                })?;
+        let state = self.state();
+        if state == State::Destroyed {
+            return Err(PropertyChangeError::Destroyed(self.name.to_string()));
+        }
+        let SlotInner { component, ctx, .. } = guard.inner();
+        let type_name = ctx
+            .properties
+            .iter()
+            .find(|p| p.name == name)
+            .map(|p| p.type_name.clone())
+            .unwrap_or_else(|| "string".to_string());
+        crate::properties::check_value(name, &type_name, value).map_err(|reason| {
+            PropertyChangeError::Refused {
+                component: self.name.to_string(),
+                property: name.to_string(),
+                reason,
+            }
+        })?;
+        match guarded(|| component.on_property_changed(ctx, name, value)) {
+            Ok(()) => {
+                ctx.properties.set(name, &type_name, value);
+                Ok(())
+            }
+            Err((e, _)) => Err(PropertyChangeError::Refused {
+                component: self.name.to_string(),
+                property: name.to_string(),
+                reason: e.to_string(),
+            }),
+        }
+    }
+
     /// Runs `f` on the component's context with exclusive access (cold path: tests, reports).
     pub(crate) fn with_context<R>(
         &self,
@@ -593,6 +639,35 @@ impl Slot {
         let mut g = self.claim_for_control(timeout).ok()?;
         Some(f(&mut g.inner().ctx))
     }
+}
+
+/// Why a property change was not made.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PropertyChangeError {
+    /// The component stayed inside a callback longer than the request timeout.
+    #[error("component '{component}' was busy for {waited_ms} ms: property not changed")]
+    Busy {
+        /// The component.
+        component: String,
+        /// How long the request waited.
+        waited_ms: u64,
+    },
+    /// The value does not fit the property's type, or the component refused it.
+    #[error("component '{component}' refused {property}: {reason}")]
+    Refused {
+        /// The component.
+        component: String,
+        /// The property.
+        property: String,
+        /// Why.
+        reason: String,
+    },
+    /// The component is destroyed.
+    #[error("component '{0}' is destroyed")]
+    Destroyed(String),
+    /// No component of that name.
+    #[error("no component '{0}'")]
+    NoSuchComponent(String),
 }
 
 #[cfg(test)]

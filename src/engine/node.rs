@@ -164,6 +164,7 @@ fn engine(
 ) -> Result<(), EngineError> {
     // SIGINT goes to the whole process group on Ctrl-C: the supervisor coordinates the stop, so
     // the engine does not act on it. SIGTERM sent to the engine itself stops it cleanly.
+    let started = std::time::Instant::now();
     let terminated = install_signal_flags()?;
     let plan = read_plan(&args.plan)?;
     let decls = declarations(registry, &plan)?;
@@ -182,11 +183,27 @@ fn engine(
     }
     tracing::info!("node {}: components initialised, ready to start", args.node);
     protocol::send_line(sock, &EngineMsg::Ready.encode()).map_err(EngineError::Socket)?;
-    if control.wait_for(SupervisorCmd::Start) == Some(SupervisorCmd::Start) {
+    let mut replies = sock.try_clone().map_err(|source| EngineError::Setup {
+        what: "the control replies",
+        source,
+    })?;
+    let mut answer = |container: &Container, id: u64, json: &str| {
+        let service = crate::ops::control::EngineService {
+            node: &args.node,
+            container,
+            started,
+        };
+        let body = service.answer(json);
+        let _ = protocol::send_line(&mut replies, &EngineMsg::Reply { id, body }.encode());
+    };
+    let start = control.wait_for(SupervisorCmd::Start, |id, json| {
+        answer(&container, id, json)
+    });
+    if start == Some(SupervisorCmd::Start) {
         container.start()?;
         protocol::send_line(sock, &EngineMsg::Started.encode()).map_err(EngineError::Socket)?;
         // Runs until the supervisor says stop, goes away, or SIGTERM.
-        let _ = control.wait_for(SupervisorCmd::Stop);
+        let _ = control.wait_for(SupervisorCmd::Stop, |id, json| answer(&container, id, json));
     }
     let stopped = container.stop();
     let destroyed = container.destroy();
@@ -436,6 +453,8 @@ fn add_components(
 
 enum Wake {
     Cmd(SupervisorCmd),
+    /// A client's request passed by the supervisor: its id and JSON.
+    Request(u64, String),
     SupervisorGone,
 }
 
@@ -459,6 +478,8 @@ impl Control {
                 protocol::read_lines(reader, |l| {
                     if let Some(c) = SupervisorCmd::decode(l) {
                         let _ = tx.send(Wake::Cmd(c));
+                    } else if let Some((id, json)) = protocol::parse_request(l) {
+                        let _ = tx.send(Wake::Request(id, json.to_string()));
                     }
                 });
                 let _ = tx.send(Wake::SupervisorGone);
@@ -467,15 +488,20 @@ impl Control {
         Ok(Control { rx, terminated })
     }
 
-    /// Waits for `want` or `stop` (SIGTERM counts as `stop`); `None` if the supervisor went
-    /// away.
-    fn wait_for(&self, want: SupervisorCmd) -> Option<SupervisorCmd> {
+    /// Waits for `want` or `stop` (SIGTERM counts as `stop`), answering clients' requests
+    /// meanwhile with `answer` (id, JSON); `None` if the supervisor went away.
+    fn wait_for(
+        &self,
+        want: SupervisorCmd,
+        mut answer: impl FnMut(u64, &str),
+    ) -> Option<SupervisorCmd> {
         loop {
             if self.terminated.load(Ordering::Acquire) {
                 return Some(SupervisorCmd::Stop);
             }
             match self.rx.recv_timeout(Duration::from_millis(50)) {
                 Ok(Wake::Cmd(c)) if c == want || c == SupervisorCmd::Stop => return Some(c),
+                Ok(Wake::Request(id, json)) => answer(id, &json),
                 Ok(Wake::Cmd(_)) | Err(mpsc::RecvTimeoutError::Timeout) => {}
                 Ok(Wake::SupervisorGone) | Err(mpsc::RecvTimeoutError::Disconnected) => {
                     return None;

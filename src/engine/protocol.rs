@@ -21,6 +21,26 @@ pub enum EngineMsg {
     Failed(String),
     /// Components stopped and destroyed, report written; the engine exits.
     Stopped,
+    /// The answer to the supervisor's request `id` ([`request_line`]): a JSON document.
+    Reply {
+        /// The request's id.
+        id: u64,
+        /// The answer (one line of JSON: see `crate::ops::control`).
+        body: String,
+    },
+}
+
+/// A request the supervisor passes to an engine for a client of the control socket (`opros ls`,
+/// `top`, `ctl`): `req <id> <json>`; the engine answers with [`EngineMsg::Reply`] of that id.
+pub fn request_line(id: u64, json: &str) -> String {
+    format!("req {id} {}", json.replace('\n', " "))
+}
+
+/// The id and JSON of a [`request_line`].
+pub fn parse_request(line: &str) -> Option<(u64, &str)> {
+    let rest = line.trim_end().strip_prefix("req ")?;
+    let (id, json) = rest.split_once(' ')?;
+    Some((id.parse().ok()?, json))
 }
 
 /// The line an engine sends before `hello` when its supervisor gave it a control token
@@ -52,6 +72,7 @@ impl EngineMsg {
             EngineMsg::Started => "started".into(),
             EngineMsg::Failed(r) => format!("failed {}", r.replace('\n', " | ")),
             EngineMsg::Stopped => "stopped".into(),
+            EngineMsg::Reply { id, body } => format!("reply {id} {}", body.replace('\n', " ")),
         }
     }
 
@@ -71,6 +92,13 @@ impl EngineMsg {
             "started" => Some(EngineMsg::Started),
             "failed" => Some(EngineMsg::Failed(rest.to_string())),
             "stopped" => Some(EngineMsg::Stopped),
+            "reply" => {
+                let (id, body) = rest.split_once(' ')?;
+                Some(EngineMsg::Reply {
+                    id: id.parse().ok()?,
+                    body: body.to_string(),
+                })
+            }
             _ => None,
         }
     }
@@ -128,6 +156,10 @@ mod tests {
             EngineMsg::Started,
             EngineMsg::Failed("component 'x': on_initialize failed".into()),
             EngineMsg::Stopped,
+            EngineMsg::Reply {
+                id: 7,
+                body: r#"{"ok":{"state":"Active"}}"#.into(),
+            },
         ] {
             assert_eq!(EngineMsg::decode(&m.encode()), Some(m));
         }
@@ -135,5 +167,8 @@ mod tests {
         for c in [SupervisorCmd::Start, SupervisorCmd::Stop] {
             assert_eq!(SupervisorCmd::decode(c.encode()), Some(c));
         }
+        let line = request_line(12, "{\"op\":\"snapshot\"}");
+        assert_eq!(parse_request(&line), Some((12, "{\"op\":\"snapshot\"}")));
+        assert_eq!(SupervisorCmd::decode(&line), None);
     }
 }

@@ -155,6 +155,23 @@ fn namespaces() -> Vec<String> {
     found
 }
 
+/// The namespaces of this user's runs whose supervisor is alive (made by [`new_namespace`]
+/// and with a run directory), sorted.
+pub fn live_runs() -> Vec<String> {
+    ::rundir::list_area(::rundir::RUNS)
+        .into_iter()
+        .filter(|ns| pid_of(ns).is_some_and(|pid| supervisor_alive(ns, pid)))
+        .collect()
+}
+
+/// The file of the run directory that holds the control token (0600), for this user's
+/// operations commands (`opros ls`, `top`, `ctl`, ...).
+pub const TOKEN_FILE: &str = "token";
+
+/// The directory of the run directory where the supervisor keeps each engine's output
+/// (`<node>.log`, appended across restarts).
+pub const LOGS: &str = "logs";
+
 /// The runs on this host whose supervisor died.
 pub fn find_stale() -> Vec<StaleRun> {
     namespaces()

@@ -27,6 +27,7 @@ use super::report::{
     print_summary,
 };
 use super::rundir;
+use crate::ops::control::{ClientRequest, NodeStatus, Reply, Status};
 
 /// Options of `opros run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -83,6 +84,12 @@ enum Event {
         node: String,
         pid: u32,
         status: std::io::Result<ExitStatus>,
+    },
+    /// A request of a client of the control socket (`opros ls`, `top`, `ctl`), answered on
+    /// `reply` (one line of JSON).
+    Client {
+        request: ClientRequest,
+        reply: Sender<String>,
     },
 }
 
@@ -151,6 +158,19 @@ struct Supervisor {
     signals: Arc<AtomicUsize>,
     /// The engines' warnings (see [`forward`]).
     warnings: Warnings,
+    /// The application's name.
+    application: String,
+    /// The profile the run was started from.
+    profile: String,
+    /// The nodes other hosts run (node, host).
+    remote: Vec<(String, String)>,
+    /// Clients' requests passed to an engine and not yet answered, by request id: the node and
+    /// where the answer goes.
+    pending: BTreeMap<u64, (String, Sender<String>)>,
+    /// The id of the next request passed to an engine.
+    next_request: u64,
+    /// The log file of the engine being spawned (shared by its two output forwarders).
+    log: Option<Arc<std::sync::Mutex<std::fs::File>>>,
 }
 
 fn describe(status: &std::io::Result<ExitStatus>) -> String {
@@ -223,6 +243,7 @@ impl Supervisor {
                 source,
             })?;
         let pid = child.id();
+        self.log = self.open_log(&id, pid);
         for (stream, to_err) in [
             (
                 child
@@ -242,7 +263,8 @@ impl Supervisor {
             if let Some(s) = stream {
                 let prefix = format!("[{id}] ");
                 let warnings = self.warnings.clone();
-                std::thread::spawn(move || forward(s, &prefix, to_err, &warnings));
+                let log = self.log.clone();
+                std::thread::spawn(move || forward(s, &prefix, to_err, &warnings, log.as_deref()));
             }
         }
         let tx = self.tx.clone();
@@ -261,6 +283,113 @@ impl Supervisor {
         Ok(())
     }
 
+    /// Opens (appending, 0600, never through a link) the log of node `id` in the run
+    /// directory and writes a line that says which engine's output follows; `None` (said once)
+    /// when it cannot be opened: the output is still forwarded.
+    fn open_log(&self, id: &str, pid: u32) -> Option<Arc<std::sync::Mutex<std::fs::File>>> {
+        use std::io::Write as _;
+        use std::os::unix::fs::{DirBuilderExt as _, OpenOptionsExt as _};
+        let dir = self.dir.join(rundir::LOGS);
+        let path = dir.join(format!("{}.log", id.replace('/', "_")));
+        let opened = std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(&dir)
+            .and_then(|()| {
+                std::fs::OpenOptions::new()
+                    .append(true)
+                    .create(true)
+                    .mode(0o600)
+                    .custom_flags(nix::fcntl::OFlag::O_NOFOLLOW.bits())
+                    .open(&path)
+            });
+        match opened {
+            Ok(mut f) => {
+                let at = self.t0.elapsed().as_secs_f64();
+                let _ = writeln!(f, "--- [{at:.3} s] engine pid {pid} of node {id} ---");
+                Some(Arc::new(std::sync::Mutex::new(f)))
+            }
+            Err(e) => {
+                eprintln!(
+                    "opros: cannot keep the log of node {id} in {}: {e}",
+                    path.display()
+                );
+                None
+            }
+        }
+    }
+
+    /// Answers a client's request, or passes it to the engine of its node (the answer comes
+    /// back as an [`EngineMsg::Reply`]).
+    fn client(&mut self, request: ClientRequest, reply: Sender<String>) {
+        match request {
+            ClientRequest::Status => {
+                let status = Status {
+                    application: self.application.clone(),
+                    profile: self.profile.clone(),
+                    namespace: self.namespace.clone(),
+                    supervisor_pid: std::process::id(),
+                    uptime_s: self.t0.elapsed().as_secs_f64(),
+                    nodes: self
+                        .nodes
+                        .iter()
+                        .map(|n| NodeStatus {
+                            id: n.id.clone(),
+                            pid: n.pid,
+                            phase: n.phase.to_string(),
+                            starts: n.starts,
+                            restarts: n.restarts,
+                            gave_up: n.gave_up,
+                        })
+                        .collect(),
+                    remote_nodes: self.remote.clone(),
+                };
+                let _ = reply.send(Reply::of(Ok::<_, String>(status)).to_line());
+            }
+            ClientRequest::Engine { node, request } => {
+                let Some(n) = self.nodes.iter_mut().find(|n| n.id == node) else {
+                    let why = if self.remote.iter().any(|(r, _)| *r == node) {
+                        format!("node {node} runs on another host: ask its supervisor there")
+                    } else {
+                        format!("the application has no node '{node}'")
+                    };
+                    let _ = reply.send(Reply::Error(why).to_line());
+                    return;
+                };
+                let phase = n.phase;
+                let Some(w) = n.writer.as_mut() else {
+                    let why = format!("node {node} has no engine to ask ({phase})");
+                    let _ = reply.send(Reply::Error(why).to_line());
+                    return;
+                };
+                let id = self.next_request;
+                self.next_request += 1;
+                let json = serde_json::to_string(&request).unwrap_or_default();
+                if protocol::send_line(w, &protocol::request_line(id, &json)).is_err() {
+                    let why = format!("node {node}: its engine's connection is closed");
+                    let _ = reply.send(Reply::Error(why).to_line());
+                    return;
+                }
+                self.pending.insert(id, (node, reply));
+            }
+        }
+    }
+
+    /// Fails the requests still waiting for an answer of node `node` (its engine went away).
+    fn fail_pending(&mut self, node: &str, why: &str) {
+        let ids: Vec<u64> = self
+            .pending
+            .iter()
+            .filter(|(_, (n, _))| n == node)
+            .map(|(id, _)| *id)
+            .collect();
+        for id in ids {
+            if let Some((_, reply)) = self.pending.remove(&id) {
+                let _ = reply.send(Reply::Error(format!("node {node}: {why}")).to_line());
+            }
+        }
+    }
+
     fn send(&mut self, id: &str, cmd: SupervisorCmd) {
         if let Some(n) = self.node_mut(id)
             && let Some(w) = n.writer.as_mut()
@@ -272,6 +401,7 @@ impl Supervisor {
     /// Handles one event; returns the node it concerned.
     fn handle(&mut self, ev: Event, running: bool) {
         match ev {
+            Event::Client { request, reply } => self.client(request, reply),
             Event::Hello { node, pid, writer } => {
                 if let Some(n) = self.node_mut(&node)
                     && n.pid == Some(pid)
@@ -309,6 +439,11 @@ impl Supervisor {
                     EngineMsg::Stopped => {
                         n.phase = Phase::Dead;
                     }
+                    EngineMsg::Reply { id, body } => {
+                        if let Some((_, reply)) = self.pending.remove(&id) {
+                            let _ = reply.send(body);
+                        }
+                    }
                     EngineMsg::Hello { .. } => {}
                 }
             }
@@ -326,6 +461,7 @@ impl Supervisor {
                 n.writer = None;
                 n.phase = Phase::Dead;
                 n.exit = Some(describe(&status));
+                self.fail_pending(&node, "its engine exited before it answered");
                 if was == Phase::Stopping || (clean && !running) {
                     self.record(&node, "stopped", detail);
                     return;
@@ -490,9 +626,20 @@ type Warnings = Arc<std::sync::Mutex<BTreeMap<String, u32>>>;
 
 /// Copies an engine's output to ours, each line prefixed with its node; a warning already
 /// printed (the same text from another engine or a restart) is counted, not printed again.
-fn forward(stream: Box<dyn Read + Send>, prefix: &str, to_err: bool, warnings: &Warnings) {
+fn forward(
+    stream: Box<dyn Read + Send>,
+    prefix: &str,
+    to_err: bool,
+    warnings: &Warnings,
+    log: Option<&std::sync::Mutex<std::fs::File>>,
+) {
+    use std::io::Write as _;
     for line in BufReader::new(stream).lines() {
         let Ok(line) = line else { return };
+        if let Some(f) = log {
+            let mut f = f.lock().unwrap_or_else(|p| p.into_inner());
+            let _ = writeln!(f, "{line}");
+        }
         if let Some((_, text)) = line.split_once(" WARN ") {
             // A poisoned map only means another forwarder panicked: keep printing.
             let mut seen = warnings.lock().unwrap_or_else(|p| p.into_inner());
@@ -531,6 +678,10 @@ fn accept_loop(
             let Some(first) = super::security::admit(&mut reader, &token, &refused) else {
                 return;
             };
+            if first.trim_end() == crate::ops::control::CLIENT_HELLO {
+                serve_client(reader, writer, &tx);
+                return;
+            }
             let Some(EngineMsg::Hello { node, pid }) = EngineMsg::decode(&first) else {
                 return;
             };
@@ -552,6 +703,36 @@ fn accept_loop(
         });
     }
 }
+
+/// Serves one client of the control socket: each line a [`ClientRequest`], answered in order
+/// by the supervisor's loop (it waits at most [`CLIENT_WAIT`] per answer).
+fn serve_client(reader: BufReader<UnixStream>, mut writer: UnixStream, tx: &Sender<Event>) {
+    for line in reader.lines() {
+        let Ok(line) = line else { return };
+        if line.trim().is_empty() {
+            continue;
+        }
+        let answer = match serde_json::from_str::<ClientRequest>(&line) {
+            Err(e) => Reply::Error(format!("not a request: {e}")).to_line(),
+            Ok(request) => {
+                let (reply, answer) = mpsc::channel();
+                if tx.send(Event::Client { request, reply }).is_err() {
+                    return;
+                }
+                answer.recv_timeout(CLIENT_WAIT).unwrap_or_else(|_| {
+                    Reply::Error("no answer: the run is stopping or the engine is busy".into())
+                        .to_line()
+                })
+            }
+        };
+        if protocol::send_line(&mut writer, &answer).is_err() {
+            return;
+        }
+    }
+}
+
+/// How long the supervisor waits for an answer to pass to a client.
+const CLIENT_WAIT: Duration = Duration::from_secs(15);
 
 /// Why `opros run` could not run an application. (Problems in the profiles are diagnostics:
 /// `run` prints them and returns `Ok(false)`.)
@@ -771,6 +952,15 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
     })?;
     let (tx, rx) = mpsc::channel();
     let token = Arc::new(::rundir::access::Token::generate().map_err(RunError::Token)?);
+    // For this user's operations commands (`opros ls`, `top`, `ctl`): 0600 in a 0700 directory.
+    let token_path = dir.join(rundir::TOKEN_FILE);
+    ::rundir::write_private(&token_path, token.to_hex().as_bytes()).map_err(|source| {
+        RunError::File {
+            what: "write",
+            path: token_path.clone(),
+            source,
+        }
+    })?;
     let refused = Arc::new(AtomicUsize::new(0));
     {
         let (tx, token, refused) = (tx.clone(), token.clone(), refused.clone());
@@ -808,6 +998,16 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
         events: Vec::new(),
         signals,
         warnings: Warnings::default(),
+        application: d.plan.name.clone(),
+        profile: args.file.display().to_string(),
+        remote: d
+            .remote
+            .iter()
+            .map(|r| (r.node.clone(), r.host.clone()))
+            .collect(),
+        pending: BTreeMap::new(),
+        next_request: 0,
+        log: None,
     };
     eprintln!(
         "opros: running '{}' ({} components on {} nodes, namespace {ns})",

@@ -280,3 +280,105 @@ fn an_executor_asleep_until_a_distant_release_stops_at_once() {
         "no cycle past the first release: {t:?}"
     );
 }
+
+// ------------------------------------------------------------------------------------------
+// Properties changed at runtime
+// ------------------------------------------------------------------------------------------
+
+/// Runs with a `gain` property; refuses a negative gain; remembers what it saw.
+struct Tunable {
+    gain_seen_by_cycle: Arc<Mutex<Vec<String>>>,
+    changes: Arc<Mutex<Vec<(String, String, String)>>>,
+}
+
+impl Component for Tunable {
+    fn on_execute(&mut self, ctx: &mut Context) -> ComponentResult {
+        if let Some(g) = ctx.properties().get("gain") {
+            let mut seen = self.gain_seen_by_cycle.lock().unwrap();
+            if seen.last().map(String::as_str) != Some(g) {
+                seen.push(g.to_string());
+            }
+        }
+        Ok(())
+    }
+    fn on_property_changed(
+        &mut self,
+        ctx: &mut Context,
+        name: &str,
+        value: &str,
+    ) -> ComponentResult {
+        let old = ctx.properties().get(name).unwrap_or("").to_string();
+        self.changes
+            .lock()
+            .unwrap()
+            .push((name.to_string(), old, value.to_string()));
+        if name == "gain" && value.trim().starts_with('-') {
+            return Err(ComponentError::Failed("the gain must not be negative"));
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn a_property_changed_at_runtime_is_seen_by_the_component_which_may_refuse_it() {
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let changes = Arc::new(Mutex::new(Vec::new()));
+    let mut c = Container::new(Default::default());
+    let mut props = rt_executor::Properties::new();
+    props.set("gain", "double", "1.5");
+    c.add(
+        ComponentSpec::new("tuned", periodic(1_000, 10)).with_properties(props),
+        Box::new(Tunable {
+            gain_seen_by_cycle: seen.clone(),
+            changes: changes.clone(),
+        }),
+    )
+    .unwrap();
+    c.initialize().unwrap();
+    c.start().unwrap();
+    let wait_seen = |want: &str| {
+        let t0 = std::time::Instant::now();
+        while !seen.lock().unwrap().iter().any(|g| g == want) {
+            assert!(
+                t0.elapsed() < Duration::from_secs(30),
+                "the cycle never saw gain {want}"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    wait_seen("1.5");
+    c.set_property("tuned", "gain", "2.25").unwrap();
+    wait_seen("2.25");
+    // Refused by the component: the property keeps its value.
+    let e = c.set_property("tuned", "gain", "-1").unwrap_err();
+    assert!(e.to_string().contains("must not be negative"), "{e}");
+    // Refused by its type before the component is asked.
+    let e = c.set_property("tuned", "gain", "fast").unwrap_err();
+    assert!(e.to_string().contains("not a valid double"), "{e}");
+    assert_eq!(c.properties("tuned").unwrap().get("gain"), Some("2.25"));
+    // A new property (no type: any text) is accepted by default rules and stored.
+    c.set_property("tuned", "label", "left wheel").unwrap();
+    assert_eq!(
+        c.properties("tuned").unwrap().get("label"),
+        Some("left wheel")
+    );
+    assert!(matches!(
+        c.set_property("nobody", "gain", "1"),
+        Err(rt_executor::slot::PropertyChangeError::NoSuchComponent(_))
+    ));
+    c.stop().unwrap();
+    c.destroy().unwrap();
+    let changes = changes.lock().unwrap().clone();
+    assert_eq!(
+        changes,
+        vec![
+            ("gain".into(), "1.5".into(), "2.25".into()),
+            ("gain".into(), "2.25".into(), "-1".into()),
+            ("label".into(), "".into(), "left wheel".into()),
+        ]
+    );
+    assert_eq!(
+        *seen.lock().unwrap(),
+        vec!["1.5".to_string(), "2.25".to_string()]
+    );
+}
