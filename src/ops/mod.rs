@@ -1,126 +1,71 @@
-//! The operations commands: what a user asks of a running application (`echo`, `hz`,
-//! `record`), of a recording (`replay`) and of a profile (`graph`).
+//! Operating a running application: the monitoring and control services every component has
+//! ([`control`]: attached by the container, served by each engine through its supervisor), the
+//! applications running on this host ([`runs`]), and the commands over them — `opros ls`,
+//! `top`, `ctl`, `logs` ([`commands`], [`top`]); watching ports through taps — `opros echo`,
+//! `hz` ([`tap`]), `record` ([`record`]) — and drawing an application, `opros graph`
+//! ([`graph`]).
 
+pub mod commands;
+pub mod control;
 pub mod graph;
 pub mod record;
+pub mod runs;
 pub mod tap;
+pub mod top;
+mod watch_error;
 
-use std::path::PathBuf;
+pub use watch_error::WatchError;
 
-/// A running application as the operations commands see it.
-#[derive(Debug, Clone)]
-pub struct RunInfo {
-    /// Its shared-memory namespace.
-    pub namespace: String,
-    /// Its run directory.
-    pub dir: PathBuf,
-    /// The plan its supervisor wrote.
-    pub plan: profiles::plan::Plan,
-}
-
-/// The run named `app` (its namespace).
-pub fn find_run(app: &str) -> Result<RunInfo, OpsError> {
-    let dir = crate::engine::rundir::run_dir(app).map_err(|e| OpsError::NoRun {
-        app: app.to_string(),
-        why: e.to_string(),
-    })?;
-    let path = dir.join("plan.json");
-    let plan = crate::engine::node::read_plan(&path).map_err(|e| OpsError::NoRun {
-        app: app.to_string(),
-        why: e.to_string(),
-    })?;
-    Ok(RunInfo {
-        namespace: app.to_string(),
-        dir,
-        plan,
-    })
-}
-
-/// An operations command failed.
+/// Why an operations command could not do what it was asked.
 #[derive(Debug, thiserror::Error)]
 pub enum OpsError {
-    /// No such run.
-    #[error("no running application '{app}': {why}")]
-    NoRun {
+    /// No running application of that name or namespace.
+    #[error(
+        "no running application '{app}' for this user on this host ({})",
+        if running.is_empty() { "none runs".to_string() } else { format!("running: {}", running.join(", ")) }
+    )]
+    NoSuchRun {
         /// What was asked for.
         app: String,
-        /// Why it was not found.
-        why: String,
+        /// What runs.
+        running: Vec<String>,
     },
-    /// A port is not written `COMPONENT.PORT`.
-    #[error("'{0}' is not a port: write COMPONENT.PORT")]
-    BadPort(String),
-    /// The application has no such component.
-    #[error("application '{app}' has no component '{component}' (it has: {known})")]
-    NoComponent {
+    /// Several runs of one application.
+    #[error("'{app}' runs {} times: name one by its namespace ({})", namespaces.len(), namespaces.join(", "))]
+    Ambiguous {
         /// The application.
         app: String,
-        /// The component asked for.
-        component: String,
-        /// Its components.
-        known: String,
+        /// Its runs.
+        namespaces: Vec<String>,
     },
-    /// The component has no such port.
-    #[error("component '{component}' has no port '{port}' (it has: {known})")]
-    NoPort {
-        /// The component.
-        component: String,
-        /// The port asked for.
-        port: String,
-        /// Its ports.
-        known: String,
-    },
-    /// The port cannot be tapped.
-    #[error("{port} cannot be tapped: {why}")]
-    NotTappable {
-        /// `component.port`.
-        port: String,
+    /// A run's files cannot be read.
+    #[error("run {namespace}: {reason}")]
+    Run {
+        /// The run.
+        namespace: String,
         /// Why.
-        why: String,
+        reason: String,
     },
-    /// The tap failed.
-    #[error(transparent)]
-    Tap(shm_ports::TapError),
-    /// The sender stopped while the command read it.
-    #[error("the sender of {0} is gone (its engine stopped)")]
-    SenderGone(String),
-    /// `hz` saw too few samples to measure.
-    #[error("{port}: {samples} samples in {window}, at least two consecutive ones are needed")]
-    TooFewSamples {
-        /// `component.port`.
-        port: String,
-        /// Samples seen.
-        samples: usize,
-        /// The window.
-        window: String,
-    },
-    /// An MCAP file cannot be written or read.
-    #[error("{path}: {message}")]
-    Mcap {
-        /// The file.
-        path: String,
-        /// What failed.
-        message: String,
-    },
-    /// A file cannot be written.
-    #[error("cannot write {path}")]
-    Write {
-        /// The file.
-        path: String,
-        /// Why.
-        #[source]
+    /// The application has no such component or node.
+    #[error("{0}")]
+    NotFound(String),
+    /// A file or socket operation failed.
+    #[error("cannot {what}: {source}")]
+    Io {
+        /// What was being done.
+        what: String,
+        /// The error.
         source: std::io::Error,
     },
-    /// A file cannot be read.
-    #[error("cannot read {path}")]
-    Read {
-        /// The file.
-        path: String,
+    /// The control channel failed.
+    #[error("run {namespace}: control channel: {reason}")]
+    Channel {
+        /// The run.
+        namespace: String,
         /// Why.
-        #[source]
-        source: std::io::Error,
+        reason: String,
     },
-    /// JSON output failed.
-    #[error("cannot write JSON")]
-    Json(#[source] serde_json::Error),
+    /// The supervisor or the engine refused the request.
+    #[error("{0}")]
+    Refused(String),
 }

@@ -36,7 +36,7 @@ use rt_executor::port::{PortDirection, PortKind};
 use rt_executor::registry::Registry;
 use shm_ports::Tap;
 
-use super::OpsError;
+use super::WatchError;
 use super::tap::{TapTarget, decode, open, target};
 
 /// Options of `opros record`.
@@ -62,8 +62,8 @@ pub struct RecordArgs {
 pub const SEQUENCE_NOTE: &str = "the sender's count of sends on this port since it started \
                                  (from 0); the port layer does not know the sender's cycle";
 
-fn mcap_err(path: &std::path::Path) -> impl Fn(mcap::McapError) -> OpsError + '_ {
-    move |e| OpsError::Mcap {
+fn mcap_err(path: &std::path::Path) -> impl Fn(mcap::McapError) -> WatchError + '_ {
+    move |e| WatchError::Mcap {
         path: path.display().to_string(),
         message: e.to_string(),
     }
@@ -141,8 +141,8 @@ struct Channel {
 }
 
 /// `opros record`.
-pub fn record(args: RecordArgs, registry: &Registry) -> Result<bool, OpsError> {
-    let run = super::find_run(&args.app)?;
+pub fn record(args: RecordArgs, registry: &Registry) -> Result<bool, WatchError> {
+    let run = super::runs::find(&args.app)?;
     let specs = if args.ports.is_empty() {
         all_outputs(&run.plan)
     } else {
@@ -152,7 +152,7 @@ pub fn record(args: RecordArgs, registry: &Registry) -> Result<bool, OpsError> {
         .iter()
         .map(|s| target(&run.namespace, &run.plan, s))
         .collect::<Result<_, _>>()?;
-    let file = std::fs::File::create(&args.output).map_err(|source| OpsError::Write {
+    let file = std::fs::File::create(&args.output).map_err(|source| WatchError::Write {
         path: args.output.display().to_string(),
         source,
     })?;
@@ -186,7 +186,9 @@ pub fn record(args: RecordArgs, registry: &Registry) -> Result<bool, OpsError> {
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
         .collect();
-        let id = w.add_channel(schema_id, spec, "json", &meta).map_err(&err)?;
+        let id = w
+            .add_channel(schema_id, spec, "json", &meta)
+            .map_err(&err)?;
         channels.push(Channel {
             spec: spec.clone(),
             tap,
@@ -211,7 +213,7 @@ pub fn record(args: RecordArgs, registry: &Registry) -> Result<bool, OpsError> {
     'run: while !stop.load(Ordering::Relaxed) {
         let mut any = false;
         for c in &mut channels {
-            while let Some(s) = c.tap.try_next().map_err(OpsError::Tap)? {
+            while let Some(s) = c.tap.try_next().map_err(WatchError::Tap)? {
                 any = true;
                 let type_name = c.tap.type_name();
                 let msg = serde_json::json!({
@@ -246,8 +248,7 @@ pub fn record(args: RecordArgs, registry: &Registry) -> Result<bool, OpsError> {
             }
             if channels.iter().any(|c| c.tap.sender_alive()) {
                 gone_since = None;
-            } else if now.duration_since(*gone_since.get_or_insert(now)) > Duration::from_secs(2)
-            {
+            } else if now.duration_since(*gone_since.get_or_insert(now)) > Duration::from_secs(2) {
                 eprintln!("opros record: the application stopped");
                 break;
             }
@@ -294,13 +295,13 @@ pub struct Recorded {
 }
 
 /// Every sample of an `opros record` file, in file order.
-pub fn read(path: &std::path::Path) -> Result<Vec<Recorded>, OpsError> {
-    let data = std::fs::read(path).map_err(|source| OpsError::Read {
+pub fn read(path: &std::path::Path) -> Result<Vec<Recorded>, WatchError> {
+    let data = std::fs::read(path).map_err(|source| WatchError::Read {
         path: path.display().to_string(),
         source,
     })?;
     let err = mcap_err(path);
-    let bad = |what: String| OpsError::Mcap {
+    let bad = |what: String| WatchError::Mcap {
         path: path.display().to_string(),
         message: what,
     };
@@ -346,7 +347,10 @@ mod tests {
     #[test]
     fn schemas_follow_payload_types() {
         assert_eq!(schema("str")["properties"]["value"]["type"], "string");
-        assert_eq!(schema("[f64]")["properties"]["value"]["items"]["type"], "number");
+        assert_eq!(
+            schema("[f64]")["properties"]["value"]["items"]["type"],
+            "number"
+        );
         assert_eq!(schema("u32")["properties"]["value"]["type"], "integer");
         assert_eq!(schema("Pose")["properties"]["value"]["type"], "object");
         assert_eq!(schema("str")["title"], "opros.sample.str");

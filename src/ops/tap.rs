@@ -16,7 +16,7 @@ use rt_executor::registry::Registry;
 use serde::Serialize;
 use shm_ports::{Tap, TapSample};
 
-use super::OpsError;
+use super::WatchError;
 
 /// Options of `opros echo`.
 #[derive(Debug, clap::Args)]
@@ -65,10 +65,10 @@ pub struct TapTarget {
 }
 
 /// Splits `COMPONENT.PORT` (the component may itself hold dots: the port is after the last).
-pub fn split_port(spec: &str) -> Result<(&str, &str), OpsError> {
+pub fn split_port(spec: &str) -> Result<(&str, &str), WatchError> {
     match spec.rsplit_once('.') {
         Some((c, p)) if !c.is_empty() && !p.is_empty() => Ok((c, p)),
-        _ => Err(OpsError::BadPort(spec.to_string())),
+        _ => Err(WatchError::BadPort(spec.to_string())),
     }
 }
 
@@ -77,10 +77,10 @@ pub fn target(
     namespace: &str,
     plan: &profiles::plan::Plan,
     spec: &str,
-) -> Result<TapTarget, OpsError> {
+) -> Result<TapTarget, WatchError> {
     let (component, port) = split_port(spec)?;
     let Some(c) = plan.components.iter().find(|c| c.name == component) else {
-        return Err(OpsError::NoComponent {
+        return Err(WatchError::NoComponent {
             app: plan.name.clone(),
             component: component.to_string(),
             known: plan
@@ -92,7 +92,7 @@ pub fn target(
         });
     };
     let Some(p) = c.ports.iter().find(|p| p.name == port) else {
-        return Err(OpsError::NoPort {
+        return Err(WatchError::NoPort {
             component: component.to_string(),
             port: port.to_string(),
             known: c
@@ -104,7 +104,7 @@ pub fn target(
         });
     };
     match (p.kind, p.direction) {
-        (PortKind::Service, _) => Err(OpsError::NotTappable {
+        (PortKind::Service, _) => Err(WatchError::NotTappable {
             port: spec.to_string(),
             why: "it is a service port; service ports carry calls, not samples, and are not \
                   tappable (tap a data or event output)"
@@ -117,7 +117,7 @@ pub fn target(
                 .filter(|k| k.target.component == component && k.target.port == port)
                 .map(|k| k.source.to_string())
                 .collect();
-            Err(OpsError::NotTappable {
+            Err(WatchError::NotTappable {
                 port: spec.to_string(),
                 why: if sources.is_empty() {
                     "it is an input, and nothing is connected to it".into()
@@ -139,8 +139,8 @@ pub fn target(
 }
 
 /// Opens the tap of `t`.
-pub fn open(t: &TapTarget) -> Result<Tap, OpsError> {
-    Tap::open(&t.namespace, &t.component, &t.port).map_err(OpsError::Tap)
+pub fn open(t: &TapTarget) -> Result<Tap, WatchError> {
+    Tap::open(&t.namespace, &t.component, &t.port).map_err(WatchError::Tap)
 }
 
 /// How long a tap waits for a sender that has gone before it gives up.
@@ -154,10 +154,10 @@ pub fn pump(
     tap: &mut Tap,
     until: Option<Instant>,
     mut f: impl FnMut(TapSample) -> bool,
-) -> Result<bool, OpsError> {
+) -> Result<bool, WatchError> {
     let mut gone_since: Option<Instant> = None;
     loop {
-        match tap.try_next().map_err(OpsError::Tap)? {
+        match tap.try_next().map_err(WatchError::Tap)? {
             Some(s) => {
                 gone_since = None;
                 if !f(s) {
@@ -256,8 +256,8 @@ pub fn unhex(s: &str) -> Option<Vec<u8>> {
 }
 
 /// `opros echo`.
-pub fn echo(args: EchoArgs, registry: &Registry) -> Result<bool, OpsError> {
-    let run = super::find_run(&args.app)?;
+pub fn echo(args: EchoArgs, registry: &Registry) -> Result<bool, WatchError> {
+    let run = super::runs::find(&args.app)?;
     let t = target(&run.namespace, &run.plan, &args.port)?;
     let mut tap = open(&t)?;
     let type_name = tap.type_name().to_string();
@@ -292,7 +292,7 @@ pub fn echo(args: EchoArgs, registry: &Registry) -> Result<bool, OpsError> {
         );
     }
     if !alive {
-        return Err(OpsError::SenderGone(args.port));
+        return Err(WatchError::SenderGone(args.port));
     }
     Ok(true)
 }
@@ -362,8 +362,8 @@ pub fn rate(samples: &[(u64, u64, u64)], missed: u64) -> Option<Rate> {
 }
 
 /// `opros hz`.
-pub fn hz(args: HzArgs) -> Result<bool, OpsError> {
-    let run = super::find_run(&args.app)?;
+pub fn hz(args: HzArgs) -> Result<bool, WatchError> {
+    let run = super::runs::find(&args.app)?;
     let t = target(&run.namespace, &run.plan, &args.port)?;
     let mut tap = open(&t)?;
     let until = Instant::now() + args.window;
@@ -375,16 +375,16 @@ pub fn hz(args: HzArgs) -> Result<bool, OpsError> {
     })?;
     let Some(r) = rate(&got, tap.missed()) else {
         if !alive {
-            return Err(OpsError::SenderGone(args.port));
+            return Err(WatchError::SenderGone(args.port));
         }
-        return Err(OpsError::TooFewSamples {
+        return Err(WatchError::TooFewSamples {
             port: args.port,
             samples: got.len(),
             window: humantime::format_duration(args.window).to_string(),
         });
     };
     if args.json {
-        let mut v = serde_json::to_value(&r).map_err(OpsError::Json)?;
+        let mut v = serde_json::to_value(&r).map_err(WatchError::Json)?;
         v["port"] = serde_json::Value::String(args.port.clone());
         println!("{v}");
     } else {
@@ -461,7 +461,10 @@ mod tests {
 
     #[test]
     fn hex_round_trips() {
-        assert_eq!(unhex(&hex(&[0, 1, 0xab, 0xff])), Some(vec![0, 1, 0xab, 0xff]));
+        assert_eq!(
+            unhex(&hex(&[0, 1, 0xab, 0xff])),
+            Some(vec![0, 1, 0xab, 0xff])
+        );
         assert_eq!(unhex("abc"), None);
         assert_eq!(unhex("zz"), None);
     }
