@@ -6,6 +6,7 @@ mod cris;
 mod engine;
 mod latency;
 mod new;
+mod ops_taps;
 mod output;
 mod parity;
 #[cfg(feature = "remote")]
