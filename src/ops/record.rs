@@ -268,13 +268,14 @@ pub fn record(args: RecordArgs, registry: &Registry) -> Result<bool, WatchError>
     })
     .map_err(&err)?;
     w.finish().map_err(&err)?;
-    for c in &channels {
+    for c in channels {
         eprintln!(
             "opros record: {}: {} samples, {} missed",
             c.spec,
             c.written,
             c.tap.missed()
         );
+        super::tap::close(c.tap, &run.dir);
     }
     Ok(true)
 }

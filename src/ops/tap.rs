@@ -143,6 +143,17 @@ pub fn open(t: &TapTarget) -> Result<Tap, WatchError> {
     Tap::open(&t.namespace, &t.component, &t.port).map_err(WatchError::Tap)
 }
 
+/// Closes `tap`. When the run has ended meanwhile, its supervisor has removed the run's
+/// iceoryx2 files, and dropping the tap would only warn about each file it can no longer remove:
+/// the tap is then left to the process's exit.
+pub fn close(tap: Tap, run_dir: &std::path::Path) {
+    if run_dir.exists() {
+        drop(tap);
+    } else {
+        std::mem::forget(tap);
+    }
+}
+
 /// How long a tap waits for a sender that has gone before it gives up.
 const GONE_GRACE: Duration = Duration::from_secs(2);
 /// How long the reader sleeps when the tap's queue is empty.
@@ -291,6 +302,7 @@ pub fn echo(args: EchoArgs, registry: &Registry) -> Result<bool, WatchError> {
             args.port
         );
     }
+    close(tap, &run.dir);
     if !alive {
         return Err(WatchError::SenderGone(args.port));
     }
@@ -373,7 +385,9 @@ pub fn hz(args: HzArgs) -> Result<bool, WatchError> {
         got.push((s.epoch, s.seq, s.stamp_ns));
         limit.is_none_or(|l| (got.len() as u64) < l)
     })?;
-    let Some(r) = rate(&got, tap.missed()) else {
+    let missed = tap.missed();
+    close(tap, &run.dir);
+    let Some(r) = rate(&got, missed) else {
         if !alive {
             return Err(WatchError::SenderGone(args.port));
         }
