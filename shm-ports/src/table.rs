@@ -422,10 +422,13 @@ impl ConnectionTable {
     }
 }
 
+/// Subscriber slots (and nodes) every output's service keeps for taps ([`crate::tap`]).
+pub const TAP_READERS: usize = 1;
+
 /// Limits of one output's publish-subscribe service, derived from the table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct OutputSizing {
-    /// Subscribers: one per connected input, plus the tap's (`crate::tap`).
+    /// Subscribers: one per connected input, plus the tap's ([`crate::tap`]).
     pub max_subscribers: usize,
     /// Largest queue of a connected input.
     pub max_buffer: usize,
@@ -461,12 +464,12 @@ impl ConnectionTable {
             max_borrowed = max_borrowed.max(borrowed_for(p));
         }
         OutputSizing {
-            max_subscribers: inputs.len() + crate::tap::TAP_READERS,
+            max_subscribers: inputs.len() + TAP_READERS,
             max_buffer,
             max_borrowed,
             max_nodes: Self::components(std::iter::once(output).chain(inputs.iter()))
                 + 1
-                + crate::tap::TAP_READERS,
+                + TAP_READERS,
         }
     }
 }

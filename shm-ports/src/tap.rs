@@ -61,8 +61,7 @@ use crate::iox::publisher::IoxPublisher;
 use crate::iox::wire::{PubSubService, SampleHeader, Svc, output_service};
 use crate::table::Endpoint;
 
-/// Subscriber slots (and nodes) every output's service keeps for taps.
-pub const TAP_READERS: usize = 1;
+pub use crate::table::TAP_READERS;
 
 /// An output whose inputs are not on iceoryx2, with its iceoryx2 publisher kept for taps.
 pub(crate) struct TappedPublisher {
@@ -82,7 +81,7 @@ impl TappedPublisher {
 
     /// Copies the written payload to the tap, if one is connected.
     #[inline]
-    fn to_tap(&mut self, loan: &RawLoan, len: usize) {
+    fn copy_to_tap(&mut self, loan: &RawLoan, len: usize) {
         if !self.tap.has_subscribers() {
             self.tap.skip();
             return;
@@ -112,7 +111,7 @@ impl RawPublisher for TappedPublisher {
     #[inline]
     fn send(&mut self, loan: RawLoan, len: usize) -> Result<(), PortSendError> {
         // The copy first: sending the loan hands its memory to the readers.
-        self.to_tap(&loan, len);
+        self.copy_to_tap(&loan, len);
         self.inner.send(loan, len)
     }
 

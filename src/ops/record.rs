@@ -13,7 +13,7 @@
 //!   count of sends on that port since it started, from 0), `epoch` (the sender's incarnation: a
 //!   restarted engine starts a new one), `stamp_ns` (the sender's `CLOCK_MONOTONIC` at send),
 //!   `value` (the sample decoded with the registered payload type, as `opros echo --json`
-//!   prints it) and `bytes` (the payload exactly, in hex: what [`super::replay`] sends again).
+//!   prints it) and `bytes` (the payload exactly, in hex, so that a sample can be sent again byte for byte).
 //! * The MCAP `sequence` is `seq` (truncated to 32 bits), `publish_time` is `stamp_ns`, and
 //!   `log_time` is the send time on the wall clock (`stamp_ns` plus the offset between the two
 //!   clocks measured when the recording starts), so that Foxglove shows real dates.

@@ -160,7 +160,7 @@ const GONE_GRACE: Duration = Duration::from_secs(2);
 const POLL: Duration = Duration::from_millis(1);
 
 /// Reads samples from `tap` and hands each to `f` until `f` says stop, `until` passes, or the
-/// sender has been gone for [`GONE_GRACE`]. `Ok(false)` when it stopped because the sender went.
+/// sender has been gone for two seconds. `Ok(false)` when it stopped because the sender went.
 pub fn pump(
     tap: &mut Tap,
     until: Option<Instant>,
@@ -233,7 +233,7 @@ pub fn decode(registry: &Registry, type_name: &str, bytes: &[u8]) -> serde_json:
             }
         }
         Some(e) => {
-            if let Some(n) = size(e).filter(|&n| n > 0 && bytes.len() % n == 0) {
+            if let Some(n) = size(e).filter(|&n| n > 0 && bytes.len().is_multiple_of(n)) {
                 let items: Option<Vec<Value>> =
                     bytes.chunks_exact(n).map(|c| scalar(e, c)).collect();
                 if let Some(items) = items {
@@ -257,7 +257,7 @@ pub fn hex(b: &[u8]) -> String {
 
 /// The bytes of a hex string (`None` if it is not one).
 pub fn unhex(s: &str) -> Option<Vec<u8>> {
-    if s.len() % 2 != 0 {
+    if !s.len().is_multiple_of(2) {
         return None;
     }
     (0..s.len())

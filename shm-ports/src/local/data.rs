@@ -148,7 +148,7 @@ impl OutputShared {
         // The table's sizing counts a tap reader, which reads over iceoryx2, never from here.
         let inputs = s
             .max_subscribers
-            .saturating_sub(crate::tap::TAP_READERS)
+            .saturating_sub(crate::table::TAP_READERS)
             .max(1);
         inputs * (s.max_buffer + s.max_borrowed) + MAX_LOANS
     }
