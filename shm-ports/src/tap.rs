@@ -37,8 +37,12 @@
 //!
 //! # Realtime cost
 //!
-//! * Nobody taps: an iceoryx2 output costs nothing more (its service has one more free slot, a
-//!   few more samples of shared memory); an in-process output costs one atomic load per send.
+//! * Nobody taps: an iceoryx2 output costs no time (its service has one more free slot); an
+//!   in-process output costs one atomic load per send. The slot costs shared memory: one more
+//!   subscriber's queue and held samples in the output's segment (a 4 MiB output with one
+//!   FIFO(1) input: 6 samples, 24 MiB, instead of 4, 16 MiB).
+//!   An output with no input over iceoryx2 had a slot free already, or gets its publisher only
+//!   for the tap (queue 1: 4 samples).
 //! * A tap connected: an iceoryx2 output pushes one more sample offset into the tap's queue (no
 //!   copy: zero-copy); an in-process output copies its payload once into iceoryx2's pool. No
 //!   allocation and no lock either way (the port layer's allocation test checks it).

@@ -29,11 +29,12 @@ fn a_4mb_port_creates_a_small_segment() {
     let after = shm_usage(&ns.0).0;
     let grown = after - before;
     eprintln!("a 4 MiB output with one FIFO(1) input: /dev/shm grew by {grown} bytes");
-    // One subscriber × (queue 1 + 1 held) + 2 loans = 4 samples of 4 MiB; iceoryx2's defaults
-    // (8 subscribers × (2 + 2) + 2 loans = 34 samples) would take 136 MiB.
-    assert!(grown >= 4 * (4 << 20) as u64, "{grown}");
-    assert!(grown < 5 * (4 << 20) as u64, "{grown}");
-    assert_eq!(t.output_segment_bytes("a", &d) as u64 / (4 << 20), 4);
+    // Two subscribers (the input and a tap's slot) × (queue 1 + 1 held) + 2 loans = 6 samples
+    // of 4 MiB; iceoryx2's defaults (8 subscribers × (2 + 2) + 2 loans = 34 samples) would
+    // take 136 MiB.
+    assert!(grown >= 6 * (4 << 20) as u64, "{grown}");
+    assert!(grown < 7 * (4 << 20) as u64, "{grown}");
+    assert_eq!(t.output_segment_bytes("a", &d) as u64 / (4 << 20), 6);
 }
 
 #[test]
