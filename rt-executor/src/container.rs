@@ -618,7 +618,7 @@ impl Container {
     }
 
     /// Asks component `name` to change property `key` to `value`: the value must fit the
-    /// property's type, then the component's [`Component::on_property_changed`](crate::Component::on_property_changed)
+    /// property's type, then the component's [`Component::on_property_changed`]
     /// may refuse it; an accepted value is stored in its properties. Runs on the calling
     /// thread between the component's callbacks (its executor skips it while it waits, as for a
     /// lifecycle request).

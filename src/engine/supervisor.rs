@@ -7,7 +7,6 @@
 //! at the end), and `report` (merge the engines' reports, print the summary, write the run
 //! report, clean up).
 
-use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Read};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::os::unix::process::ExitStatusExt;
@@ -29,45 +28,10 @@ use super::report::{
 use super::rundir;
 use crate::ops::control::{ClientRequest, NodeStatus, Reply, Status};
 
-/// Options of `opros run`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct RunArgs {
-    /// The application (or composite) profile to run.
-    pub file: PathBuf,
-    /// Stop after this long (`5s`, `1m`); without it, run until SIGINT/SIGTERM.
-    #[arg(long = "for", value_parser = humantime::parse_duration)]
-    pub for_: Option<Duration>,
-    /// Write the run report (JSON) here.
-    #[arg(long)]
-    pub report: Option<PathBuf>,
-    /// How long engines may take to initialise their components.
-    #[arg(long, default_value = "30s", value_parser = humantime::parse_duration)]
-    pub init_timeout: Duration,
-    /// Run the nodes whose `host` is NAME (default: the nodes without `host`, and those whose
-    /// host names this machine: its host name, or one of its addresses). Start one supervisor
-    /// per host, each with the same profile.
-    #[arg(long, value_name = "NAME")]
-    pub host: Option<String>,
-    /// A directory of components, searched for a reference that names a bare file not found
-    /// beside its profile (as `opros check --components`). Repeatable; before
-    /// `OPROS_COMPONENT_PATH`.
-    #[arg(long = "components", value_name = "DIR")]
-    pub components: Vec<PathBuf>,
-    /// Base of the Zenoh ports between hosts: node i of the application listens on BASE + i
-    /// (default: 17000 + 10 × (a hash of the application name mod 1000)). Every host must
-    /// use the same.
-    #[arg(long, value_name = "BASE")]
-    pub zenoh_port: Option<u16>,
-    /// TLS with mutual authentication between hosts, and access control by host, with the
-    /// certificates in DIR: `ca.pem`, and `<host>.pem`, `<host>.key` of this host's nodes (as
-    /// `opros certs --out DIR HOST...` writes them; see SECURITY.md).
-    #[arg(long, value_name = "DIR")]
-    pub certs: Option<PathBuf>,
-    /// Run an application whose hosts are not on loopback without TLS: plain TCP, no
-    /// authentication, no access control. Said in the run report.
-    #[arg(long)]
-    pub insecure: bool,
-}
+mod conversations;
+mod interface;
+use conversations::{Log, Pending, Warnings, forward, open_log, serve_client};
+pub use interface::{RunArgs, RunError};
 
 enum Event {
     Hello {
@@ -164,13 +128,10 @@ struct Supervisor {
     profile: String,
     /// The nodes other hosts run (node, host).
     remote: Vec<(String, String)>,
-    /// Clients' requests passed to an engine and not yet answered, by request id: the node and
-    /// where the answer goes.
-    pending: BTreeMap<u64, (String, Sender<String>)>,
-    /// The id of the next request passed to an engine.
-    next_request: u64,
+    /// Clients' requests passed to an engine and not yet answered.
+    pending: Pending,
     /// The log file of the engine being spawned (shared by its two output forwarders).
-    log: Option<Arc<std::sync::Mutex<std::fs::File>>>,
+    log: Option<Log>,
 }
 
 fn describe(status: &std::io::Result<ExitStatus>) -> String {
@@ -243,7 +204,7 @@ impl Supervisor {
                 source,
             })?;
         let pid = child.id();
-        self.log = self.open_log(&id, pid);
+        self.log = open_log(&self.dir, self.t0.elapsed().as_secs_f64(), &id, pid);
         for (stream, to_err) in [
             (
                 child
@@ -283,42 +244,6 @@ impl Supervisor {
         Ok(())
     }
 
-    /// Opens (appending, 0600, never through a link) the log of node `id` in the run
-    /// directory and writes a line that says which engine's output follows; `None` (said once)
-    /// when it cannot be opened: the output is still forwarded.
-    fn open_log(&self, id: &str, pid: u32) -> Option<Arc<std::sync::Mutex<std::fs::File>>> {
-        use std::io::Write as _;
-        use std::os::unix::fs::{DirBuilderExt as _, OpenOptionsExt as _};
-        let dir = self.dir.join(rundir::LOGS);
-        let path = dir.join(format!("{}.log", id.replace('/', "_")));
-        let opened = std::fs::DirBuilder::new()
-            .recursive(true)
-            .mode(0o700)
-            .create(&dir)
-            .and_then(|()| {
-                std::fs::OpenOptions::new()
-                    .append(true)
-                    .create(true)
-                    .mode(0o600)
-                    .custom_flags(nix::fcntl::OFlag::O_NOFOLLOW.bits())
-                    .open(&path)
-            });
-        match opened {
-            Ok(mut f) => {
-                let at = self.t0.elapsed().as_secs_f64();
-                let _ = writeln!(f, "--- [{at:.3} s] engine pid {pid} of node {id} ---");
-                Some(Arc::new(std::sync::Mutex::new(f)))
-            }
-            Err(e) => {
-                eprintln!(
-                    "opros: cannot keep the log of node {id} in {}: {e}",
-                    path.display()
-                );
-                None
-            }
-        }
-    }
-
     /// Answers a client's request, or passes it to the engine of its node (the answer comes
     /// back as an [`EngineMsg::Reply`]).
     fn client(&mut self, request: ClientRequest, reply: Sender<String>) {
@@ -356,36 +281,9 @@ impl Supervisor {
                     let _ = reply.send(Reply::Error(why).to_line());
                     return;
                 };
-                let phase = n.phase;
-                let Some(w) = n.writer.as_mut() else {
-                    let why = format!("node {node} has no engine to ask ({phase})");
-                    let _ = reply.send(Reply::Error(why).to_line());
-                    return;
-                };
-                let id = self.next_request;
-                self.next_request += 1;
-                let json = serde_json::to_string(&request).unwrap_or_default();
-                if protocol::send_line(w, &protocol::request_line(id, &json)).is_err() {
-                    let why = format!("node {node}: its engine's connection is closed");
-                    let _ = reply.send(Reply::Error(why).to_line());
-                    return;
-                }
-                self.pending.insert(id, (node, reply));
-            }
-        }
-    }
-
-    /// Fails the requests still waiting for an answer of node `node` (its engine went away).
-    fn fail_pending(&mut self, node: &str, why: &str) {
-        let ids: Vec<u64> = self
-            .pending
-            .iter()
-            .filter(|(_, (n, _))| n == node)
-            .map(|(id, _)| *id)
-            .collect();
-        for id in ids {
-            if let Some((_, reply)) = self.pending.remove(&id) {
-                let _ = reply.send(Reply::Error(format!("node {node}: {why}")).to_line());
+                let phase = n.phase.to_string();
+                self.pending
+                    .pass(&node, n.writer.as_mut(), &phase, &request, reply);
             }
         }
     }
@@ -439,11 +337,7 @@ impl Supervisor {
                     EngineMsg::Stopped => {
                         n.phase = Phase::Dead;
                     }
-                    EngineMsg::Reply { id, body } => {
-                        if let Some((_, reply)) = self.pending.remove(&id) {
-                            let _ = reply.send(body);
-                        }
-                    }
+                    EngineMsg::Reply { id, body } => self.pending.answered(id, body),
                     EngineMsg::Hello { .. } => {}
                 }
             }
@@ -461,7 +355,8 @@ impl Supervisor {
                 n.writer = None;
                 n.phase = Phase::Dead;
                 n.exit = Some(describe(&status));
-                self.fail_pending(&node, "its engine exited before it answered");
+                self.pending
+                    .fail_node(&node, "its engine exited before it answered");
                 if was == Phase::Stopping || (clean && !running) {
                     self.record(&node, "stopped", detail);
                     return;
@@ -621,42 +516,6 @@ const STOP_TIMEOUT: Duration = Duration::from_secs(15);
 /// How long nodes may take to save their reports once a second interrupt hurries the stop.
 const HURRY_GRACE: Duration = Duration::from_millis(300);
 
-/// Warnings the engines logged, by text, with how often each came (the first is printed).
-type Warnings = Arc<std::sync::Mutex<BTreeMap<String, u32>>>;
-
-/// Copies an engine's output to ours, each line prefixed with its node; a warning already
-/// printed (the same text from another engine or a restart) is counted, not printed again.
-fn forward(
-    stream: Box<dyn Read + Send>,
-    prefix: &str,
-    to_err: bool,
-    warnings: &Warnings,
-    log: Option<&std::sync::Mutex<std::fs::File>>,
-) {
-    use std::io::Write as _;
-    for line in BufReader::new(stream).lines() {
-        let Ok(line) = line else { return };
-        if let Some(f) = log {
-            let mut f = f.lock().unwrap_or_else(|p| p.into_inner());
-            let _ = writeln!(f, "{line}");
-        }
-        if let Some((_, text)) = line.split_once(" WARN ") {
-            // A poisoned map only means another forwarder panicked: keep printing.
-            let mut seen = warnings.lock().unwrap_or_else(|p| p.into_inner());
-            let n = seen.entry(text.to_string()).or_insert(0);
-            *n += 1;
-            if *n > 1 {
-                continue;
-            }
-        }
-        if to_err {
-            eprintln!("{prefix}{line}");
-        } else {
-            println!("{prefix}{line}");
-        }
-    }
-}
-
 /// Accepts the engines' connections: only from this user (`SO_PEERCRED`) and with this run's
 /// token (`rundir::access`); anything else is closed, said on stderr and counted in `refused`.
 fn accept_loop(
@@ -679,7 +538,9 @@ fn accept_loop(
                 return;
             };
             if first.trim_end() == crate::ops::control::CLIENT_HELLO {
-                serve_client(reader, writer, &tx);
+                serve_client(reader, writer, |request, reply| {
+                    tx.send(Event::Client { request, reply }).is_ok()
+                });
                 return;
             }
             let Some(EngineMsg::Hello { node, pid }) = EngineMsg::decode(&first) else {
@@ -702,88 +563,6 @@ fn accept_loop(
             }
         });
     }
-}
-
-/// Serves one client of the control socket: each line a [`ClientRequest`], answered in order
-/// by the supervisor's loop (it waits at most [`CLIENT_WAIT`] per answer).
-fn serve_client(reader: BufReader<UnixStream>, mut writer: UnixStream, tx: &Sender<Event>) {
-    for line in reader.lines() {
-        let Ok(line) = line else { return };
-        if line.trim().is_empty() {
-            continue;
-        }
-        let answer = match serde_json::from_str::<ClientRequest>(&line) {
-            Err(e) => Reply::Error(format!("not a request: {e}")).to_line(),
-            Ok(request) => {
-                let (reply, answer) = mpsc::channel();
-                if tx.send(Event::Client { request, reply }).is_err() {
-                    return;
-                }
-                answer.recv_timeout(CLIENT_WAIT).unwrap_or_else(|_| {
-                    Reply::Error("no answer: the run is stopping or the engine is busy".into())
-                        .to_line()
-                })
-            }
-        };
-        if protocol::send_line(&mut writer, &answer).is_err() {
-            return;
-        }
-    }
-}
-
-/// How long the supervisor waits for an answer to pass to a client.
-const CLIENT_WAIT: Duration = Duration::from_secs(15);
-
-/// Why `opros run` could not run an application. (Problems in the profiles are diagnostics:
-/// `run` prints them and returns `Ok(false)`.)
-#[derive(Debug, thiserror::Error)]
-pub enum RunError {
-    /// The profile is not an application or composite.
-    #[error("{}: a {kind} cannot be run; run an application or composite component profile", file.display())]
-    NotDeployable {
-        /// The profile.
-        file: PathBuf,
-        /// Its kind.
-        kind: String,
-    },
-    /// The links between hosts would not be protected as asked.
-    #[error(transparent)]
-    Security(#[from] super::security::SecurityError),
-    /// The control token could not be made (`getrandom`).
-    #[error("cannot make the control token")]
-    Token(#[source] std::io::Error),
-    /// A file or socket of the run could not be made.
-    #[error("cannot {what} {}", path.display())]
-    File {
-        /// What was tried (`create`, `write`, `listen on`).
-        what: &'static str,
-        /// The path.
-        path: PathBuf,
-        /// Why.
-        source: std::io::Error,
-    },
-    /// The plan or the report could not be serialised.
-    #[error("cannot serialise the {what}")]
-    Serialize {
-        /// `plan` or `report`.
-        what: &'static str,
-        /// Why.
-        source: serde_json::Error,
-    },
-    /// The signal handlers could not be installed.
-    #[error("cannot install the signal handlers")]
-    Signals(#[source] std::io::Error),
-    /// The host binary (re-executed as the engines) cannot be found.
-    #[error("cannot find the host binary")]
-    HostBinary(#[source] std::io::Error),
-    /// An engine process could not be started.
-    #[error("cannot start the engine of node {node}")]
-    Spawn {
-        /// The node.
-        node: String,
-        /// Why.
-        source: std::io::Error,
-    },
 }
 
 /// Runs an application. Returns whether everything ran and stopped cleanly.
@@ -1005,8 +784,7 @@ fn spawn(args: &RunArgs, d: &Decision) -> Result<Supervisor, RunError> {
             .iter()
             .map(|r| (r.node.clone(), r.host.clone()))
             .collect(),
-        pending: BTreeMap::new(),
-        next_request: 0,
+        pending: Pending::default(),
         log: None,
     };
     eprintln!(

@@ -63,9 +63,13 @@ fn read(namespace: &str) -> Result<Run, OpsError> {
         .and_then(|p| p.parse().ok())
         .unwrap_or(0);
     let plan_path = dir.join("plan.json");
-    let plan = crate::engine::node::read_plan(&plan_path).map_err(|e| OpsError::Run {
+    let text = std::fs::read_to_string(&plan_path).map_err(|e| OpsError::Io {
+        what: format!("read {}", plan_path.display()),
+        source: e,
+    })?;
+    let plan: profiles::Plan = serde_json::from_str(&text).map_err(|e| OpsError::Run {
         namespace: namespace.to_string(),
-        reason: crate::engine::error_chain(&e),
+        reason: format!("{}: {e}", plan_path.display()),
     })?;
     Ok(Run {
         namespace: namespace.to_string(),

@@ -4,9 +4,10 @@
 //! ([`super::control::Snapshot`]) over the engines' own clocks; the latencies are the
 //! engines' histograms since the start of the run.
 //!
-//! The terminal view is ratatui's (over crossterm); `--once` prints one view (the second of
-//! two snapshots `--interval` apart, so that rates exist) as text or, with `--json`, as a
-//! [`TopView`].
+//! The terminal view is ratatui's (over crossterm), refreshed every `--interval`; rates are
+//! over the last `--window` (a 5 Hz port read over half a second would show 4 or 6). `--once`
+//! prints one view (the second of two snapshots `--window` apart, so that rates exist) as text
+//! or, with `--json`, as a [`TopView`].
 
 use std::time::{Duration, Instant};
 
@@ -32,9 +33,12 @@ pub struct TopArgs {
     /// With `--once`: print JSON.
     #[arg(long)]
     pub json: bool,
-    /// Time between two refreshes (and between the two snapshots of `--once`).
+    /// Time between two refreshes of the live view.
     #[arg(long, default_value = "500ms", value_parser = humantime::parse_duration)]
     pub interval: Duration,
+    /// Rates and CPU use are over the last WINDOW (`--once` takes two snapshots WINDOW apart).
+    #[arg(long, default_value = "2s", value_parser = humantime::parse_duration)]
+    pub window: Duration,
 }
 
 /// One view of `opros top`.
@@ -258,7 +262,7 @@ pub fn top(args: &TopArgs) -> Result<bool, OpsError> {
     let run = pick(args.app.as_deref())?;
     if args.once {
         let (_, first) = survey(&run)?;
-        std::thread::sleep(args.interval);
+        std::thread::sleep(args.window);
         let (status, second) = survey(&run)?;
         let view = TopView::of(&status, &first, &second);
         if args.json {
@@ -283,22 +287,27 @@ pub fn top(args: &TopArgs) -> Result<bool, OpsError> {
                 .into(),
         ));
     }
-    live(&run, args.interval)
+    live(&run, args.interval, args.window)
 }
 
 /// The terminal view, refreshed every `interval` until `q`, Esc or Ctrl-C, or the end of
 /// the run.
-fn live(run: &Run, interval: Duration) -> Result<bool, OpsError> {
+fn live(run: &Run, interval: Duration, window: Duration) -> Result<bool, OpsError> {
     use ratatui::crossterm::event::{self, Event, KeyCode, KeyModifiers};
     let mut terminal = ratatui::init();
-    let mut before: Vec<Snapshot> = Vec::new();
+    // The snapshots of the last window, oldest first: rates are against the oldest.
+    let mut history: std::collections::VecDeque<(Instant, Vec<Snapshot>)> = Default::default();
     let mut message: Option<String> = None;
     let result = loop {
         let t0 = Instant::now();
         let view = match survey(run) {
             Ok((status, now)) => {
-                let v = TopView::of(&status, &before, &now);
-                before = now;
+                while history.len() > 1 && history[1].0 + window <= t0 {
+                    history.pop_front();
+                }
+                let before = history.front().map(|(_, s)| s.as_slice()).unwrap_or(&[]);
+                let v = TopView::of(&status, before, &now);
+                history.push_back((t0, now));
                 Some(v)
             }
             Err(e) => {
@@ -379,51 +388,7 @@ fn draw(f: &mut ratatui::Frame, v: &TopView, interval: Duration) {
     );
     let header =
         |cols: &[&str]| Row::new(cols.iter().map(|c| Cell::from(c.to_string()))).style(bold);
-    let e_rows = v.executors.iter().map(|e| {
-        Row::new(vec![
-            format!("{}/{}", e.node, e.name),
-            format!("{}", e.period_ms),
-            e.core.map(|c| c.to_string()).unwrap_or_else(|| "-".into()),
-            e.policy.clone().unwrap_or_else(|| "-".into()),
-            e.cycles.to_string(),
-            format!("{:.1}", e.wakeup_p50_us),
-            format!("{:.1}", e.wakeup_p99_us),
-            format!("{:.1}", e.wakeup_max_us),
-            e.overruns.to_string(),
-            e.host_stalls.to_string(),
-            e.migrations.to_string(),
-            fmt_opt(e.cpu_percent, 1),
-        ])
-    });
-    f.render_widget(
-        Table::new(
-            e_rows,
-            [
-                Constraint::Min(24),
-                Constraint::Length(8),
-                Constraint::Length(4),
-                Constraint::Length(8),
-                Constraint::Length(9),
-                Constraint::Length(9),
-                Constraint::Length(9),
-                Constraint::Length(9),
-                Constraint::Length(8),
-                Constraint::Length(7),
-                Constraint::Length(6),
-                Constraint::Length(6),
-            ],
-        )
-        .header(header(&[
-            "executor", "period", "core", "policy", "cycles", "wake p50", "wake p99", "wake max",
-            "overruns", "stalls", "migr", "cpu %",
-        ]))
-        .block(
-            Block::default()
-                .borders(Borders::TOP)
-                .title("executors (µs)"),
-        ),
-        execs,
-    );
+    f.render_widget(executors_table(v), execs);
     let c_rows = v.components.iter().map(|c| {
         Row::new(vec![
             format!("{}/{}", c.node, c.name),
@@ -500,6 +465,55 @@ fn draw(f: &mut ratatui::Frame, v: &TopView, interval: Duration) {
         .block(Block::default().borders(Borders::TOP).title("ports")),
         ports,
     );
+}
+
+/// The executors' table of the live view.
+fn executors_table(v: &TopView) -> Table<'static> {
+    let bold = Style::default().add_modifier(Modifier::BOLD);
+    let header =
+        |cols: &[&str]| Row::new(cols.iter().map(|c| Cell::from(c.to_string()))).style(bold);
+    let e_rows = v.executors.iter().map(|e| {
+        Row::new(vec![
+            format!("{}/{}", e.node, e.name),
+            format!("{}", e.period_ms),
+            e.core.map(|c| c.to_string()).unwrap_or_else(|| "-".into()),
+            e.policy.clone().unwrap_or_else(|| "-".into()),
+            e.cycles.to_string(),
+            format!("{:.1}", e.wakeup_p50_us),
+            format!("{:.1}", e.wakeup_p99_us),
+            format!("{:.1}", e.wakeup_max_us),
+            e.overruns.to_string(),
+            e.host_stalls.to_string(),
+            e.migrations.to_string(),
+            fmt_opt(e.cpu_percent, 1),
+        ])
+    });
+    Table::new(
+        e_rows,
+        [
+            Constraint::Min(24),
+            Constraint::Length(8),
+            Constraint::Length(4),
+            Constraint::Length(8),
+            Constraint::Length(9),
+            Constraint::Length(9),
+            Constraint::Length(9),
+            Constraint::Length(9),
+            Constraint::Length(8),
+            Constraint::Length(7),
+            Constraint::Length(6),
+            Constraint::Length(6),
+        ],
+    )
+    .header(header(&[
+        "executor", "period", "core", "policy", "cycles", "wake p50", "wake p99", "wake max",
+        "overruns", "stalls", "migr", "cpu %",
+    ]))
+    .block(
+        Block::default()
+            .borders(Borders::TOP)
+            .title("executors (µs)"),
+    )
 }
 
 /// The view as text lines (`--once` without `--json`).

@@ -6,6 +6,7 @@ mod cris;
 mod engine;
 mod latency;
 mod new;
+mod ops;
 mod output;
 mod parity;
 #[cfg(feature = "remote")]

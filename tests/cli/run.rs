@@ -6,11 +6,11 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-fn opros() -> Command {
+pub(crate) fn opros() -> Command {
     Command::new(env!("CARGO_BIN_EXE_opros"))
 }
 
-fn hello() -> String {
+pub(crate) fn hello() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("profiles/examples/hello/hello.xml")
         .to_string_lossy()
@@ -18,7 +18,7 @@ fn hello() -> String {
 }
 
 /// Spawns `opros run` and returns it with a channel of its stderr lines.
-fn spawn_run(args: &[&str]) -> (Child, mpsc::Receiver<String>) {
+pub(crate) fn spawn_run(args: &[&str]) -> (Child, mpsc::Receiver<String>) {
     let mut child = opros()
         .arg("run")
         .args(args)
@@ -39,7 +39,11 @@ fn spawn_run(args: &[&str]) -> (Child, mpsc::Receiver<String>) {
     (child, rx)
 }
 
-fn wait_line(rx: &mpsc::Receiver<String>, pat: &str, timeout: Duration) -> Option<String> {
+pub(crate) fn wait_line(
+    rx: &mpsc::Receiver<String>,
+    pat: &str,
+    timeout: Duration,
+) -> Option<String> {
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
         if let Ok(l) = rx.recv_timeout(Duration::from_millis(100))

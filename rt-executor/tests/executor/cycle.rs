@@ -186,17 +186,31 @@ fn steady_state_cycles_allocate_nothing() {
     .unwrap();
     c.initialize().unwrap();
     c.start().unwrap();
-    assert!(wait_until(Duration::from_secs(60), || out[1]
-        .load(Ordering::Acquire)
-        != 0));
+    // Meanwhile a reader takes a report every few milliseconds, as `opros top` and `opros ls`
+    // do through the engine: what it reads must cost the cycle nothing.
+    let t0 = std::time::Instant::now();
+    let mut polls = 0u64;
+    let mut cycles_seen_by_reader = 0;
+    while out[1].load(Ordering::Acquire) == 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the probe never finished"
+        );
+        let r = c.report();
+        cycles_seen_by_reader = r.executors[0].cycles;
+        polls += 1;
+        std::thread::sleep(Duration::from_millis(2));
+    }
     c.stop().unwrap();
     let before = out[0].load(Ordering::Acquire);
     let after = out[1].load(Ordering::Acquire);
     assert_eq!(
         after - before,
         0,
-        "allocations on the executor thread over {MEASURED} cycles of 4 members"
+        "allocations on the executor thread over {MEASURED} cycles of 4 members, while a reader \
+         took {polls} reports"
     );
+    assert!(polls > 0 && cycles_seen_by_reader > 0);
     let r = c.report();
     assert_eq!(r.executors.len(), 1);
     assert!(r.executors[0].cycles >= WARMUP + MEASURED);
