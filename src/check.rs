@@ -29,6 +29,11 @@ pub struct CheckArgs {
     /// run here, whose cores are checked).
     #[arg(long, value_name = "NAME")]
     pub host: Option<String>,
+    /// Take the components' execution times for the schedulability check from this run
+    /// report (`opros run --report`: the largest `on_execute` + `on_update` seen) instead of
+    /// their declared budgets.
+    #[arg(long, value_name = "REPORT.json")]
+    pub wcet_from: Option<PathBuf>,
 }
 
 /// The check ran but its result could not be printed.
@@ -45,8 +50,19 @@ pub fn run(args: CheckArgs, registry: &Registry) -> Result<bool, CheckError> {
         registry,
         host: args.host.as_deref(),
     };
+    let wcet = match &args.wcet_from {
+        Some(p) => match crate::schedulability::Wcet::from_report(p) {
+            Ok(w) => w,
+            Err(e) => {
+                eprintln!("error: --wcet-from {e}");
+                return Ok(false);
+            }
+        },
+        None => crate::schedulability::Wcet::default(),
+    };
     match validate::validate(request) {
         Ok(v) => {
+            let analysis = crate::schedulability::of_validated(&v, &wcet);
             let outcome = v.outcome;
             if args.json {
                 for d in &outcome.diagnostics {
@@ -59,8 +75,19 @@ pub fn run(args: CheckArgs, registry: &Registry) -> Result<bool, CheckError> {
                 println!("{}", json.map_err(CheckError)?);
             } else {
                 println!("{outcome}");
+                if let Some(a) = &analysis {
+                    println!("{a}");
+                }
             }
-            Ok(true)
+            let Some(a) = analysis.filter(|a| a.unschedulable()) else {
+                return Ok(true);
+            };
+            if let Some(plan) = &outcome.plan {
+                for d in a.diagnostics(plan, profiles::Severity::Error) {
+                    eprintln!("{d}");
+                }
+            }
+            Ok(false)
         }
         Err(e) => {
             eprintln!("{e}");

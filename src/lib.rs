@@ -11,6 +11,7 @@ pub mod cris_cmd;
 pub mod engine;
 pub mod new;
 pub mod ops;
+pub mod schedulability;
 pub mod validate;
 pub mod wakeup;
 

@@ -59,6 +59,14 @@ pub struct ContainerConfig {
     pub cpu_latency: Option<Duration>,
 }
 
+/// The core the `n`-th executor with `CoreSelection::Auto` of a container gets (counting from
+/// the container's `auto_core_offset`), among `cores` (the cores the process may use): the
+/// last core first, then backwards, round robin — so that engines of one host, given
+/// consecutive offsets, spread over the cores. `None` when no core is allowed.
+pub fn auto_core(cores: &[usize], n: usize) -> Option<usize> {
+    (!cores.is_empty()).then(|| cores[cores.len() - 1 - (n % cores.len())])
+}
+
 /// The default of [`ContainerConfig::cpu_latency`]: `OPROS_CPU_LATENCY_US` (µs, or `off`),
 /// else 0 µs.
 pub fn default_cpu_latency() -> Option<Duration> {
@@ -267,12 +275,9 @@ impl Container {
                 CoreSelection::Pinned(c) => Some(c),
                 CoreSelection::Unpinned => None,
                 CoreSelection::Auto => {
-                    if cores.is_empty() {
-                        return None;
-                    }
-                    let c = cores[cores.len() - 1 - (auto_cursor % cores.len())];
+                    let c = auto_core(&cores, auto_cursor);
                     auto_cursor += 1;
-                    Some(c)
+                    c
                 }
             }
         };

@@ -675,6 +675,23 @@ pub fn decide(args: &RunArgs, registry: &Registry) -> Result<Option<Decision>, R
     for w in &validated.outcome.diagnostics {
         eprintln!("{w}");
     }
+    let analysis =
+        crate::schedulability::of_validated(&validated, &crate::schedulability::Wcet::default());
+    if let (Some(a), Some(plan)) = (&analysis, &validated.outcome.plan)
+        && a.unschedulable()
+    {
+        let severity = if args.force {
+            profiles::Severity::Warning
+        } else {
+            profiles::Severity::Error
+        };
+        for d in a.diagnostics(plan, severity) {
+            eprintln!("{d}");
+        }
+        if !args.force {
+            return Ok(None);
+        }
+    }
     let (Some(plan), Some(placement)) = (validated.outcome.plan, validated.placement) else {
         return Err(RunError::NotDeployable {
             file: args.file.clone(),

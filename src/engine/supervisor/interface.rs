@@ -41,6 +41,10 @@ pub struct RunArgs {
     /// authentication, no access control. Said in the run report.
     #[arg(long)]
     pub insecure: bool,
+    /// Run an application the schedulability check finds unschedulable (see `opros check`):
+    /// its verdict is printed as warnings.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Why `opros run` could not run an application. (Problems in the profiles are diagnostics:
