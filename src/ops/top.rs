@@ -114,6 +114,8 @@ pub struct ComponentRow {
     pub overruns: u64,
     /// Failed callbacks and panics.
     pub errors: u64,
+    /// The component's own counters (`ctx.counter(..)`), by name.
+    pub metrics: std::collections::BTreeMap<String, u64>,
 }
 
 /// One port in [`TopView`].
@@ -195,6 +197,7 @@ impl TopView {
                     execute_max_us: c.execute.max_us,
                     overruns: c.counters.overruns,
                     errors: c.counters.errors + c.counters.panics,
+                    metrics: c.metrics.clone(),
                 });
                 for port in &c.ports {
                     let k = &port.counters;

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use crate::run::{hello, opros, spawn_run, wait_line};
+use crate::run::{hello, interrupt, namespace_of, opros, spawn_run, wait_line};
 
 /// Runs `opros ARGS` and returns its output.
 fn ops(args: &[&str]) -> Output {
@@ -84,13 +84,7 @@ fn executions(ns: &str, component: &str) -> u64 {
 #[test]
 fn ls_top_ctl_and_logs_watch_and_control_the_running_helloworld() {
     let (mut child, rx) = spawn_run(&[&hello()]);
-    let line = wait_line(&rx, "namespace ", Duration::from_secs(60)).expect("the run's namespace");
-    let ns = line
-        .rsplit("namespace ")
-        .next()
-        .unwrap()
-        .trim_end_matches(')')
-        .to_string();
+    let ns = namespace_of(&rx);
     wait_line(&rx, "all 2 nodes running", Duration::from_secs(60)).expect("nodes up");
 
     // ls: the application, both nodes with their pids, components and executors.
@@ -211,6 +205,10 @@ fn ls_top_ctl_and_logs_watch_and_control_the_running_helloworld() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no running application"));
 
+    // The live view in a terminal: it draws the executors, components and ports, and `q`
+    // quits it.
+    live_top_draws_and_quits(&ns);
+
     // A crashed engine is restarted; its log keeps the output of both engines, each
     // introduced by its pid.
     let pid_of_maker = || {
@@ -238,13 +236,73 @@ fn ls_top_ctl_and_logs_watch_and_control_the_running_helloworld() {
         );
     }
 
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(child.id() as i32),
-        nix::sys::signal::Signal::SIGINT,
-    )
-    .unwrap();
-    assert!(child.wait().unwrap().success());
+    interrupt(&mut child);
     // The run is gone: nothing lists it.
     let out = ops(&["ls", &ns]);
     assert!(!out.status.success());
+}
+
+/// Runs `opros top NS` on a pseudo-terminal of 140×40, waits until it has drawn the
+/// helloworld's executors, components and ports, then types `q`: it must exit 0.
+fn live_top_draws_and_quits(ns: &str) {
+    use std::io::{Read, Write};
+    use std::os::fd::AsFd;
+    let size = nix::pty::Winsize {
+        ws_row: 40,
+        ws_col: 140,
+        ws_xpixel: 0,
+        ws_ypixel: 0,
+    };
+    let pty = nix::pty::openpty(Some(&size), None).unwrap();
+    let slave = || std::process::Stdio::from(pty.slave.try_clone().unwrap());
+    let mut child = opros()
+        .args(["top", ns, "--interval", "100ms"])
+        .stdin(slave())
+        .stdout(slave())
+        .stderr(slave())
+        .spawn()
+        .unwrap();
+    let mut master = std::fs::File::from(pty.master);
+    let flags = nix::fcntl::fcntl(master.as_fd(), nix::fcntl::FcntlArg::F_GETFL).unwrap();
+    nix::fcntl::fcntl(
+        master.as_fd(),
+        nix::fcntl::FcntlArg::F_SETFL(
+            nix::fcntl::OFlag::from_bits_truncate(flags) | nix::fcntl::OFlag::O_NONBLOCK,
+        ),
+    )
+    .unwrap();
+    let mut screen = String::new();
+    let mut buf = [0u8; 4096];
+    until("the live view draws the application", || {
+        while let Ok(n) = master.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            screen.push_str(&String::from_utf8_lossy(&buf[..n]));
+        }
+        [
+            "executors",
+            "components",
+            "ports",
+            "HelloMaker",
+            "MessagePrinter.DataIn",
+        ]
+        .iter()
+        .all(|w| screen.contains(w))
+    });
+    master.write_all(b"q").unwrap();
+    let t0 = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            assert!(status.success(), "opros top exited with {status}");
+            break;
+        }
+        // Keep the terminal drained so that the view never blocks on a full pty.
+        let _ = master.read(&mut buf);
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "`q` did not quit opros top"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }

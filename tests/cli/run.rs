@@ -17,6 +17,72 @@ pub(crate) fn hello() -> String {
         .into_owned()
 }
 
+/// The lines of `stream`, as a reader thread sends them.
+fn lines_of(stream: Option<impl std::io::Read + Send + 'static>) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    if let Some(s) = stream {
+        std::thread::spawn(move || {
+            for line in BufReader::new(s).lines() {
+                let Ok(l) = line else { return };
+                if tx.send(l).is_err() {
+                    return;
+                }
+            }
+        });
+    }
+    rx
+}
+
+/// The namespace a run announces on its stderr (`... namespace runNNNxHEX)`), read from `rx`.
+pub(crate) fn namespace_of(rx: &mpsc::Receiver<String>) -> String {
+    let line = wait_line(rx, "namespace ", Duration::from_secs(60)).expect("the run's namespace");
+    line.rsplit("namespace ")
+        .next()
+        .unwrap()
+        .trim_end_matches(')')
+        .to_string()
+}
+
+/// Waits (a guard of two minutes, not a timing) until component `component` of run `ns` has
+/// counted `at_least` on its counter `metric`, read with `opros top --once --json`.
+pub(crate) fn wait_for_metric(ns: &str, component: &str, metric: &str, at_least: u64) {
+    let t0 = Instant::now();
+    loop {
+        let out = opros()
+            .args(["top", ns, "--once", "--json", "--window", "50ms"])
+            .output()
+            .unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
+        let n = v["components"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .find(|c| c["name"] == component)
+            .and_then(|c| c["metrics"][metric].as_u64())
+            .unwrap_or(0);
+        if n >= at_least {
+            return;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "{component}.{metric} reached {n}, not {at_least}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// SIGINT to a run, which must then exit 0.
+pub(crate) fn interrupt(child: &mut Child) {
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .unwrap();
+    let status = child.wait().unwrap();
+    assert!(status.success(), "the run exited with {status}");
+}
+
 /// Spawns `opros run` and returns it with a channel of its stderr lines.
 pub(crate) fn spawn_run(args: &[&str]) -> (Child, mpsc::Receiver<String>) {
     let mut child = opros()
@@ -245,18 +311,12 @@ fn the_robot_demo_stops_at_the_wall_through_the_bumper_safety() {
     let dir = tempfile::tempdir().unwrap();
     let report = dir.path().join("r.json");
     let app = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/examples/robot/robot.xml");
-    let out = opros()
-        .arg("run")
-        .arg(&app)
-        .args(["--for", "4s", "--report"])
-        .arg(&report)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    // Runs until the base has stopped at the wall (seen through `opros top`), however slowly
+    // a busy machine runs it, then is interrupted.
+    let (mut child, rx) = spawn_run(&[app.to_str().unwrap(), "--report", report.to_str().unwrap()]);
+    let ns = namespace_of(&rx);
+    wait_for_metric(&ns, "RobotProcessor", "emergency_stops", 1);
+    interrupt(&mut child);
     let r = read_report(&report);
     let base = node(&r, "base");
     let control = node(&r, "control");
@@ -298,16 +358,26 @@ fn two_components_of_one_node_connect_in_process_and_every_port_kind_delivers() 
     let dir = tempfile::tempdir().unwrap();
     let app = hello_on_one_node(dir.path());
     let report = dir.path().join("r.json");
-    let out = opros()
+    // Runs until the printer has printed ten messages of each kind (seen through `opros top`),
+    // however slowly a busy machine runs it, then is interrupted.
+    let mut child = opros()
         .arg("run")
         .arg(&app)
-        .args(["--for", "3s", "--report"])
+        .arg("--report")
         .arg(&report)
-        .output()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let (stdout_rx, stderr_rx) = (lines_of(child.stdout.take()), lines_of(child.stderr.take()));
+    let ns = namespace_of(&stderr_rx);
+    for counter in ["data", "events", "calls"] {
+        wait_for_metric(&ns, "MessagePrinter", counter, 10);
+    }
+    interrupt(&mut child);
+    // The run has exited: its output ends, and the readers hand over every line.
+    let stdout: String = stdout_rx.iter().map(|l| l + "\n").collect();
+    let stderr: String = stderr_rx.iter().map(|l| l + "\n").collect();
     for (a, b) in [
         ("HelloMaker.DataOut", "MessagePrinter.DataIn"),
         ("HelloMaker.EventOut", "MessagePrinter.EventIn"),
@@ -327,7 +397,7 @@ fn two_components_of_one_node_connect_in_process_and_every_port_kind_delivers() 
     let hm = component(maker, "HelloMaker");
     let mp = component(maker, "MessagePrinter");
     let made = hm["counters"]["executions"].as_u64().unwrap();
-    assert!(made >= 10, "HelloMaker ran {made} times in 3 s at 200 ms");
+    assert!(made >= 10, "HelloMaker ran {made} times");
     let port = |c: &serde_json::Value, name: &str| {
         c["ports"]
             .as_array()
