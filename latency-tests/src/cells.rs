@@ -115,8 +115,14 @@ impl Topology {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
 #[serde(rename_all = "lowercase")]
 pub enum Placement {
-    /// Same host, separate processes (iceoryx2).
-    Local,
+    /// Both ends in one engine process (one node): the plan routes the connections `local`,
+    /// the engine's in-process ports. What the paper measured as "local".
+    #[serde(rename = "same-engine")]
+    SameEngine,
+    /// Same host, the senders and the receivers in two engine processes (two nodes), iceoryx2
+    /// between them. (`local` in the results of earlier versions.)
+    #[serde(rename = "same-host", alias = "local")]
+    SameHost,
     /// Other hosts (Zenoh between network namespaces), plain TCP (`--insecure`).
     Remote,
     /// The same remote cells over TLS with mutual authentication and access control (`--certs`,
@@ -129,7 +135,8 @@ impl Placement {
     /// Name as in the table.
     pub fn as_str(self) -> &'static str {
         match self {
-            Placement::Local => "local",
+            Placement::SameEngine => "same-engine",
+            Placement::SameHost => "same-host",
             Placement::Remote => "remote",
             Placement::RemoteTls => "remote-tls",
         }
@@ -138,6 +145,14 @@ impl Placement {
     /// Between two hosts (network namespaces), over Zenoh.
     pub fn is_remote(self) -> bool {
         matches!(self, Placement::Remote | Placement::RemoteTls)
+    }
+
+    /// Whether the paper's figure of the cell is compared with this placement's: the
+    /// same-engine cells (the paper's "local" ran both components in one engine process) and
+    /// the remote ones. A same-host cell (two processes, through shared memory) is compared
+    /// with its raw iceoryx2 baseline and with its same-engine twin, not with the paper.
+    pub fn has_paper(self) -> bool {
+        !matches!(self, Placement::SameHost)
     }
 }
 
@@ -228,6 +243,24 @@ pub const SERVICE_NA: &str = "a required service port is connected to exactly on
                               (OPRoS; checked by the profile loader), so one call cannot reach M \
                               providers";
 
+/// How the same-engine rows are measured.
+pub const SAME_ENGINE_METHOD: &str = "senders and receivers are components of one node (one \
+                                      engine process): the plan routes their connections \
+                                      `local`, to the engine's in-process ports (no iceoryx2, no \
+                                      system call in steady state); a woken receiver's on_event, \
+                                      on_request or passive cycle runs on the sender's thread \
+                                      inside its send or call, as in the OPRoS engine; the \
+                                      paper's local figures (two components in one engine) are \
+                                      compared with these cells";
+
+/// How the same-host rows are measured.
+pub const SAME_HOST_METHOD: &str = "the senders' node and the receivers' node are two engine \
+                                    processes on this host, connected through iceoryx2 (shared \
+                                    memory; a woken receiver runs on the receivers engine's port \
+                                    service thread); compared with the raw iceoryx2 baseline of \
+                                    the same run, not with the paper (whose local figures were \
+                                    measured inside one engine)";
+
 /// How the remote rows are measured.
 pub const REMOTE_METHOD: &str = "senders and receivers run under two supervisors in two network \
                                  namespaces joined by a veth pair (10.78.0.1, 10.78.0.2), their \
@@ -235,7 +268,8 @@ pub const REMOTE_METHOD: &str = "senders and receivers run under two supervisors
                                  engine's Zenoh port thread), a million ints are copied in (every \
                                  remote send copies the bytes into Zenoh's buffers)";
 
-/// The paper's figure (ms) of a cell, `None` where the paper says NA.
+/// The paper's figure (ms) of a cell, `None` where the paper says NA and for the same-host
+/// placement (see [`Placement::has_paper`]).
 pub fn paper_ms(
     kind: Kind,
     topology: Topology,
@@ -283,7 +317,8 @@ pub fn paper_ms(
         Payload::Million => 1,
     };
     let l = match placement {
-        Placement::Local => 0,
+        Placement::SameEngine => 0,
+        Placement::SameHost => return None,
         Placement::Remote | Placement::RemoteTls => 1,
     };
     let v = T[p][l][topology.index()][kind.index()];
@@ -326,14 +361,15 @@ impl RunSpec {
         s.push('-');
         s.push_str(self.receiver.as_str());
         match self.placement {
-            Placement::Local => {}
+            Placement::SameHost => {}
+            Placement::SameEngine => s.push_str("-same-engine"),
             Placement::Remote => s.push_str("-remote"),
             Placement::RemoteTls => s.push_str("-remote-tls"),
         }
         s
     }
 
-    /// The sender period. Local: 1 ms for one int; for a million ints (filled and read in full)
+    /// The sender period (the same for both local placements). Local: 1 ms for one int; for a million ints (filled and read in full)
     /// 2 ms for 1:1, 20 ms for 1:M and N:1 (40 MB read per round), 200 ms for N:M (400 MB). Remote (TCP, where a round of a
     /// million ints moves 4 to 40 MB through the network stack): one int 1 ms (a call 5 ms with
     /// one caller and 20 ms with ten: its answer must be in within 4/5 of the cycle, and the ten
@@ -427,8 +463,17 @@ impl CellKey {
     }
 }
 
-/// Every engine run of the local rows, in table order.
+/// Every engine run of the local rows, in table order: the same-engine runs, then the
+/// same-host ones.
 pub fn local_runs() -> Vec<RunSpec> {
+    let mut runs = local_runs_at(Placement::SameEngine);
+    runs.extend(local_runs_at(Placement::SameHost));
+    runs
+}
+
+/// Every engine run of the local rows of one placement (same-engine or same-host): the same
+/// cells, variants and periods.
+pub fn local_runs_at(placement: Placement) -> Vec<RunSpec> {
     let mut runs = Vec::new();
     for kind in Kind::ALL {
         for payload in [Payload::Int, Payload::Million] {
@@ -461,7 +506,7 @@ pub fn local_runs() -> Vec<RunSpec> {
                         payload,
                         receiver,
                         fill,
-                        placement: Placement::Local,
+                        placement,
                     });
                 }
             }
@@ -527,10 +572,20 @@ mod tests {
             paper_ms(
                 Kind::Data,
                 Topology::OneToOne,
-                Placement::Local,
+                Placement::SameEngine,
                 Payload::Int
             ),
             Some(0.023)
+        );
+        // The paper's local figures are the same-engine placement's.
+        assert_eq!(
+            paper_ms(
+                Kind::Data,
+                Topology::OneToOne,
+                Placement::SameHost,
+                Payload::Int
+            ),
+            None
         );
         assert_eq!(
             paper_ms(
@@ -554,7 +609,7 @@ mod tests {
             paper_ms(
                 Kind::Service,
                 Topology::OneToMany,
-                Placement::Local,
+                Placement::SameEngine,
                 Payload::Million
             ),
             None
@@ -563,7 +618,7 @@ mod tests {
             paper_ms(
                 Kind::Data,
                 Topology::ManyToMany,
-                Placement::Local,
+                Placement::SameEngine,
                 Payload::Million
             ),
             Some(343.714)
@@ -578,8 +633,21 @@ mod tests {
         keys.sort();
         keys.dedup();
         assert_eq!(keys.len(), n, "a cell is measured twice");
-        // data: 4 topologies x (2 int + 2 1M); event: 4 x (1 + 2); service: 2 x (2 + 2).
-        assert_eq!(n, 16 + 12 + 8);
+        // Per placement, data: 4 topologies x (2 int + 2 1M); event: 4 x (1 + 2); service:
+        // 2 x (2 + 2).
+        assert_eq!(n, 2 * (16 + 12 + 8));
+        for p in [Placement::SameEngine, Placement::SameHost] {
+            let at: Vec<&CellKey> = keys.iter().filter(|k| k.placement == p).collect();
+            assert_eq!(at.len(), 16 + 12 + 8, "{p:?}");
+            // Every same-host cell has its same-engine twin.
+            for k in at {
+                let twin = CellKey {
+                    placement: Placement::SameEngine,
+                    ..k.clone()
+                };
+                assert!(keys.contains(&twin), "{}", k.label());
+            }
+        }
         let ids: std::collections::HashSet<String> = runs.iter().map(|r| r.id()).collect();
         assert_eq!(ids.len(), runs.len());
         assert!(

@@ -2,12 +2,13 @@
 //! prints it beside the paper's figures.
 //!
 //! ```text
-//! cargo run --release -p latency-tests            # the full table, 3 repeats (≈ 18–23 minutes), into results/
+//! cargo run --release -p latency-tests            # the full table, 3 repeats (≈ 20–25 minutes), into results/
 //! cargo run --release -p latency-tests -- --quick # every cell, few samples (≈ 30 s)
 //! ```
 //!
 //! For every cell it generates an application profile with the senders on one node and the
-//! receivers on another, runs it through the engine (`<this binary> run app.xml`, i.e. `opros
+//! receivers on another (same host, remote) or all of them on one node (same engine), runs it
+//! through the engine (`<this binary> run app.xml`, i.e. `opros
 //! run`: one engine process per node, each this same binary re-executed as `engine`), collects
 //! the components' logs and computes the elapsed time of every round. In the same run it
 //! measures raw iceoryx2 between two processes and the copy benchmark row. See `README.md` for
@@ -24,6 +25,7 @@ mod profile;
 mod raw;
 mod results;
 mod run;
+mod targets;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,7 +37,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use crate::results::{CopyRow, Results, Status};
 
 /// Reproduces the OPRoS paper's Table 1 (data, event and service ports × 1:1, 1:M, N:1, N:M ×
-/// local/remote × one int / a million ints) through the component stack.
+/// same-engine/same-host/remote × one int / a million ints) through the component stack.
 #[derive(Debug, Parser)]
 #[command(name = "latency-tests", version, about)]
 struct Cli {
@@ -245,7 +247,7 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
     );
     let copy_row = copy_row(&copies);
     let raw_rows = results::raw_rows(&raw_outcomes, &all_cells);
-    let targets = results::targets(&all_cells, &copy_row);
+    let targets = targets::targets(&all_cells, &copy_row);
     let flat: Vec<run::RunOutcome> = outcomes.into_iter().flatten().collect();
     let mut host = results::host_of(&flat);
     host.load_before = load_before;
@@ -352,7 +354,7 @@ fn remote_hosts(runs: &mut Vec<cells::RunSpec>) -> (Option<netns::NetPair>, Opti
                  root) and could not create them: {e}"
             );
             eprintln!("warning: {why}");
-            runs.retain(|r| r.placement == cells::Placement::Local);
+            runs.retain(|r| !r.placement.is_remote());
             (None, Some(why))
         }
     }

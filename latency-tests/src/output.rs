@@ -7,7 +7,9 @@ use anyhow::Context as _;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::cells::{PAPER_COPY_MS, REMOTE_METHOD, SERVICE_NA};
+use crate::cells::{
+    PAPER_COPY_MS, REMOTE_METHOD, SAME_ENGINE_METHOD, SAME_HOST_METHOD, SERVICE_NA,
+};
 use crate::results::{Cell, Results, Status};
 
 /// A millisecond figure with three significant digits.
@@ -153,7 +155,7 @@ pub fn text(r: &Results) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "{:<8} {:<4} {:<7} {:<4} {:<11} {:>9} | {:>9} {:>17} {:>9} {:>9} {:>7} {:>5} | {:>9} | {:>9} {:>7} {:>7} flags",
+        "{:<8} {:<4} {:<11} {:<4} {:<11} {:>9} | {:>9} {:>17} {:>9} {:>9} {:>7} {:>5} | {:>9} | {:>9} {:>7} {:>7} flags",
         "kind",
         "topo",
         "place",
@@ -171,7 +173,7 @@ pub fn text(r: &Results) -> String {
         "vs raw",
         "hw-norm",
     );
-    let _ = writeln!(s, "{}", "-".repeat(150));
+    let _ = writeln!(s, "{}", "-".repeat(154));
     let mut last_group = None;
     for c in &r.cells {
         let group = (c.placement, c.payload);
@@ -180,13 +182,13 @@ pub fn text(r: &Results) -> String {
         }
         last_group = Some(group);
         let lead = format!(
-            "{:<8} {:<4} {:<7} {:<4} {:<11} {:>9} |",
+            "{:<8} {:<4} {:<11} {:<4} {:<11} {:>9} |",
             c.kind.as_str(),
             c.topology.as_str(),
             c.placement.as_str(),
             c.payload.as_str(),
             c.variant.as_deref().unwrap_or("-"),
-            c.paper_ms.map_or("NA".into(), ms),
+            paper(c),
         );
         match c.status {
             Status::Measured => {
@@ -270,6 +272,8 @@ pub fn text(r: &Results) -> String {
     }
     let _ = writeln!(s);
     let _ = writeln!(s, "NA: service 1:M and N:M: {SERVICE_NA}.");
+    let _ = writeln!(s, "same-engine: {SAME_ENGINE_METHOD}.");
+    let _ = writeln!(s, "same-host: {SAME_HOST_METHOD}.");
     let _ = writeln!(s, "remote: {REMOTE_METHOD}.");
     let notes: Vec<&Cell> = r
         .cells
@@ -381,7 +385,7 @@ pub fn markdown(r: &Results) -> String {
             c.payload.as_str(),
             c.variant.as_deref().unwrap_or(""),
             c.receiver.map_or("", |x| x.as_str()),
-            c.paper_ms.map_or("NA".into(), ms),
+            paper(c),
         );
     }
     let cp = &r.copy_benchmark;
@@ -397,6 +401,8 @@ pub fn markdown(r: &Results) -> String {
         ratio(cp.ratio)
     );
     let _ = writeln!(s, "\nNA — service 1:M and N:M: {SERVICE_NA}.\n");
+    let _ = writeln!(s, "same-engine — {SAME_ENGINE_METHOD}.\n");
+    let _ = writeln!(s, "same-host — {SAME_HOST_METHOD}.\n");
     let _ = writeln!(s, "remote — {REMOTE_METHOD}.\n");
     let _ = writeln!(
         s,
@@ -457,22 +463,40 @@ pub fn markdown(r: &Results) -> String {
     s
 }
 
-/// `table1.svg`: the paper's figure and ours (p50, with p99 as a bar) of every measured local
-/// cell, on a log scale.
+/// The paper column of a cell: its figure, `NA` where the paper has none, `-` for a same-host
+/// cell (the paper's local figures are compared with the same-engine cells).
+fn paper(c: &Cell) -> String {
+    match c.paper_ms {
+        Some(v) => ms(v),
+        None if c.placement.has_paper() || c.status == Status::NotApplicable => "NA".into(),
+        None => "-".into(),
+    }
+}
+
+/// A point of the chart: label, the paper's figure (none for same-host), p50, p99, the spread
+/// of the repeats' p50s.
+type Point = (String, Option<f64>, f64, f64, [f64; 2]);
+
+/// `table1.svg`: the paper's figure and ours (p50, with p99 as a bar) of every measured cell
+/// (same-host cells have no paper figure: theirs is beside the same-engine twin), on a log
+/// scale.
 pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
     let cells: Vec<&Cell> = r
         .cells
         .iter()
-        .filter(|c| c.status == Status::Measured && c.paper_ms.is_some() && c.p50_ms.is_some())
+        .filter(|c| {
+            c.status == Status::Measured
+                && (c.paper_ms.is_some() || !c.placement.has_paper())
+                && c.p50_ms.is_some()
+        })
         .collect();
-    // (label, paper, p50, p99, spread of the repeats' p50s)
-    let mut points: Vec<(String, f64, f64, f64, [f64; 2])> = cells
+    let mut points: Vec<Point> = cells
         .iter()
         .map(|c| {
             let p50 = c.p50_ms.unwrap_or(0.0);
             (
                 c.key().label(),
-                c.paper_ms.unwrap_or(0.0),
+                c.paper_ms,
                 p50,
                 c.p99_ms.unwrap_or(0.0),
                 c.p50_spread_ms.unwrap_or([p50, p50]),
@@ -482,14 +506,14 @@ pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
     let cp = &r.copy_benchmark;
     points.push((
         "copy 1M ints".into(),
-        cp.paper_ms,
+        Some(cp.paper_ms),
         cp.p50_ms,
         cp.p99_ms,
         cp.p50_spread_ms.unwrap_or([cp.p50_ms, cp.p50_ms]),
     ));
     let values = points
         .iter()
-        .flat_map(|p| [p.1, p.2, p.3, p.4[0], p.4[1]])
+        .flat_map(|p| [p.1.unwrap_or(0.0), p.2, p.3, p.4[0], p.4[1]])
         .filter(|v| *v > 0.0 && v.is_finite());
     let (lo, hi) = values.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
     let (lo, hi) = if lo <= hi {
@@ -530,7 +554,8 @@ pub fn svg(r: &Results, path: &Path) -> anyhow::Result<()> {
                 points
                     .iter()
                     .enumerate()
-                    .map(|(i, p)| Circle::new((i as u32, p.1), 6, RED.filled())),
+                    .filter_map(|(i, p)| p.1.map(|v| (i, v)))
+                    .map(|(i, v)| Circle::new((i as u32, v), 6, RED.filled())),
             )?
             .label("paper")
             .legend(|(x, y)| Circle::new((x, y), 6, RED.filled()));

@@ -1,5 +1,7 @@
 //! Generates the OPRoS profiles of one run: a component profile per instance, the service port
-//! type profile, and the application profile that places senders and receivers on two nodes.
+//! type profile, and the application profile that places senders and receivers on two nodes
+//! (same host, remote), or every one of them on one node (same engine: the plan routes their
+//! connections `local`, to the engine's in-process ports).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -31,6 +33,16 @@ pub struct Generated {
     pub senders: Vec<(String, PathBuf)>,
     /// Receiver instance names and their log files.
     pub receivers: Vec<(String, PathBuf)>,
+}
+
+/// The one node of a same-engine run: senders and receivers in one engine process.
+pub const SAME_ENGINE_NODE: &str = "same-engine";
+
+/// Whether component (or executor member) `name` is one of a run's senders (`S0`, `S1`, ...;
+/// the receivers are `R0`, `R1`, ...).
+pub fn is_sender(name: &str) -> bool {
+    name.strip_prefix('S')
+        .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
 }
 
 /// The input queue (FIFO size, per connected output) of a receiver of `spec`.
@@ -236,38 +248,64 @@ pub fn generate(
         receivers.push((name, log));
     }
 
+    let app_path = dir.join("app.xml");
+    std::fs::write(&app_path, application(spec, &senders, &receivers))?;
+    Ok(Generated {
+        app: app_path,
+        senders,
+        receivers,
+    })
+}
+
+/// The application profile of `spec`: its nodes, the instances on them, one connection per
+/// sender–receiver pair.
+fn application(
+    spec: &RunSpec,
+    senders: &[(String, PathBuf)],
+    receivers: &[(String, PathBuf)],
+) -> String {
+    let (n, m) = (senders.len(), receivers.len());
     let mut app = String::new();
     let _ = writeln!(app, "<?xml version=\"1.0\" encoding=\"UTF-8\"?>");
     let _ = writeln!(app, "<application_profile>");
     let _ = writeln!(app, "\t<name>latency-{}</name>", spec.id());
+    let where_ = match spec.placement {
+        Placement::SameEngine => format!(
+            "{n} sender(s) and {m} receiver(s) on node {SAME_ENGINE_NODE} (one engine process)"
+        ),
+        _ => {
+            format!("{n} sender(s) on node {SENDER_NODE}, {m} receiver(s) on node {RECEIVER_NODE}")
+        }
+    };
     let _ = writeln!(
         app,
-        "\t<description>Table 1 cell {}: {n} sender(s) on node {SENDER_NODE}, {m} receiver(s) on node {RECEIVER_NODE}</description>",
+        "\t<description>Table 1 cell {}: {where_}</description>",
         spec.id()
     );
     // Receivers first: started first, stopped last (the supervisor stops in reverse order), so
     // that every message sent reaches a running receiver.
     // Remote: each node on its own host (network namespace), its supervisor started there with
     // `--host`; their engines connect over Zenoh (the later node, the senders, connects).
+    // Same engine: one node holds everything.
+    let (r_node, s_node) = match spec.placement {
+        Placement::SameEngine => (SAME_ENGINE_NODE, SAME_ENGINE_NODE),
+        _ => (RECEIVER_NODE, SENDER_NODE),
+    };
     let (rh, sh) = match spec.placement {
-        Placement::Local => (String::new(), String::new()),
+        Placement::SameEngine | Placement::SameHost => (String::new(), String::new()),
         Placement::Remote | Placement::RemoteTls => (
             format!(" host=\"{RECEIVER_HOST}\""),
             format!(" host=\"{SENDER_HOST}\""),
         ),
     };
     let _ = writeln!(app, "\t<nodes>");
-    let _ = writeln!(
-        app,
-        "\t\t<node id=\"{RECEIVER_NODE}\"{rh} restart=\"never\"/>"
-    );
-    let _ = writeln!(
-        app,
-        "\t\t<node id=\"{SENDER_NODE}\"{sh} restart=\"never\"/>"
-    );
+    let _ = writeln!(app, "\t\t<node id=\"{r_node}\"{rh} restart=\"never\"/>");
+    if s_node != r_node {
+        let _ = writeln!(app, "\t\t<node id=\"{s_node}\"{sh} restart=\"never\"/>");
+    }
     let _ = writeln!(app, "\t</nodes>");
     let _ = writeln!(app, "\t<subcomponents>");
-    for (node, list) in [(RECEIVER_NODE, &receivers), (SENDER_NODE, &senders)] {
+    for (node, list) in [(r_node, receivers), (s_node, senders)] {
         for (name, _) in list.iter() {
             let _ = writeln!(
                 app,
@@ -277,8 +315,8 @@ pub fn generate(
     }
     let _ = writeln!(app, "\t</subcomponents>");
     let _ = writeln!(app, "\t<port_connections>");
-    for (s, _) in &senders {
-        for (r, _) in &receivers {
+    for (s, _) in senders {
+        for (r, _) in receivers {
             let (sp, rp) = match spec.kind {
                 Kind::Service => ("probe", "probe"),
                 _ => ("out", "in"),
@@ -292,13 +330,7 @@ pub fn generate(
     }
     let _ = writeln!(app, "\t</port_connections>");
     let _ = writeln!(app, "</application_profile>");
-    let app_path = dir.join("app.xml");
-    std::fs::write(&app_path, app)?;
-    Ok(Generated {
-        app: app_path,
-        senders,
-        receivers,
-    })
+    app
 }
 
 #[cfg(test)]
@@ -317,11 +349,13 @@ mod tests {
                 Err(e) => panic!("{}: {e}", spec.id()),
             };
             assert!(warnings.is_empty(), "{}: {warnings:?}", spec.id());
-            assert_eq!(plan.nodes.len(), 2);
+            let same_engine = spec.placement == Placement::SameEngine;
+            assert_eq!(plan.nodes.len(), if same_engine { 1 } else { 2 });
             let hosts: Vec<Option<&str>> =
                 plan.nodes.iter().map(|n| n.spec.host.as_deref()).collect();
             match spec.placement {
-                Placement::Local => assert_eq!(hosts, [None, None], "{}", spec.id()),
+                Placement::SameEngine => assert_eq!(hosts, [None], "{}", spec.id()),
+                Placement::SameHost => assert_eq!(hosts, [None, None], "{}", spec.id()),
                 Placement::Remote | Placement::RemoteTls => assert_eq!(
                     hosts,
                     [Some(RECEIVER_HOST), Some(SENDER_HOST)],

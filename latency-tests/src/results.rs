@@ -50,7 +50,8 @@ pub struct Cell {
     pub kind: Kind,
     /// `1:1`, `1:M`, `N:1` or `N:M`.
     pub topology: Topology,
-    /// `local` or `remote` (a dimension of its own: more placements may be added).
+    /// `same-engine` (both ends in one engine process), `same-host` (two engine processes,
+    /// iceoryx2), `remote` or `remote-tls`.
     pub placement: Placement,
     /// `int` or `1M`.
     pub payload: Payload,
@@ -59,7 +60,8 @@ pub struct Cell {
     pub variant: Option<String>,
     /// `measured`, `NA`, `failed` or `skipped`.
     pub status: Status,
-    /// The paper's figure (ms), `null` where the paper has NA.
+    /// The paper's figure (ms), `null` where the paper has NA and in the same-host cells (the
+    /// paper's local figures are compared with the same-engine cells).
     pub paper_ms: Option<f64>,
     /// Median (ms): the median over the repeats of each run's median. Per message: for
     /// fan-in/fan-out cells every sender→receiver pair is a sample.
@@ -472,7 +474,12 @@ pub fn build_cells(
 ) -> Vec<Cell> {
     let mut out = Vec::new();
     let planned = cells::all_runs();
-    for placement in [Placement::Local, Placement::Remote, Placement::RemoteTls] {
+    for placement in [
+        Placement::SameEngine,
+        Placement::SameHost,
+        Placement::Remote,
+        Placement::RemoteTls,
+    ] {
         for payload in [Payload::Int, Payload::Million] {
             for kind in Kind::ALL {
                 for topology in Topology::ALL {
@@ -632,10 +639,11 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
                 .into_iter()
                 .collect();
             let threads: Vec<String> = n.port_threads.iter().map(threads_line).collect();
-            // The thread that runs woken receivers: that of a receivers node of passive
-            // components only (a node of spinners has executors, and its port service thread
-            // runs none of them).
-            if n.node != crate::profile::SENDER_NODE && c.executors.is_empty() {
+            // The thread that runs woken receivers of a same-host or remote run: that of a
+            // receivers node of passive components only (a node of spinners has executors,
+            // and its port service thread runs none of them). Same-engine receivers run on
+            // their sender's thread.
+            if n.node == crate::profile::RECEIVER_NODE && c.executors.is_empty() {
                 for t in n.port_threads.iter().filter(|t| t.obtained.is_some()) {
                     woken.insert(threads_line(t));
                 }
@@ -675,7 +683,7 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
                 for d in &ob.denied {
                     denied.insert(d.clone());
                 }
-                if n.node == crate::profile::SENDER_NODE {
+                if e.members.iter().any(|m| crate::profile::is_sender(m)) {
                     senders.insert(line);
                 } else {
                     spin.insert(line);
@@ -689,9 +697,11 @@ pub fn host_of(runs: &[RunOutcome]) -> Host {
     h.denied = denied.into_iter().collect();
     h.processes = procs.into_iter().collect();
     h.woken_receivers = format!(
-        "passive components, on_event and on_request run on the receivers engine's port service \
-         thread (the engine schedules it at the highest realtime priority of the node's \
-         executors, not pinned; a node of passive components only has none): obtained {}",
+        "same-engine: passive components, on_event and on_request run on the sender's thread \
+         (the caller's executor, inside its send or call); same-host and remote: on the \
+         receivers engine's port service thread (the engine schedules it at the highest \
+         realtime priority of the node's executors, not pinned; a node of passive components \
+         only has none): obtained {}",
         if woken.is_empty() {
             "- (no engine reported it)".to_string()
         } else {
@@ -804,141 +814,6 @@ fn raw_row(case: &RawCase, leg: usize, runs: &[&RawOutcome], cells: &[Cell]) -> 
     }
 }
 
-fn find<'a>(cells: &'a [Cell], key: &CellKey) -> Option<&'a Cell> {
-    cells
-        .iter()
-        .find(|c| c.key() == *key && c.status == Status::Measured)
-}
-
-fn local(kind: Kind, topology: Topology, payload: Payload, variant: Option<&str>) -> CellKey {
-    CellKey {
-        kind,
-        topology,
-        placement: Placement::Local,
-        payload,
-        variant: variant.map(str::to_string),
-    }
-}
-
-/// Checks the issue's targets against the figures.
-pub fn targets(cells: &[Cell], copy: &CopyRow) -> Vec<TargetCheck> {
-    let mut t = Vec::new();
-    // 1. Every cell at least 10x faster than the paper (medians).
-    for c in cells
-        .iter()
-        .filter(|c| c.status == Status::Measured && c.paper_ms.is_some())
-    {
-        t.push(TargetCheck {
-            target: "every cell ≥ 10× faster than the paper (paper ÷ p50)".into(),
-            subject: c.key().label(),
-            value: c.ratio,
-            limit: 10.0,
-            unit: "×".into(),
-            met: c.ratio.is_some_and(|r| r >= 10.0),
-        });
-    }
-    // 2. Local one int: p50 <= 2 µs spinning, <= 15 µs woken.
-    for topology in Topology::ALL {
-        for (kind, variant, limit, what) in [
-            (Kind::Data, Some("spin"), 2.0, "spinning"),
-            (Kind::Data, Some("woken"), 15.0, "woken"),
-            (Kind::Event, None, 15.0, "woken"),
-            (Kind::Service, Some("request"), 15.0, "woken"),
-        ] {
-            if let Some(c) = find(cells, &local(kind, topology, Payload::Int, variant)) {
-                let us = c.p50_ms.map(|v| v * 1e3);
-                t.push(TargetCheck {
-                    target: format!("local one int: p50 ≤ {limit} µs with a {what} receiver"),
-                    subject: c.key().label(),
-                    value: us,
-                    limit,
-                    unit: "µs".into(),
-                    met: us.is_some_and(|v| v <= limit),
-                });
-            }
-        }
-    }
-    // 3. A million ints zero-copy <= 2x the one-int figure (same kind, topology, receiver).
-    for kind in [Kind::Data, Kind::Event] {
-        for topology in Topology::ALL {
-            let int_variant = if kind == Kind::Data {
-                Some("spin")
-            } else {
-                None
-            };
-            let a = find(
-                cells,
-                &local(kind, topology, Payload::Million, Some("zero-copy")),
-            );
-            let b = find(cells, &local(kind, topology, Payload::Int, int_variant));
-            if let (Some(a), Some(b)) = (a, b) {
-                let r = match (a.p50_ms, b.p50_ms) {
-                    (Some(x), Some(y)) if y > 0.0 => Some(x / y),
-                    _ => None,
-                };
-                t.push(TargetCheck {
-                    target: "a million ints zero-copy ≤ 2× the one-int figure (p50 ÷ p50)".into(),
-                    subject: format!("{} vs {}", a.key().label(), b.key().label()),
-                    value: r,
-                    limit: 2.0,
-                    unit: "×".into(),
-                    met: r.is_some_and(|v| v <= 2.0),
-                });
-            }
-        }
-    }
-    // 4. Copy-in <= 1.3x the copy row (a round of N senders makes N copies); local cells (a
-    // remote copy-in also crosses the network).
-    for c in cells.iter().filter(|c| {
-        c.status == Status::Measured
-            && c.placement == Placement::Local
-            && c.fill == Some(Fill::CopyIn)
-            && c.variant.as_deref() != Some("round-trip")
-    }) {
-        let copies = c.topology.senders() as f64;
-        let r = c.p50_ms.map(|v| v / (copy.p50_ms * copies));
-        t.push(TargetCheck {
-            target: "copy-in ≤ 1.3× the copy benchmark row (p50 ÷ (senders × copy p50))".into(),
-            subject: c.key().label(),
-            value: r,
-            limit: 1.3,
-            unit: "×".into(),
-            met: r.is_some_and(|v| v <= 1.3),
-        });
-    }
-    // 5. Port-layer overhead <= 1.3x raw iceoryx2 (the cells that have a raw baseline; a TLS
-    // cell's baseline is its plain TCP twin, reported and not a target).
-    for c in cells.iter().filter(|c| {
-        c.status == Status::Measured && c.baseline.is_some() && c.placement != Placement::RemoteTls
-    }) {
-        t.push(TargetCheck {
-            target: "port-layer overhead ≤ 1.3× raw iceoryx2 (platform p50 ÷ raw p50, same repeat)"
-                .into(),
-            subject: format!(
-                "{} vs raw {}",
-                c.key().label(),
-                c.baseline.as_deref().unwrap_or("")
-            ),
-            value: c.vs_baseline,
-            limit: 1.3,
-            unit: "×".into(),
-            met: c.vs_baseline.is_some_and(|v| v <= 1.3),
-        });
-    }
-    // A lossy cell misses every target it is part of.
-    for check in &mut t {
-        let lossy = cells.iter().filter(|c| c.lossy).any(|c| {
-            check.subject.split(" vs ").next() == Some(c.key().label().as_str())
-                || check.subject.split(" vs ").nth(1) == Some(c.key().label().as_str())
-        });
-        if lossy {
-            check.met = false;
-            check.subject.push_str(" (lossy)");
-        }
-    }
-    t
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -946,11 +821,29 @@ mod tests {
     #[test]
     fn without_runs_every_cell_is_listed_with_its_rule() {
         let cells = build_cells(&[], &[], &[], &|_| false, None);
-        // local: 36 measured-or-skipped + 4 NA; remote: 24 measured-or-skipped + 4 NA; remote
-        // over TLS: the 16 twins (every one-int cell, the million-int 1:1 ones).
+        // same-engine and same-host: 36 measured-or-skipped + 4 NA each; remote: 24
+        // measured-or-skipped + 4 NA; remote over TLS: the 16 twins (every one-int cell, the
+        // million-int 1:1 ones).
         let count = |s: Status| cells.iter().filter(|c| c.status == s).count();
-        assert_eq!(count(Status::Skipped), 36 + 24 + 16);
-        assert_eq!(count(Status::NotApplicable), 8);
+        assert_eq!(count(Status::Skipped), 36 + 36 + 24 + 16);
+        assert_eq!(count(Status::NotApplicable), 12);
+        // The paper's figures go with the same-engine and remote cells, the raw baselines with
+        // the same-host ones.
+        for c in &cells {
+            assert_eq!(
+                c.paper_ms.is_some(),
+                c.placement.has_paper() && c.status != Status::NotApplicable,
+                "{}",
+                c.key().label()
+            );
+            assert_eq!(
+                c.baseline.is_some(),
+                matches!(c.placement, Placement::SameHost | Placement::RemoteTls)
+                    && c.status != Status::NotApplicable,
+                "{}",
+                c.key().label()
+            );
+        }
         assert!(
             cells
                 .iter()
@@ -968,7 +861,7 @@ mod tests {
                 (Status::Skipped, Placement::Remote | Placement::RemoteTls) => {
                     assert_eq!(c.note.as_deref(), Some("no namespaces"))
                 }
-                (Status::Failed, Placement::Local) => {}
+                (Status::Failed, Placement::SameEngine | Placement::SameHost) => {}
                 other => panic!("{}: {other:?}", c.key().label()),
             }
         }

@@ -16,6 +16,13 @@ use crate::hostload;
 use crate::netns::{NetPair, RECEIVER_HOST, SENDER_HOST};
 use crate::profile;
 
+/// The share of the measuring time a same-engine run gets. Adding the 32 same-engine runs to
+/// each repeat must not make the full run much longer than 20 minutes; at 0.4 of the default 2 s
+/// a one-int 1:1 cell still measures 800 messages per repeat (2400 over the three repeats of a
+/// full run, 24000 per-pair samples in a fan cell), and the million-int fan cells keep their
+/// floor of [`Timing::min_rounds`] rounds.
+pub const SAME_ENGINE_SHARE: f64 = 0.4;
+
 /// How long a run warms up and measures.
 #[derive(Debug, Clone, Copy)]
 pub struct Timing {
@@ -30,12 +37,14 @@ pub struct Timing {
 
 impl Timing {
     /// The timing of `spec`'s run: remote runs measure half as long (their periods are 5 to
-    /// 250 times the local ones, and they are one sample per cell, not several variants), but
-    /// at least [`Timing::min_rounds`] rounds after a warm-up of at least 5 rounds.
+    /// 250 times the local ones, and they are one sample per cell, not several variants),
+    /// same-engine runs [`SAME_ENGINE_SHARE`] of the time, but at least
+    /// [`Timing::min_rounds`] rounds after a warm-up of at least 5 rounds.
     pub fn of(&self, spec: &RunSpec) -> Timing {
         let period = spec.period();
         let share = match spec.placement {
-            Placement::Local => 1.0,
+            Placement::SameHost => 1.0,
+            Placement::SameEngine => SAME_ENGINE_SHARE,
             Placement::Remote | Placement::RemoteTls => 0.5,
         };
         Timing {
@@ -164,7 +173,7 @@ fn run_inner(
         .with_context(|| format!("cannot write the profiles into {}", dir.display()))?;
     let limit = timing.run_for() + Duration::from_secs(90);
     match spec.placement {
-        Placement::Local => {
+        Placement::SameEngine | Placement::SameHost => {
             let report = dir.join("report.json");
             let log = dir.join("supervisor.log");
             let mut child = supervisor(Command::new(exe), &g.app, timing, None, &report, &log)?;
@@ -239,9 +248,9 @@ fn run_inner(
         .reports
         .iter()
         .flat_map(|r| r.nodes.iter())
-        .filter(|n| n.node == profile::SENDER_NODE)
         .filter_map(|n| n.report.as_ref())
         .flat_map(|c| c.components.iter())
+        .filter(|c| profile::is_sender(&c.name))
         .map(|c| c.counters.deadline_misses)
         .sum();
     let mut senders = Vec::new();

@@ -23,14 +23,16 @@ use shm_ports::{Connection, ShmPorts, remove_namespace};
 
 const KINDS: [&str; 3] = ["data", "event", "service"];
 const TOPOLOGIES: [&str; 4] = ["1:1", "1:M", "N:1", "N:M"];
-const PLACEMENTS: [&str; 3] = ["local", "remote", "remote-tls"];
+const PLACEMENTS: [&str; 4] = ["same-engine", "same-host", "remote", "remote-tls"];
 const PAYLOADS: [&str; 2] = ["int", "1M"];
 
 fn expected_variants(kind: &str, placement: &str, payload: &str) -> BTreeSet<Option<&'static str>> {
     let v: &[Option<&str>] = match (kind, placement, payload) {
-        ("data", "local", "int") => &[Some("spin"), Some("woken")],
+        ("data", "same-engine" | "same-host", "int") => &[Some("spin"), Some("woken")],
         ("data", "remote" | "remote-tls", "int") => &[Some("woken")],
-        ("data" | "event", "local", "1M") => &[Some("zero-copy"), Some("copy-in")],
+        ("data" | "event", "same-engine" | "same-host", "1M") => {
+            &[Some("zero-copy"), Some("copy-in")]
+        }
         ("data" | "event", "remote" | "remote-tls", "1M") => &[Some("copy-in")],
         ("event", _, "int") => &[None],
         ("service", _, _) => &[Some("request"), Some("round-trip")],
@@ -116,7 +118,7 @@ fn a_quick_run_fills_every_cell_of_table_1() {
                         assert!(c["p50_ms"].is_null(), "{name}");
                         let note = c["note"].as_str().unwrap_or("");
                         assert!(note.contains("exactly one provided port"), "{name}: {note}");
-                    } else if placement != "local" && remote_off(&here) {
+                    } else if placement.starts_with("remote") && remote_off(&here) {
                         // No network namespaces (not root): skipped, with the reason.
                         for c in &here {
                             assert_eq!(c["status"], "skipped", "{name}");
@@ -142,8 +144,8 @@ fn a_quick_run_fills_every_cell_of_table_1() {
         }
     }
     assert_eq!(seen, cells.len(), "cells outside the table");
-    // 36 local cells, 24 remote ones, 8 NA, 16 TLS twins.
-    assert_eq!(cells.len(), 84);
+    // 36 same-engine cells, 36 same-host ones, 24 remote ones, 12 NA, 16 TLS twins.
+    assert_eq!(cells.len(), 124);
 
     let copy = &json["copy_benchmark"];
     assert_eq!(copy["paper_ms"], 7.61);
@@ -151,7 +153,7 @@ fn a_quick_run_fills_every_cell_of_table_1() {
     assert_eq!(json["repeats"], 1);
     assert_eq!(copy["repeat_p50_ms"].as_array().map(Vec::len), Some(1));
     let raw = json["raw_iceoryx2"].as_array().expect("raw rows");
-    // One case per local run (services: two figures each, with notifiers and, as a reference,
+    // One case per same-host run (services: two figures each, with notifiers and, as a reference,
     // busy-polling): 16 data + 12 event + 4 service runs × 2 cases × 2 figures.
     assert_eq!(raw.len(), 16 + 12 + 16);
     for r in raw {
@@ -171,11 +173,11 @@ fn a_quick_run_fills_every_cell_of_table_1() {
     // Every cell naming a baseline names a raw case and has its ratio to it.
     let names: BTreeSet<&str> = raw.iter().filter_map(|r| r["case"].as_str()).collect();
     let with_baseline: Vec<&Value> = cells.iter().filter(|c| !c["baseline"].is_null()).collect();
-    // Every local cell has its raw baseline, the plain remote ones none, a TLS one its plain
-    // TCP twin.
+    // Every same-host cell has its raw baseline, the same-engine and plain remote ones none, a
+    // TLS one its plain TCP twin.
     let (local, tls): (Vec<&Value>, Vec<&Value>) = with_baseline
         .into_iter()
-        .partition(|c| c["placement"] == "local");
+        .partition(|c| c["placement"] == "same-host");
     assert_eq!(local.len(), 36);
     assert_eq!(tls.len(), 16);
     for c in tls {
@@ -278,7 +280,10 @@ fn figure(v: &Value) -> Option<f64> {
 /// A measured cell: its figures, the censoring of lost samples and the repeats' spread.
 fn check_measured(c: &Value, label: &str, topology: &str, placement: &str) {
     assert_eq!(c["status"], "measured", "{label}: {:?}", c["note"]);
-    assert!(c["paper_ms"].as_f64().is_some(), "{label}");
+    // The paper's local figures go with the same-engine cells; a same-host cell has none (nor
+    // a hardware-normalised ratio to it).
+    let paper = placement != "same-host";
+    assert_eq!(c["paper_ms"].as_f64().is_some(), paper, "{label}");
     let samples = c["samples"].as_u64().unwrap_or(0);
     let lost = c["lost"].as_u64().expect("lost");
     assert!(
@@ -314,8 +319,9 @@ fn check_measured(c: &Value, label: &str, topology: &str, placement: &str) {
     let (lo, hi) = (figure(&sp[0]).unwrap(), figure(&sp[1]).unwrap());
     assert!(lo <= p50 && p50 <= hi, "{label}: {lo} {p50} {hi}");
     if p50.is_finite() {
-        assert!(
+        assert_eq!(
             figure(&c["hw_normalised"]).is_some_and(|v| v > 0.0),
+            paper,
             "{label} ({placement})"
         );
     }

@@ -36,7 +36,7 @@ use anyhow::{Context as _, bail};
 use rt_executor::MonoTime;
 
 use crate::analysis::{self, RoundStats};
-use crate::cells::{Fill, Kind, Payload, Placement, Receiver, RunSpec, local_runs};
+use crate::cells::{Fill, Kind, Payload, Placement, Receiver, RunSpec, local_runs_at};
 use crate::profile::queue_size;
 use crate::run::{LogTotals, Timing};
 
@@ -55,10 +55,10 @@ pub struct RawCase {
 }
 
 impl RawCase {
-    /// Every raw case: one per local platform run; two per service run (with notifiers, the
-    /// baseline; busy-polling, a reference).
+    /// Every raw case: one per same-host platform run (two processes, as the raw peers); two
+    /// per service run (with notifiers, the baseline; busy-polling, a reference).
     pub fn all() -> Vec<RawCase> {
-        local_runs()
+        local_runs_at(Placement::SameHost)
             .into_iter()
             .flat_map(|spec| match spec.kind {
                 Kind::Service => vec![
@@ -81,10 +81,11 @@ impl RawCase {
         self.spec
     }
 
-    /// The raw case the cells of a platform run are compared with: that of every local run
-    /// (for services, the one with notifiers: the platform's callers and providers sleep).
+    /// The raw case the cells of a platform run are compared with: that of every same-host
+    /// run (for services, the one with notifiers: the platform's callers and providers sleep).
+    /// A same-engine run has none: raw iceoryx2 between two processes is not its like.
     pub fn baseline_of(spec: &RunSpec) -> Option<RawCase> {
-        (spec.placement == Placement::Local).then_some(RawCase {
+        (spec.placement == Placement::SameHost).then_some(RawCase {
             spec: *spec,
             notify: spec.receiver == Receiver::Woken,
         })
@@ -429,8 +430,8 @@ mod tests {
             .collect();
         assert_eq!(labels.len(), cases.iter().map(RawCase::legs).sum::<usize>());
         let mut keys: Vec<CellKey> = Vec::new();
-        for spec in local_runs() {
-            let b = RawCase::baseline_of(&spec).expect("a local run has a baseline");
+        for spec in local_runs_at(Placement::SameHost) {
+            let b = RawCase::baseline_of(&spec).expect("a same-host run has a baseline");
             assert!(cases.contains(&b) && b.is_baseline());
             assert_eq!(b.spec, spec);
             // A sleeping receiver needs a notifier; a spinning one gets none.
@@ -457,10 +458,12 @@ mod tests {
                     .any(|c| c.spec.topology == t && c.spec.kind == Kind::Data)
             );
         }
-        let remote = RunSpec {
-            placement: Placement::Remote,
-            ..local_runs()[0]
-        };
-        assert_eq!(RawCase::baseline_of(&remote), None);
+        for placement in [Placement::Remote, Placement::SameEngine] {
+            let other = RunSpec {
+                placement,
+                ..local_runs_at(Placement::SameHost)[0]
+            };
+            assert_eq!(RawCase::baseline_of(&other), None);
+        }
     }
 }
