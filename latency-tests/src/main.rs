@@ -247,7 +247,7 @@ fn bench(cli: &Cli) -> anyhow::Result<bool> {
     );
     let copy_row = copy_row(&copies);
     let raw_rows = results::raw_rows(&raw_outcomes, &all_cells);
-    let targets = targets::targets(&all_cells, &copy_row);
+    let targets = targets::targets(&all_cells, &copy_row, &raw_rows);
     let flat: Vec<run::RunOutcome> = outcomes.into_iter().flatten().collect();
     let mut host = results::host_of(&flat);
     host.load_before = load_before;

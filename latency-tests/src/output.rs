@@ -313,19 +313,21 @@ fn target_lines(r: &Results) -> Vec<String> {
             all.len()
         ));
         for t in all {
-            let v = t.value.map_or("-".into(), |v| {
-                if t.unit == "µs" {
-                    format!("{v:.2} µs")
-                } else {
-                    format!("{v:.2}×")
-                }
+            let v = t.value.map_or("-".into(), |v| match t.unit.as_str() {
+                "µs" => format!("{v:.2} µs"),
+                "×" => format!("{v:.2}×"),
+                other => format!("{v} {other}"),
             });
+            let unit = match t.unit.as_str() {
+                "µs" => " µs".to_string(),
+                "×" => "×".to_string(),
+                other => format!(" {other}"),
+            };
             out.push(format!(
-                "    {} {}: {v} (limit {}{})",
+                "    {} {}: {v} (limit {}{unit})",
                 if t.met { "ok  " } else { "MISS" },
                 t.subject,
                 t.limit,
-                if t.unit == "µs" { " µs" } else { "×" }
             ));
         }
     }

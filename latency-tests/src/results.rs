@@ -375,7 +375,7 @@ pub struct TargetCheck {
     pub value: Option<f64>,
     /// The limit.
     pub limit: f64,
-    /// `µs`, `×` (ratio).
+    /// `µs`, `×` (ratio) or `calls` (a count).
     pub unit: String,
     /// Whether the target is met.
     pub met: bool,
