@@ -222,21 +222,6 @@ fn echo_hz_and_record_watch_the_running_helloworld() {
     drop(run);
 }
 
-/// The shared OPRoS samples, beside the repository.
-fn samples() -> Option<PathBuf> {
-    let p = root().join("../shared/opros-samples");
-    if p.is_dir() {
-        return Some(p);
-    }
-    assert!(
-        std::env::var("CI").as_deref() != Ok("true"),
-        "{} is missing",
-        p.display()
-    );
-    eprintln!("skipping the shared samples: {} is missing", p.display());
-    None
-}
-
 fn xml_files(dir: &Path, out: &mut Vec<PathBuf>) {
     for e in std::fs::read_dir(dir).unwrap() {
         let p = e.unwrap().path();
@@ -291,9 +276,8 @@ fn graph_draws_every_example_profile() {
     let dir = tempfile::tempdir().unwrap();
     let mut files = Vec::new();
     xml_files(&root().join("profiles/examples"), &mut files);
-    if let Some(s) = samples() {
-        xml_files(&s, &mut files);
-    }
+    // The OPRoS samples, as the repository keeps them for the profile tests.
+    xml_files(&root().join("profiles/tests/data/opros-samples"), &mut files);
     files.sort();
     let mut drawn = 0;
     for (i, f) in files.iter().enumerate() {
