@@ -277,7 +277,10 @@ fn graph_draws_every_example_profile() {
     let mut files = Vec::new();
     xml_files(&root().join("profiles/examples"), &mut files);
     // The OPRoS samples, as the repository keeps them for the profile tests.
-    xml_files(&root().join("profiles/tests/data/opros-samples"), &mut files);
+    xml_files(
+        &root().join("profiles/tests/data/opros-samples"),
+        &mut files,
+    );
     files.sort();
     let mut drawn = 0;
     for (i, f) in files.iter().enumerate() {
